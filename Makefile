@@ -1,0 +1,57 @@
+# lftools — every target is a one-line alias of the `lftools` console script.
+# `make demo` and `make test` install what they need (Debian's libusb-1.0-0 for open3d,
+# a virtual environment in .venv with the package and its dependencies).
+SHELL := /bin/bash
+PYTHON ?= python3
+VENV := .venv
+PY := $(VENV)/bin/python
+LF := $(VENV)/bin/lftools
+SCENE ?= out/scenes/benchmark/scene.toml
+STAMP := $(VENV)/.installed
+
+.PHONY: setup demo test scene bake truth render verify compress table bench stability plan clean
+
+setup: $(STAMP)
+
+$(STAMP): pyproject.toml
+	@if ! ldconfig -p | grep -q libusb-1.0.so.0; then \
+	  echo "installing libusb-1.0-0 (open3d needs it)"; \
+	  (apt-get install -y -q libusb-1.0-0 || (apt-get update -q && apt-get install -y -q libusb-1.0-0)); fi
+	@test -x $(PY) || $(PYTHON) -m venv $(VENV)
+	$(PY) -m pip install -q --upgrade pip
+	$(PY) -m pip install -q -e '.[dev]'
+	$(PY) -c "import open3d, h5py, OpenEXR, sklearn, constriction"
+	@touch $(STAMP)
+
+scene: setup
+	$(LF) scene benchmark -o out/scenes/benchmark
+
+$(SCENE): | setup
+	$(LF) scene benchmark -o $(dir $(SCENE))
+
+bake: setup $(SCENE)
+	$(LF) bake $(SCENE) -o out/fields.h5
+
+truth: setup $(SCENE)
+	$(LF) truth $(SCENE) -o out/truth
+
+render: setup $(SCENE)
+	$(LF) render out/fields.h5 $(SCENE) -o out/frames
+
+verify: setup $(SCENE)
+	$(LF) verify $(SCENE) --fields out/fields.h5 --compressed out/compressed.h5 -o out/verify
+
+compress: setup
+	$(LF) compress out/fields.h5 -o out/compressed.h5 --table out/table1
+
+demo: setup
+	$(MAKE) scene bake compress render verify
+
+test: setup
+	$(PY) -m pytest
+
+bench: setup
+	$(LF) bench -o bench
+
+clean:
+	rm -rf out

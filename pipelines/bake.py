@@ -1,0 +1,72 @@
+"""Stage `bake`: scene file → fields container (out/fields.h5)."""
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass
+from pathlib import Path
+
+HELP = "bake every model's ambient, diffuse and depth fields with open3d ray casting"
+POSITIONAL = ("scene",)
+
+
+@dataclass
+class Config:
+    scene: Path
+    """Scene file (TOML) to bake."""
+    output: Path = Path("out/fields.h5")
+    """Fields container to write (atomically)."""
+    models: list[str] | None = None
+    """Bake only these models (default: all)."""
+
+
+def add_arguments(p):
+    p.add_argument("scene", type=Path, help="scene file (TOML) to bake")
+    p.add_argument("-o", "--output", type=Path, default=Config.output, help="fields container to write (atomically)")
+    p.add_argument("--models", nargs="+", default=None, help="bake only these models (default: all)")
+
+
+def run(ns):
+    return main(Config(scene=ns.scene, output=ns.output, models=ns.models))
+
+
+def main(cfg: Config) -> int:
+    import json
+
+    from lftools.bake import bake_model
+    from lftools.errors import ConfigError
+    from lftools.fields import Fields, write_fields
+    from lftools.meshes import load_mesh
+    from lftools.scene import read_scene
+
+    from .common import progress, save_config
+
+    scene = read_scene(cfg.scene)
+    names = cfg.models or list(scene.models)
+    unknown = [n for n in names if n not in scene.models]
+    if unknown:
+        raise ConfigError(f"no model named {unknown[0]!r} in {cfg.scene.name}")
+    models = [scene.models[n] for n in names]
+    meshes = {m.name: load_mesh(m) for m in models}  # fail on a bad mesh before any work
+    total = 0
+    from lftools.bake import model_box, make_slabs
+
+    for m in models:
+        c, h = model_box(*meshes[m.name].bounds)
+        total += sum(s.rays for s in make_slabs(c, h, m.bake.slabs, m.bake.uv, m.bake.st, m.bake.st_distance).values())
+    t0 = time.perf_counter()
+    out = {}
+    per_model = {}
+    with progress(total=total, desc="bake rays", unit="ray") as bar:
+        for m in models:
+            bar.set_postfix_str(m.name)
+            t = time.perf_counter()
+            out[m.name] = bake_model(m, meshes[m.name], progress=bar.update)
+            per_model[m.name] = {"seconds": time.perf_counter() - t, "rays": out[m.name].rays, "triangles": len(meshes[m.name].triangles)}
+    seconds = time.perf_counter() - t0
+    fields = Fields(models=out, scene_name=scene.name, attrs={"ambient": scene.ambient, "scene_file": str(cfg.scene)})
+    write_fields(cfg.output, fields)
+    stats = {"seconds": seconds, "rays": total, "rays_per_second": total / max(seconds, 1e-9), "models": per_model}
+    save_config(cfg, cfg.output.with_suffix(".config.json"), stats=stats)
+    print(json.dumps({"output": str(cfg.output), "seconds": round(seconds, 2), "rays": total,
+                      "mrays_per_second": round(total / max(seconds, 1e-9) / 1e6, 2)}))
+    return 0
