@@ -1,0 +1,181 @@
+"""Stage `verify`: render the animation with the ground truth and from light fields, compare.
+
+Writes report.json / report.md: per frame and in total, PSNR on 8-bit sRGB against the
+ground truth, shadow IoU per light, silhouette (coverage) error in pixels, ms per frame of
+each renderer measured in the same run; and a side-by-side sheet per frame.
+"""
+from __future__ import annotations
+
+import json
+import math
+import time
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+HELP = "render both ways (ground truth and light field) and write a PSNR / shadow IoU / timing report"
+
+
+@dataclass
+class Config:
+    scene: Path
+    """Scene file to verify."""
+    fields: Path = Path("out/fields.h5")
+    """Fields container to render from."""
+    compressed: Path | None = None
+    """Compressed container to render from as well (skipped when it does not exist)."""
+    output: Path = Path("out/verify")
+    """Folder for report.json, report.md and sheets/."""
+    interp: str = "quadrilinear"
+    """Interpolation of the light field renderer."""
+    frames: list[int] | None = None
+    """Frame indices (default: all)."""
+    sheets: bool = True
+    """Write a side-by-side sheet (truth | light field | difference x4) per frame."""
+
+
+def add_arguments(p):
+    p.add_argument("scene", type=Path, help="scene file to verify")
+    p.add_argument("--fields", type=Path, default=Config.fields, help="fields container")
+    p.add_argument("--compressed", type=Path, default=None, help="compressed container (skipped if missing)")
+    p.add_argument("-o", "--output", type=Path, default=Config.output, help="report folder")
+    p.add_argument("--interp", default=Config.interp, help="nearest | bilinear-uv | quadrilinear | depth-corrected")
+    p.add_argument("--frames", type=int, nargs="+", default=None, help="frame indices (default: all)")
+    p.add_argument("--sheets", action=__import__("argparse").BooleanOptionalAction, default=True, help="write sheets")
+
+
+def run(ns):
+    return main(Config(scene=ns.scene, fields=ns.fields, compressed=ns.compressed, output=ns.output, interp=ns.interp,
+                       frames=ns.frames, sheets=ns.sheets))
+
+
+def compare(truth, lf, lights) -> dict:
+    """Per-frame figures of a light field render against the ground truth."""
+    from lftools.metrics import coverage_diff, psnr_srgb8
+
+    out = {"psnr_db": float(psnr_srgb8(truth.rgb, lf.rgb)), "coverage_diff_px": int(coverage_diff(truth.object_id, lf.object_id)),
+           "ms": 1000 * lf.seconds, "shadow": {}}
+    for li, light in enumerate(lights):
+        if not light.on:
+            continue
+        a, b = truth.shadow[li], lf.shadow[li]
+        inter, union = int((a & b).sum()), int((a | b).sum())
+        out["shadow"][light.name] = {"inter": inter, "union": union, "iou": inter / union if union else 1.0,
+                                     "truth_px": int(a.sum()), "lf_px": int(b.sum())}
+    return out
+
+
+def summarize(frames: list[dict], gt_ms: list[float]) -> dict:
+    psnr = [f["psnr_db"] for f in frames]
+    pooled = {}
+    for f in frames:
+        for name, s in f["shadow"].items():
+            p = pooled.setdefault(name, [0, 0])
+            p[0] += s["inter"]
+            p[1] += s["union"]
+    ious = {k: (i / u if u else 1.0) for k, (i, u) in pooled.items()}
+    return {"mean_psnr_db": float(np.mean(psnr)), "min_psnr_db": float(np.min(psnr)),
+            "min_shadow_iou": float(min(ious.values())) if ious else 1.0, "shadow_iou": ious,
+            "lf_ms_per_frame": float(np.median([f["ms"] for f in frames])), "gt_ms_per_frame": float(np.median(gt_ms)),
+            "coverage_diff_px_mean": float(np.mean([f["coverage_diff_px"] for f in frames])), "frames": len(frames)}
+
+
+def per_model_psnr(truth, lf, frame) -> dict:
+    """Squared error sums per model over the pixels whose ground-truth object is an instance of it."""
+    from lftools.imageio import to_srgb8
+
+    a, b = to_srgb8(truth.rgb).astype(np.float64), to_srgb8(lf.rgb).astype(np.float64)
+    se = ((a - b) ** 2).sum(axis=-1)
+    out = {}
+    for i, ob in enumerate(frame.objects):
+        m = truth.object_id == i
+        if m.any():
+            acc = out.setdefault(ob.model, [0.0, 0])
+            acc[0] += float(se[m].sum())
+            acc[1] += int(m.sum()) * 3
+    return out
+
+
+def _psnr_from(acc):
+    se, n = acc
+    return 99.0 if se == 0 else 10 * math.log10(255.0 ** 2 / (se / n))
+
+
+def main(cfg: Config) -> int:
+    from lftools.imageio import contact_sheet
+    from lftools.meshes import load_mesh
+    from lftools.render import LightFieldRenderer, RenderOptions
+    from lftools.scene import read_scene
+    from lftools.truth import TruthRenderer
+    from lftools.atomic import atomic_write_text
+
+    from .common import progress, save_config
+    from .render import frame_indices, load_light_fields
+
+    scene = read_scene(cfg.scene)
+    idx = frame_indices(scene, cfg.frames)
+    meshes = {name: load_mesh(m) for name, m in scene.models.items()}
+    truth_r = TruthRenderer(scene, meshes)
+    variants = {"fields": load_light_fields(cfg.fields)}
+    if cfg.compressed is not None and Path(cfg.compressed).exists():
+        variants["compressed"] = load_light_fields(cfg.compressed)
+    renderers = {k: LightFieldRenderer(v, scene.object_models, scene.ambient, RenderOptions(interp=cfg.interp))
+                 for k, v in variants.items()}
+    rows = {k: [] for k in renderers}
+    model_acc = {k: {} for k in renderers}
+    gt_ms = []
+    for i in progress(idx, desc="verify frames", unit="frame"):
+        fr = scene.frames[i]
+        truth = truth_r.render(fr)
+        gt_ms.append(1000 * truth.seconds)
+        for k, r in renderers.items():
+            lf = r.render(fr)
+            row = {"frame": i, **compare(truth, lf, fr.lights), "gt_ms": 1000 * truth.seconds}
+            rows[k].append(row)
+            for m, acc in per_model_psnr(truth, lf, fr).items():
+                tot = model_acc[k].setdefault(m, [0.0, 0])
+                tot[0] += acc[0]
+                tot[1] += acc[1]
+            if cfg.sheets and k == "fields":
+                from lftools.imageio import write_png_u8
+
+                write_png_u8(cfg.output / "sheets" / f"frame_{i:04d}.png", contact_sheet(truth.rgb, lf.rgb))
+    report = {"scene": str(cfg.scene), "interp": cfg.interp, "psnr": "8-bit sRGB, peak 255, all pixels (99 dB cap)",
+              "shadow_mask": "pixels that face the light, inside its cone, occluded by another object; IoU pooled over frames",
+              "summary": summarize(rows["fields"], gt_ms), "frames": rows["fields"],
+              "per_model_psnr_db": {m: _psnr_from(a) for m, a in model_acc["fields"].items()}}
+    if "compressed" in rows:
+        report["compressed"] = {"summary": summarize(rows["compressed"], gt_ms), "frames": rows["compressed"],
+                                "per_model_psnr_db": {m: _psnr_from(a) for m, a in model_acc["compressed"].items()}}
+    atomic_write_text(cfg.output / "report.json", json.dumps(report, indent=2) + "\n")
+    atomic_write_text(cfg.output / "report.md", markdown(report))
+    save_config(cfg, cfg.output / "verify.config.json")
+    print(json.dumps({k: (round(v, 3) if isinstance(v, float) else v) for k, v in report["summary"].items() if k != "shadow_iou"}))
+    if "compressed" in report:
+        s = report["compressed"]["summary"]
+        print(json.dumps({"compressed_" + k: (round(v, 3) if isinstance(v, float) else v) for k, v in s.items() if k != "shadow_iou"}))
+    return 0
+
+
+def markdown(report: dict) -> str:
+    lines = [f"# Verification: {report['scene']}", "",
+             f"Interpolation `{report['interp']}`. PSNR: {report['psnr']}. Shadow mask: {report['shadow_mask']}.", ""]
+    for label, block in (("light fields", report), ("compressed", report.get("compressed"))):
+        if block is None:
+            continue
+        s = block["summary"]
+        lines += [f"## Rendered from {label}", "",
+                  f"- mean PSNR **{s['mean_psnr_db']:.2f} dB**, worst frame {s['min_psnr_db']:.2f} dB",
+                  f"- shadow IoU per light (pooled): " + ", ".join(f"{k} {v:.3f}" for k, v in s["shadow_iou"].items()),
+                  f"- silhouette error: {s['coverage_diff_px_mean']:.0f} px per frame (mean)",
+                  f"- ms per frame (median): light field {s['lf_ms_per_frame']:.0f}, ground truth {s['gt_ms_per_frame']:.0f}", "",
+                  "| frame | PSNR dB | coverage diff px | LF ms | GT ms | shadow IoU |", "|---:|---:|---:|---:|---:|---|"]
+        for f in block["frames"]:
+            sh = ", ".join(f"{k} {v['iou']:.2f}" for k, v in f["shadow"].items())
+            lines.append(f"| {f['frame']} | {f['psnr_db']:.2f} | {f['coverage_diff_px']} | {f['ms']:.0f} | {f['gt_ms']:.0f} | {sh} |")
+        lines += ["", "Per model (pixels whose ground-truth object is an instance of it):", "",
+                  "| model | PSNR dB |", "|---|---:|"]
+        lines += [f"| {m} | {v:.2f} |" for m, v in sorted(block["per_model_psnr_db"].items())]
+        lines.append("")
+    return "\n".join(lines)
