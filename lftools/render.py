@@ -333,7 +333,6 @@ class LightFieldRenderer:
                 continue
             cos = np.zeros(n)
             vis = np.ones(n, bool)
-            pw = o[lit_px] + best_t[lit_px, None] * d[lit_px]
             for i in np.unique(best_obj[lit_px]):
                 sel = lit_px[best_obj[lit_px] == i]
                 ob = objs[i]
@@ -343,7 +342,7 @@ class LightFieldRenderer:
                 c, v = self._light_lookup(m, lm, pm, normal[sel] if m.kind == "normal" else None)
                 cos[sel] = c
                 vis[sel] = v
-            facing = lit_px[cos[lit_px] > 0]
+            facing = lit_px[(cos[lit_px] > 0) & vis[lit_px]]
             # Shadows cast by the other objects, nearest to the light first, early termination.
             self._occluders(frame, light, facing, o, d, best_t, best_obj, vis)
             shadow[li, facing] = ~vis[facing]
