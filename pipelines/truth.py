@@ -1,0 +1,91 @@
+"""Stage `truth`: scene file → geometric ground-truth frames (out/truth/frame_NNNN.exr, .png)."""
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass
+from pathlib import Path
+
+HELP = "render the scene's frames from the posed meshes (open3d ray casting): the reference for every accuracy figure"
+POSITIONAL = ("scene",)
+
+
+@dataclass
+class Config:
+    scene: Path
+    """Scene file (TOML) to render."""
+    output: Path = Path("out/truth")
+    """Folder for frame_NNNN.exr (linear), frame_NNNN.png (sRGB) and config.json."""
+    frames: list[int] | None = None
+    """Render only these frame indices (default: all)."""
+    half: bool = False
+    """Store EXR pixels as 16-bit half floats instead of 32-bit floats."""
+    png: bool = True
+    """Also write an 8-bit sRGB PNG per frame."""
+
+
+def add_arguments(p):
+    import argparse
+
+    p.add_argument("scene", type=Path, help="scene file (TOML) to render")
+    p.add_argument("-o", "--output", type=Path, default=Config.output, help="output folder (default out/truth)")
+    p.add_argument("--frames", nargs="+", type=int, default=None, help="render only these frame indices (default: all)")
+    p.add_argument("--half", action=argparse.BooleanOptionalAction, default=False, help="EXR pixels as half floats")
+    p.add_argument("--png", action=argparse.BooleanOptionalAction, default=True, help="also write sRGB PNGs")
+
+
+def run(ns):
+    return main(Config(scene=ns.scene, output=ns.output, frames=ns.frames, half=ns.half, png=ns.png))
+
+
+def frame_stem(index: int) -> str:
+    """File stem of frame `index` (frame_0007); the light field renderer uses the same names."""
+    return f"frame_{index:04d}"
+
+
+def main(cfg: Config) -> int:
+    import json
+    import statistics
+
+    from lftools.errors import ConfigError
+    from lftools.imageio import frame_attrs, write_exr, write_png
+    from lftools.meshes import load_mesh
+    from lftools.scene import read_scene
+    from lftools.truth import TruthRenderer
+
+    from .common import progress, save_config
+
+    scene = read_scene(cfg.scene)
+    n = len(scene.frames)
+    wanted = list(range(n)) if cfg.frames is None else list(dict.fromkeys(cfg.frames))
+    bad = [i for i in wanted if not 0 <= i < n]
+    if bad:
+        raise ConfigError(f"frame {bad[0]} does not exist: {cfg.scene.name} has frames 0 to {n - 1}")
+    used = sorted({o.model for i in wanted for o in scene.frames[i].objects})
+    t0 = time.perf_counter()
+    meshes = {name: load_mesh(scene.models[name]) for name in used}  # once, before any frame
+    load_s = time.perf_counter() - t0
+    renderer = TruthRenderer(scene, meshes)
+    per_frame = []
+    with progress(total=len(wanted), desc="truth frames", unit="frame") as bar:
+        for i in wanted:
+            frame = scene.frames[i]
+            res = renderer.render(frame)
+            t = time.perf_counter()
+            stem = cfg.output / frame_stem(frame.index)
+            write_exr(stem.with_suffix(".exr"), res.rgb, frame_attrs(frame, seconds=res.seconds, renderer="truth",
+                                                                     scene_name=scene.name), half=cfg.half)
+            if cfg.png:
+                write_png(stem.with_suffix(".png"), res.rgb)
+            per_frame.append({"frame": frame.index, "ms": res.seconds * 1e3, "write_ms": (time.perf_counter() - t) * 1e3,
+                              "triangles": res.extra["triangles"], "pixels_hit": int((res.object_id >= 0).sum()),
+                              "stages_ms": {k: v * 1e3 for k, v in res.extra["timing"].items()}})
+            bar.set_postfix_str(f"{res.seconds * 1e3:.0f} ms")
+            bar.update(1)
+    ms = [f["ms"] for f in per_frame]
+    summary = {"frames": len(ms), "ms_per_frame": statistics.fmean(ms) if ms else 0.0,
+               "median_ms": statistics.median(ms) if ms else 0.0, "mesh_load_s": load_s,
+               "resolution": list(scene.frames[wanted[0]].camera.resolution) if wanted else None}
+    save_config(cfg, cfg.output / "config.json", stats={**summary, "per_frame": per_frame})
+    print(json.dumps({"output": str(cfg.output), "frames": len(ms), "ms_per_frame": round(summary["ms_per_frame"], 1),
+                      "median_ms": round(summary["median_ms"], 1)}))
+    return 0
