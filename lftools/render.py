@@ -50,6 +50,9 @@ class RenderOptions:
     shadow_bias_cells: float = 1.0
     """Self-shadow bias in uv cells, times tan of the incidence angle (slope of the surface
     seen from the light: a sample one cell away sits that much deeper)."""
+    shadow_slope_max: float = 2.0
+    """Cap on tan θ in the slope-scaled bias: near the terminator the first hit seen from the
+    light is a grazing point whose slope would excuse points on the far side (light leaks)."""
     occluder_bias_cells: float = 1.0
     """A hit of another object closer than this many of its uv cells to P does not shadow P."""
     consistency_cells: float = 1.5
@@ -396,9 +399,9 @@ class LightFieldRenderer:
             # d1 = P's own distance from the light along the line; t_surf the first hit's.
             # The bias grows with the slope of the surface seen from the light: a neighbouring
             # sample one uv cell away sits cell·tan(θ) deeper (or shallower).
-            c = np.clip(cos[sel], 0.05, 1.0)
-            tan = np.sqrt(1 - c * c) / c
-            bias = self.options.shadow_bias_steps * lut.step + self.options.shadow_bias_cells * lut.cell * np.minimum(tan, 20)
+            c = np.clip(cos[sel], 1e-3, 1.0)
+            tan = np.minimum(np.sqrt(1 - c * c) / c, self.options.shadow_slope_max)
+            bias = self.options.shadow_bias_steps * lut.step + self.options.shadow_bias_cells * lut.cell * tan
             vis[sel] = ~(hit & (t_surf < dist[sel] - bias))
         return cos, vis
 

@@ -70,15 +70,8 @@ def frame_indices(scene, wanted):
     return list(wanted)
 
 
-def exr_attrs(frame, seconds: float, renderer: str) -> dict:
-    cam = frame.camera
-    return {"frame": frame.index, "renderer": renderer, "render_seconds": float(seconds),
-            "camera_position": [float(x) for x in cam.position], "camera_target": [float(x) for x in cam.target],
-            "camera_up": [float(x) for x in cam.up], "camera_fov_deg": float(cam.fov_deg)}
-
-
 def main(cfg: Config) -> int:
-    from lftools.imageio import write_exr, write_png
+    from lftools.imageio import frame_attrs, write_exr, write_png
     from lftools.render import LightFieldRenderer, RenderOptions
     from lftools.scene import read_scene
 
@@ -95,7 +88,8 @@ def main(cfg: Config) -> int:
         res = renderer.render(fr)
         times.append(res.seconds)
         stem = cfg.output / f"frame_{i:04d}"
-        write_exr(stem.with_suffix(".exr"), res.rgb, exr_attrs(fr, res.seconds, f"lightfield/{cfg.interp}"))
+        write_exr(stem.with_suffix(".exr"), res.rgb,
+                  frame_attrs(fr, seconds=res.seconds, renderer=f"lightfield/{cfg.interp}", scene_name=scene.name))
         write_png(stem.with_suffix(".png"), res.rgb)
     import numpy as np
 

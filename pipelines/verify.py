@@ -138,9 +138,9 @@ def main(cfg: Config) -> int:
                 tot[0] += acc[0]
                 tot[1] += acc[1]
             if cfg.sheets and k == "fields":
-                from lftools.imageio import write_png_u8
+                from lftools.imageio import write_png
 
-                write_png_u8(cfg.output / "sheets" / f"frame_{i:04d}.png", contact_sheet(truth.rgb, lf.rgb))
+                write_png(cfg.output / "sheets" / f"frame_{i:04d}.png", contact_sheet(truth.rgb, lf.rgb))
     report = {"scene": str(cfg.scene), "interp": cfg.interp, "psnr": "8-bit sRGB, peak 255, all pixels (99 dB cap)",
               "shadow_mask": "pixels that face the light, inside its cone, occluded by another object; IoU pooled over frames",
               "summary": summarize(rows["fields"], gt_ms), "frames": rows["fields"],

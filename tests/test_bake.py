@@ -47,7 +47,7 @@ def test_sphere_depth_and_ratio_within_one_quantisation_step(sphere):
 
 def test_textured_plane_reproduces_its_texture():
     tex = Texture(kind="checker", scale=0.25, colors=((0.9, 0.1, 0.1), (0.1, 0.2, 0.9)))
-    m = Model("tile", procedural={"kind": "plane", "size": [2.0, 1.0, 0.0], "resolution": 1}, color=(1, 1, 1), texture=tex,
+    m = Model("tile", procedural={"kind": "plane", "size": [2.0, 1.0], "resolution": 1}, color=(1, 1, 1), texture=tex,
               bake=BakeSettings(slabs=("+z",), uv=(64, 32), st=(1, 1), diffuse="normal"))
     mf = bake_model(m, load_mesh(m))
     sf = mf.slabs["+z"]
