@@ -61,6 +61,8 @@ class RenderOptions:
     dc_coverage: str = "quadrilinear"
     """depth-corrected: decide hit/miss by 'quadrilinear' coverage or by 'agreement' of the
     depth-corrected samples (sharper in theory, measured worse at curved silhouettes)."""
+    dc_iterations: int = 4
+    """depth-corrected: secant steps that move P along the view ray onto the surface."""
     background: tuple = (0.0, 0.0, 0.0)
     """Linear RGB of pixels that hit nothing."""
 
@@ -75,6 +77,7 @@ class _Lut:
     hit: np.ndarray  # (R,) bool
     step: float  # depth quantisation step, metres
     cell: float  # uv cell size, metres (the larger of the two axes)
+    pinhole: bool = False  # st is 1x1: a single perspective image
 
 
 @dataclass
@@ -98,7 +101,8 @@ def prepare_model(mf: ModelFields) -> _Model:
         depth = sf.depth_m().reshape(-1).astype(np.float32)
         s = sf.slab
         cell = float(max(2 * s.uv_half[0] / s.uv_res[0], 2 * s.uv_half[1] / s.uv_res[1]))
-        luts[name] = _Lut(s, np.concatenate([amb, dif], axis=1), depth, np.isfinite(depth), float(sf.depth_scale), cell)
+        luts[name] = _Lut(s, np.concatenate([amb, dif], axis=1), depth, np.isfinite(depth), float(sf.depth_scale), cell,
+                          pinhole=tuple(s.st_res) == (1, 1))
         slabs[name] = s
     return _Model(mf.name, mf.diffuse_kind, np.asarray(mf.bounds_min, float), np.asarray(mf.bounds_max, float), luts, slabs)
 
@@ -175,13 +179,20 @@ def lookup(lut: _Lut, origins: np.ndarray, dirs: np.ndarray, *, mode: str = "qua
     idx = (st_idx[:, :, None] * nuv + uv_idx[:, None, :]).reshape(len(u), -1)
     w = (st_w[:, :, None] * uv_w[:, None, :]).reshape(len(u), -1)
     valid = np.broadcast_to(inside[:, None], idx.shape)
-    hit, depth, chan, cov = _blend(lut, idx, w, valid, want_chan)
-    if mode == "depth-corrected":
-        hit, depth, chan, cov = _depth_corrected(lut, origins, dirs, lam, st_idx, st_w, depth, cov, chan, options)
+    hit, depth, chan, cov = _blend(lut, idx, w, valid, want_chan or lut.pinhole)
+    if lut.pinhole:
+        # A 1x1 st slab is one perspective depth image: without reprojection through the
+        # depth every lookup off the uv plane reads another surface point, and coverage
+        # read at the ray's own uv crossing is not the silhouette.
+        hit, depth, chan, cov = _depth_corrected(lut, origins, dirs, lam, st_idx, st_w, depth, cov, chan, options,
+                                                 coverage="agreement")
+    elif mode == "depth-corrected":
+        hit, depth, chan, cov = _depth_corrected(lut, origins, dirs, lam, st_idx, st_w, depth, cov, chan, options,
+                                                 coverage=options.dc_coverage)
     return hit, lam + depth, (chan if want_chan else None), cov
 
 
-def _depth_corrected(lut: _Lut, o, d, lam, st_idx, st_w, z0, cov0, chan0, options: RenderOptions):
+def _depth_corrected(lut: _Lut, o, d, lam, st_idx, st_w, z0, cov0, chan0, options: RenderOptions, coverage: str):
     """Lumigraph-style depth correction.
 
     For each of the 4 neighbouring st samples k, find the uv where the ray from st sample k
@@ -189,8 +200,8 @@ def _depth_corrected(lut: _Lut, o, d, lam, st_idx, st_w, z0, cov0, chan0, option
     view bilinearly there (coverage-aware). Sample k *agrees* when its interpolated depth
     along its own ray equals P's, within `consistency_cells` uv cells + 2 depth steps; a
     sample that sees another surface is occluded there and is not blended. P starts at the
-    quadrilinear depth and moves along the view ray to the agreeing samples' mean, 3 times.
-    The ray hits when the agreeing st weight reaches 1/2, so silhouettes come from the
+    quadrilinear depth and moves along the view ray by secant steps (`dc_iterations`).
+    With coverage 'agreement' the ray hits when the agreeing st weight reaches 1/2, so silhouettes come from the
     depth field itself rather than from coverage blended across the coarse st grid.
     """
     s = lut.slab
@@ -208,9 +219,10 @@ def _depth_corrected(lut: _Lut, o, d, lam, st_idx, st_w, z0, cov0, chan0, option
     sp[..., b0] = c[b0] + ss_all[st_idx // nt]
     sp[..., b1] = c[b1] + ts_all[st_idx % nt]
     tol = options.consistency_cells * lut.cell + 2 * lut.step
-    z = np.where(cov0 > 0, z0, 0.0)
     started = cov0 > 0
-    for it in range(3):
+
+    def evaluate(z, want):
+        """Per st neighbour: hit, error (its depth minus P's along its ray), values."""
         p = o + (lam + z)[:, None] * d
         ray = p[:, None, :] - sp
         length = np.linalg.norm(ray, axis=-1)
@@ -220,25 +232,44 @@ def _depth_corrected(lut: _Lut, o, d, lam, st_idx, st_w, z0, cov0, chan0, option
         vk = sp[..., b1] + lam_k * dk[..., b1] - c[b1]
         gu = (uk + s.uv_half[0]) / (2 * s.uv_half[0]) * nu - 0.5
         gv = (vk + s.uv_half[1]) / (2 * s.uv_half[1]) * nv - 0.5
-        zk = length - lam_k
         uv_idx, uv_w, inside = _uv_corners(lut, gu.reshape(-1), gv.reshape(-1), "linear")
-        flat = (st_idx.reshape(-1, 1) * nuv + uv_idx)  # (n*kst, 4)
+        flat = (st_idx.reshape(-1, 1) * nuv + uv_idx)
         valid = np.broadcast_to(inside[:, None], flat.shape)
-        hk, dkk, ck, _ = _blend(lut, flat, uv_w, valid, it == 2)
-        hk, dkk = hk.reshape(n, kst), dkk.reshape(n, kst)
-        err = np.where(hk, dkk - zk, 0.0)
+        hk, dkk, ck, _ = _blend(lut, flat, uv_w, valid, want)
+        hk = hk.reshape(n, kst)
+        err = np.where(hk, dkk.reshape(n, kst) - (length - lam_k), 0.0)
+        return hk, err, ck
+
+    def residual(hk, err):
+        # Mean error over the neighbours that agree, else over all that see a surface.
         agree = hk & (np.abs(err) <= tol)
-        wa = np.where(agree, st_w, 0.0)
-        cov = wa.sum(axis=1)
-        if it < 2:
-            # Move P toward the samples that see a surface (agreeing first, else any).
-            wm = np.where(cov[:, None] > 0, wa, np.where(hk, st_w, 0.0))
-            norm = wm.sum(axis=1)
-            z = z + np.where(norm > 0, (wm * err).sum(axis=1) / np.where(norm > 0, norm, 1), 0.0)
+        wm = np.where(agree.any(axis=1, keepdims=True), np.where(agree, st_w, 0.0), np.where(hk, st_w, 0.0))
+        norm = wm.sum(axis=1)
+        return np.where(norm > 0, (wm * err).sum(axis=1) / np.where(norm > 0, norm, 1), 0.0), norm > 0
+
+    # Secant iteration on f(z) = (depth seen by the neighbours) - (P's depth along their rays):
+    # the plain fixed-point step z += f converges slowly when the view ray and the st rays
+    # meet at a large angle (a 1x1 st slab seen from elsewhere).
+    z_prev = np.where(started, z0, 0.0)
+    hk, err, _ = evaluate(z_prev, False)
+    f_prev, ok = residual(hk, err)
+    z = z_prev + f_prev
+    for _ in range(options.dc_iterations):
+        hk, err, _ = evaluate(z, False)
+        f, ok = residual(hk, err)
+        denom = f - f_prev
+        step = np.where(np.abs(denom) > 1e-12, -f * (z - z_prev) / np.where(np.abs(denom) > 1e-12, denom, 1.0), f)
+        step = np.clip(step, -4 * tol, 4 * tol)  # a secant through a silhouette jump can shoot off
+        z_prev, f_prev = z, f
+        z = z + np.where(ok, step, 0.0)
+    hk, err, ck = evaluate(z, True)
+    agree = hk & (np.abs(err) <= tol)
+    wa = np.where(agree, st_w, 0.0)
+    cov = wa.sum(axis=1)
     norm = np.where(cov > 0, cov, 1.0)
     chan = np.einsum("nk,nkc->nc", wa, ck.reshape(n, kst, -1)) / norm[:, None]
     z = z + (wa * err).sum(axis=1) / norm
-    if options.dc_coverage == "quadrilinear":
+    if coverage == "quadrilinear":
         # Coverage from the quadrilinear blend; corrected values where samples agree.
         hit = cov0 >= 0.5 - 1e-9
         fall = hit & (cov <= 0)

@@ -3,7 +3,8 @@
 Conventions (also in formats/fields.md):
 
 - A model's slabs live in its model frame, around the centre ``c`` of its bounding box,
-  with half extents ``h`` (a flat model gets a tiny non-zero thickness).
+  with half extents ``h`` (a flat model gets a tiny non-zero thickness; every extent is
+  padded by 1% of the largest, `BOX_PAD_FRACTION`).
 - Slab ``'+x'`` records the rays seen from the +x side: rays travelling towards -x.
   Its *uv plane* is ``x = c_x`` (through the centre), its *st plane* is
   ``x = c_x + D`` on the viewer's side. In general slab (axis a, sign σ) has its st plane
@@ -29,6 +30,10 @@ SLAB_AXES = {"+x": (0, 1), "-x": (0, -1), "+y": (1, 1), "-y": (1, -1), "+z": (2,
 IN_PLANE = {0: (1, 2), 1: (0, 2), 2: (0, 1)}
 MIN_HALF_FRACTION = 1e-3
 """Flat models get half extent MIN_HALF_FRACTION × their largest one on the flat axis."""
+BOX_PAD_FRACTION = 0.01
+"""Every half extent grows by this × the largest: the grids then reach a little past the
+geometry, so that a ray grazing a model's edge (a wall meeting the floor) still finds
+samples on both sides instead of falling off the grid and showing the background."""
 
 
 def model_box(bmin, bmax) -> tuple[np.ndarray, np.ndarray]:
@@ -36,7 +41,8 @@ def model_box(bmin, bmax) -> tuple[np.ndarray, np.ndarray]:
     bmin, bmax = np.asarray(bmin, np.float64), np.asarray(bmax, np.float64)
     c = (bmin + bmax) / 2
     h = (bmax - bmin) / 2
-    h = np.maximum(h, MIN_HALF_FRACTION * max(float(h.max()), 1e-9))
+    big = max(float(h.max()), 1e-9)
+    h = np.maximum(h, MIN_HALF_FRACTION * big) + BOX_PAD_FRACTION * big
     return c, h
 
 

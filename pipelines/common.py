@@ -69,11 +69,11 @@ def save_config(cfg, path, **extra) -> None:
     atomic_write_text(path, json.dumps(doc, indent=2, default=str) + "\n")
 
 
-def progress(total=None, desc="", unit="it", **kw):
-    """A tqdm bar on stderr (quiet when LFTOOLS_QUIET is set, e.g. in tests)."""
+def progress(iterable=None, *, total=None, desc="", unit="it", **kw):
+    """A tqdm bar on stderr over `iterable` or up to `total` (quiet when LFTOOLS_QUIET is set)."""
     import os
 
     from tqdm import tqdm
 
-    return tqdm(total=total, desc=desc, unit=unit, unit_scale=True, dynamic_ncols=True, file=sys.stderr,
+    return tqdm(iterable, total=total, desc=desc, unit=unit, unit_scale=True, dynamic_ncols=True, file=sys.stderr,
                 disable=bool(os.environ.get("LFTOOLS_QUIET")), **kw)
