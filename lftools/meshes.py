@@ -67,10 +67,21 @@ def _from_legacy(mesh, name: str) -> MeshData:
         normals = None if not np.all(np.isfinite(normals)) or (ln < 1e-12).any() else normals / ln
     if mesh.has_vertex_colors():
         colors = np.clip(np.asarray(mesh.vertex_colors, dtype=np.float64), 0, 1)
-    if mesh.has_triangle_uvs() and len(mesh.textures) > 0 and not np.asarray(mesh.textures[0]).size == 0:
-        uvs = np.asarray(mesh.triangle_uvs, dtype=np.float64).reshape(-1, 3, 2)[keep]
-        img = np.asarray(mesh.textures[0])
-        texture = img[..., :3].astype(np.float64) / (255.0 if img.dtype == np.uint8 else 1.0)
+    if mesh.has_triangle_uvs() and len(mesh.textures) > 0:
+        # open3d's OBJ reader puts an empty image first (the default material) and points
+        # triangles at theirs through triangle_material_ids: use the non-empty ones in use.
+        ids = np.asarray(mesh.triangle_material_ids) if mesh.has_triangle_material_ids() else np.zeros(len(f), int)
+        used = sorted({int(i) for i in np.unique(ids) if 0 <= i < len(mesh.textures) and not mesh.textures[int(i)].is_empty()})
+        if not used and not mesh.textures[0].is_empty():
+            used = [0]
+        if len(used) > 1:
+            raise MeshError(f"{name}: uses {len(used)} texture images; lftools reads one per mesh (bake them into one atlas)")
+        if used:
+            uvs = np.asarray(mesh.triangle_uvs, dtype=np.float64).reshape(-1, 3, 2)[keep]
+            img = np.asarray(mesh.textures[used[0]])
+            img = img[..., None] if img.ndim == 2 else img  # grey images
+            texture = np.repeat(img[..., :1], 3, axis=-1) if img.shape[-1] == 1 else img[..., :3]
+            texture = texture.astype(np.float64) / (255.0 if img.dtype == np.uint8 else 65535.0 if img.dtype == np.uint16 else 1.0)
     return MeshData(v, f, normals, colors, uvs, texture)
 
 
@@ -102,6 +113,8 @@ def procedural_mesh(spec: dict):
         return m
     elif kind == "cylinder":
         m = o3d.geometry.TriangleMesh.create_cylinder(radius=spec["radius"], height=spec["length"], resolution=res, split=max(1, res // 4))
+        # open3d builds it along z; along y like the capsule (formats/scene.md)
+        m.rotate(np.array([[1.0, 0.0, 0.0], [0.0, 0.0, 1.0], [0.0, -1.0, 0.0]]), center=(0.0, 0.0, 0.0))
     elif kind == "capsule":
         m = _capsule(spec["radius"], spec["length"], res)
     else:  # guarded by the schema
@@ -210,10 +223,15 @@ def surface_at(mesh: MeshData, model: Model, prim: np.ndarray, bary: np.ndarray,
 
 
 def _sample_bilinear(img: np.ndarray, uv: np.ndarray) -> np.ndarray:
-    """Bilinear, wrapping texture lookup; uv in [0,1], v = 0 at the image's top row (OBJ flips)."""
+    """Bilinear, wrapping texture lookup of uv in [0,1] as open3d holds them.
+
+    open3d flips images on read (for OBJ and glTF alike, and turns glTF's v down into v up),
+    so v = 0 is row 0 of `img`, which is the bottom row of the image file: the OBJ
+    convention (tests/test_meshes.py checks both formats).
+    """
     h, w = img.shape[:2]
     x = uv[:, 0] * w - 0.5
-    y = (1.0 - uv[:, 1]) * h - 0.5
+    y = uv[:, 1] * h - 0.5
     x0, y0 = np.floor(x).astype(np.int64), np.floor(y).astype(np.int64)
     fx, fy = (x - x0)[:, None], (y - y0)[:, None]
     x0 %= w; y0 %= h

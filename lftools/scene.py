@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import json
 import math
+import re
 import tomllib
 from dataclasses import dataclass, field, replace
 from pathlib import Path
@@ -232,36 +233,73 @@ def _field_path(parts) -> str:
     return out or "(top level)"
 
 
-def _explain(err) -> str:
-    """Turn a jsonschema error into a short, human message (no schema jargon)."""
+NAME_PATTERN = "^[A-Za-z_][A-Za-z0-9_-]*$"
+"""Names of models, objects and lights (they become HDF5 group names and field-path parts)."""
+
+
+def _explain(err) -> tuple[list, str]:
+    """Turn a jsonschema error into (extra path parts, short human message), no schema jargon.
+
+    A missing or unknown field is reported at its own path (``lights.sun.position: missing
+    required field``), so that every message names the field it is about.
+    """
     v, inst, sch = err.validator, err.instance, err.schema
     if v in ("minItems", "maxItems") and isinstance(inst, list):
         lo, hi = sch.get("minItems"), sch.get("maxItems")
         what = "numbers" if sch.get("items", {}).get("type") in ("number", "integer") else "items"
-        want = f"{lo}" if lo == hi else (f"{lo} or {hi}" if lo is not None and hi is not None and hi - lo == 1 else f"{lo} to {hi}")
-        return f"expected {want} {what}, got {len(inst)}"
+        if lo is None or hi is None:
+            want = f"at least {lo}" if hi is None else f"at most {hi}"
+        else:
+            want = f"{lo}" if lo == hi else (f"{lo} or {hi}" if hi - lo == 1 else f"{lo} to {hi}")
+        return [], f"expected {want} {what}, got {len(inst)}"
     if v == "type":
-        return f"expected {sch['type']}, got {type(inst).__name__} {json.dumps(inst, default=str)[:40]}"
+        want = sch["type"]
+        want = {"object": "a table", "array": "an array", "number": "a number", "integer": "an integer",
+                "string": "a string", "boolean": "a boolean"}.get(want, want) if isinstance(want, str) else want
+        return [], f"expected {want}, got {type(inst).__name__} {json.dumps(inst, default=str)[:40]}"
     if v == "required":
         missing = [k for k in sch["required"] if k not in inst]
-        return f"missing required field '{missing[0]}'"
+        return [missing[0]], "missing required field"
     if v == "additionalProperties":
         extra = sorted(set(inst) - set(sch.get("properties", {})))
-        return f"unknown field '{extra[0]}'" if extra else err.message
+        if extra:
+            return [extra[0]], f"unknown field (known: {', '.join(sch.get('properties', {}))})"
+        return [], err.message
+    if v == "pattern" and sch.get("pattern") == NAME_PATTERN:
+        return [], f"name {inst!r} is not allowed: use letters, digits, '_' and '-', starting with a letter or '_'"
     if v == "enum":
-        return f"expected one of {', '.join(map(str, sch['enum']))}; got {inst!r}"
+        return [], f"expected one of {', '.join(map(str, sch['enum']))}; got {inst!r}"
     if v == "const":
-        return f"expected {sch['const']!r}, got {inst!r}"
+        return [], f"expected {sch['const']!r}, got {inst!r}"
     if v in ("minimum", "maximum", "exclusiveMinimum", "exclusiveMaximum"):
         op = {"minimum": ">=", "maximum": "<=", "exclusiveMinimum": ">", "exclusiveMaximum": "<"}[v]
-        return f"must be {op} {sch[v]}, got {inst}"
+        return [], f"must be {op} {sch[v]}, got {inst}"
     if v == "minProperties":
-        return "must not be empty"
+        return [], "must not be empty"
     if v == "uniqueItems":
-        return "items must be unique"
+        return [], "items must be unique"
     if v == "minLength":
-        return "must not be empty"
-    return err.message
+        return [], "must not be empty"
+    return [], err.message
+
+
+def _non_finite(node, path=()):
+    """Path of the first NaN or infinite number in a parsed document (TOML and JSON allow them)."""
+    if isinstance(node, float) and not math.isfinite(node):
+        return list(path), node
+    items = node.items() if isinstance(node, dict) else enumerate(node) if isinstance(node, list) else ()
+    for k, v in items:
+        found = _non_finite(v, path + (k,))
+        if found is not None:
+            return found
+    return None
+
+
+MESH_SUFFIXES = (".ply", ".obj", ".gltf", ".glb", ".off", ".stl")
+"""Mesh files open3d reads for lftools (formats/scene.md, 'Mesh files')."""
+PROCEDURAL_NEEDS = {"sphere": ("radius",), "box": ("size",), "plane": ("size",), "cylinder": ("radius", "length"),
+                    "capsule": ("radius", "length")}
+"""The fields each procedural kind needs; others given with it are ignored."""
 
 
 def read_scene(path) -> Scene:
@@ -289,11 +327,18 @@ def scene_from_dict(raw: dict, *, name: str = "<scene>", base: Path | None = Non
         raise SceneError(f"{name}: (top level): expected a table/object")
     if raw.get("format") == SCENE_FORMAT and isinstance(raw.get("version"), int) and raw["version"] > SCENE_VERSION:
         raise SceneError(f"{name}: version: file is version {raw['version']}, this lftools reads version {SCENE_VERSION}")
+    # Before the schema: jsonschema's range checks pass NaN (every comparison with NaN is false).
+    bad = _non_finite(raw)
+    if bad is not None:
+        raise SceneError(f"{name}: {_field_path(bad[0])}: must be a finite number, got {bad[1]}")
     validator = jsonschema.Draft202012Validator(_schema())
     errors = sorted(validator.iter_errors(raw), key=lambda e: (list(map(str, e.absolute_path)), e.validator))
     if errors:
         err = jsonschema.exceptions.best_match(errors)
-        raise SceneError(f"{name}: {_field_path(err.absolute_path)}: {_explain(err)}")
+        # 2.5 where an integer >= 3 is wanted: say "integer", not "must be >= 3"
+        err = next((e for e in errors if e.absolute_path == err.absolute_path and e.validator == "type"), err)
+        extra, msg = _explain(err)
+        raise SceneError(f"{name}: {_field_path(list(err.absolute_path) + extra)}: {msg}")
 
     def fail(where, msg):
         raise SceneError(f"{name}: {where}: {msg}")
@@ -311,7 +356,9 @@ def scene_from_dict(raw: dict, *, name: str = "<scene>", base: Path | None = Non
         except ValueError as e:
             fail(where, str(e))
 
-    base = base or Path(".")
+    check_files = base is not None
+    scene_path = None if base is None else Path(base) / name
+    base = Path(base) if base is not None else Path(".")
     models = {}
     for mname, m in raw["models"].items():
         where = f"models.{mname}"
@@ -320,25 +367,37 @@ def scene_from_dict(raw: dict, *, name: str = "<scene>", base: Path | None = Non
         tex = None
         if "texture" in m:
             t = m["texture"]
-            tex = Texture(kind=t["kind"], scale=float(t.get("scale", 0.1)), axis=int(t.get("axis", 1)),
+            tex = Texture(kind=t["kind"], scale=float(t.get("scale", Texture.scale)), axis=int(t.get("axis", Texture.axis)),
                           colors=tuple(tuple(map(float, c)) for c in t.get("colors", Texture.colors)))
         b = m.get("bake", {})
+        ints = lambda xs: tuple(int(x) for x in xs)  # the schema accepts 2.0 as an integer
         bake = BakeSettings(
-            slabs=tuple(b.get("slabs", SLAB_NAMES)), uv=tuple(b.get("uv", BakeSettings.uv)),
-            st=tuple(b.get("st", BakeSettings.st)), diffuse=b.get("diffuse", "ratio"),
-            depth_bits=int(b.get("depth_bits", 8)), st_distance=float(b.get("st_distance", BakeSettings.st_distance)))
+            slabs=tuple(b.get("slabs", SLAB_NAMES)), uv=ints(b.get("uv", BakeSettings.uv)),
+            st=ints(b.get("st", BakeSettings.st)), diffuse=b.get("diffuse", BakeSettings.diffuse),
+            depth_bits=int(b.get("depth_bits", BakeSettings.depth_bits)),
+            st_distance=float(b.get("st_distance", BakeSettings.st_distance)))
         c = m.get("codec", {})
-        codec = CodecSettings(block=tuple(c.get("block", CodecSettings.block)), codewords=int(c.get("codewords", CodecSettings.codewords)))
+        codec = CodecSettings(block=ints(c.get("block", CodecSettings.block)),
+                              codewords=int(c.get("codewords", CodecSettings.codewords)))
         proc = m.get("procedural")
         if proc is not None:
             kind = proc["kind"]
-            need = {"sphere": ["radius"], "box": ["size"], "plane": ["size"], "cylinder": ["radius", "length"], "capsule": ["radius", "length"]}[kind]
-            for k in need:
+            for k in PROCEDURAL_NEEDS[kind]:
                 if k not in proc:
-                    fail(f"{where}.procedural", f"kind '{kind}' needs '{k}'")
-            if "size" in proc and any(x <= 0 for x in proc["size"][: (2 if kind == "plane" else 3)]):
-                fail(f"{where}.procedural.size", "sizes must be > 0")
-        models[mname] = Model(name=mname, mesh=(base / m["mesh"]) if "mesh" in m else None, procedural=proc,
+                    fail(f"{where}.procedural.{k}", f"missing required field (kind '{kind}' needs it)")
+            if "size" in proc and kind in ("box", "plane"):
+                want = 3 if kind == "box" else 2
+                if len(proc["size"]) != want:
+                    fail(f"{where}.procedural.size", f"expected {want} numbers for kind '{kind}', got {len(proc['size'])}")
+            proc = {k: (int(v) if k == "resolution" else v) for k, v in proc.items()}
+        mesh_path = None
+        if "mesh" in m:
+            mesh_path = base / m["mesh"]
+            if mesh_path.suffix.lower() not in MESH_SUFFIXES:
+                fail(f"{where}.mesh", f"unsupported mesh format {mesh_path.suffix!r} (expected one of {', '.join(MESH_SUFFIXES)})")
+            if check_files and not mesh_path.is_file():
+                fail(f"{where}.mesh", f"file not found: {m['mesh']} (paths are relative to the scene file)")
+        models[mname] = Model(name=mname, mesh=mesh_path, procedural=proc,
                               color=tuple(map(float, m.get("color", Model.color))), texture=tex, bake=bake, codec=codec)
 
     objects = {}
@@ -353,10 +412,12 @@ def scene_from_dict(raw: dict, *, name: str = "<scene>", base: Path | None = Non
     lights = {}
     for lname, l in raw.get("lights", {}).items():
         where = f"lights.{lname}"
-        inner, outer = float(l.get("inner_deg", Light.inner_deg)), float(l.get("outer_deg", Light.outer_deg))
+        outer = float(l.get("outer_deg", Light.outer_deg))
+        # an unset inner cone never contradicts a given outer one
+        inner = float(l.get("inner_deg", min(Light.inner_deg, outer)))
         if l["type"] == "spot":
             if "direction" not in l:
-                fail(where, "missing required field 'direction' (spot lights need it)")
+                fail(f"{where}.direction", "missing required field (spot lights need it)")
             if inner > outer:
                 fail(f"{where}.inner_deg", f"must be <= outer_deg ({outer}), got {inner}")
         direction = finite(f"{where}.direction", l.get("direction", [0, -1, 0]))
@@ -401,7 +462,7 @@ def scene_from_dict(raw: dict, *, name: str = "<scene>", base: Path | None = Non
         frames.append(Frame(i, tuple(cur_objects.values()), tuple(cur_lights.values()), cur_camera))
 
     ambient = finite("ambient", raw.get("ambient", [0.2, 0.2, 0.2]))
-    return Scene(name=raw.get("name", name), path=None if base is None else base / name, ambient=ambient,
+    return Scene(name=raw.get("name", name), path=scene_path, ambient=ambient,
                  models=models, frames=tuple(frames))
 
 
@@ -411,7 +472,7 @@ def _camera(fail, where, c, prev: Camera | None, finite) -> Camera:
     target = get("target", None if prev is None else prev.target)
     up = get("up", np.array([0.0, 1.0, 0.0]) if prev is None else prev.up)
     fov = float(c.get("fov_deg", 45.0 if prev is None else prev.fov_deg))
-    res = tuple(c.get("resolution", (320, 240) if prev is None else prev.resolution))
+    res = tuple(int(x) for x in c.get("resolution", (320, 240) if prev is None else prev.resolution))
     fwd = target - position
     if not np.linalg.norm(fwd) > 0:
         fail(f"{where}.target", "must differ from position")
@@ -428,4 +489,17 @@ def write_scene(path, doc: dict) -> None:
 
     path = Path(path)
     scene_from_dict(doc, name=path.name, base=path.parent)
-    atomic_write_bytes(path, tomli_w.dumps(doc).encode())
+    atomic_write_bytes(path, _compact_toml(tomli_w.dumps(doc)).encode())
+
+
+_SCALAR_ARRAY = re.compile(r"\[\n((?:    [^\[\]\n{}]+,\n)+)\]")
+
+
+def _compact_toml(text: str) -> str:
+    """Put arrays of scalars on one line (tomli_w writes one element per line).
+
+    Kept only if the result parses to the same document, so a string that happens to
+    contain brackets can never change the meaning.
+    """
+    compact = _SCALAR_ARRAY.sub(lambda m: "[" + ", ".join(x.strip().rstrip(",") for x in m.group(1).splitlines()) + "]", text)
+    return compact if tomllib.loads(compact) == tomllib.loads(text) else text
