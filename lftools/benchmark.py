@@ -29,8 +29,11 @@ The room (6 m × 6 m × 3 m, floor at y = 0, centred on x = z = 0)
 Mapping to the paper's Table 1 rows (bake settings default to the table)
     Head, Upper body, Lower body, Upper arm, Forearm & hand, Thigh, Crus, Foot: one model
     each, shared by left and right instances, as the paper's 17.98 MB total implies.
-    Head 5 slabs (no -y: the neck), upper body 5 (no -y), lower body 4 (±x, ±z), limbs
-    5 (no -x), foot 6. Wall: the paper's 4 plane pairs are its 4 walls; here one model with
+    Head 5 slabs (no -y: the neck), upper body 5 (no -y), lower body 4 (-x, +y, ±z), limbs
+    5 (no +x: the distal end, which hangs down), foot 6. The omitted sides are the ones that
+    neither the camera nor a light ever uses (measured with `lftools.plan.slab_usage`): the
+    overhead lights read shadows from the sides that face up — the lower body's +y and the
+    limbs' joint end -x — although the camera never sees them. Wall: the paper's 4 plane pairs are its 4 walls; here one model with
     one slab, instanced 4 times. Ceiling & floor: the paper's 2 plane pairs; here one model
     with one slab, instanced twice (so the ceiling carries the floor's tiles). Lower column:
     4 slabs (±y, ±z: the sides of the shaft, along model x), st 1×1, stored raw
@@ -84,11 +87,11 @@ SHOE = (0.70, 0.10, 0.12)
 
 # Bake and codec settings from the paper's Table 1 (see the module docstring).
 _ALL = ["+x", "-x", "+y", "-y", "+z", "-z"]
-_LIMB = ["+x", "+y", "-y", "+z", "-z"]
+_LIMB = ["-x", "+y", "-y", "+z", "-z"]
 BAKE = {
     "head": {"slabs": ["+x", "-x", "+y", "+z", "-z"], "uv": [64, 64], "st": [32, 32]},
     "upper_body": {"slabs": ["+x", "-x", "+y", "+z", "-z"], "uv": [64, 64], "st": [32, 32]},
-    "lower_body": {"slabs": ["+x", "-x", "+z", "-z"], "uv": [64, 64], "st": [32, 32]},
+    "lower_body": {"slabs": ["-x", "+y", "+z", "-z"], "uv": [64, 64], "st": [32, 32]},
     "upper_arm": {"slabs": _LIMB, "uv": [64, 32], "st": [16, 8]},
     "forearm": {"slabs": _LIMB, "uv": [64, 32], "st": [32, 16]},
     "thigh": {"slabs": _LIMB, "uv": [64, 32], "st": [32, 16]},

@@ -39,6 +39,8 @@ from .shading import light_scale
 from .slabs import Slab, choose_slab, oct_decode
 
 INTERPOLATORS = ("nearest", "bilinear-uv", "quadrilinear", "depth-corrected")
+DC_CONVERGED = 1e-3
+"""depth-corrected: a ray whose residual is below this × the agreement tolerance has converged."""
 
 
 @dataclass(frozen=True)
@@ -120,6 +122,7 @@ def _axis_corners(g: np.ndarray, n: int, mode: str):
     f = g - i0
     i0 = i0.astype(np.int64)
     i = np.stack([np.clip(i0, 0, n - 1), np.clip(i0 + 1, 0, n - 1)], axis=1)
+    f = np.where(i[:, 0] == i[:, 1], 0.0, f)  # clamped to one sample: all weight on it
     w = np.stack([1 - f, f], axis=1)
     return i, w
 
@@ -242,7 +245,7 @@ def _depth_corrected(lut: _Lut, o, d, lam, st_idx, st_w, z0, cov0, chan0, option
 
     def residual(hk, err):
         # Mean error over the neighbours that agree, else over all that see a surface.
-        agree = hk & (np.abs(err) <= tol)
+        agree = hk & (np.abs(err) <= tol) & (st_w > 0)
         wm = np.where(agree.any(axis=1, keepdims=True), np.where(agree, st_w, 0.0), np.where(hk, st_w, 0.0))
         norm = wm.sum(axis=1)
         return np.where(norm > 0, (wm * err).sum(axis=1) / np.where(norm > 0, norm, 1), 0.0), norm > 0
@@ -257,6 +260,7 @@ def _depth_corrected(lut: _Lut, o, d, lam, st_idx, st_w, z0, cov0, chan0, option
     for _ in range(options.dc_iterations):
         hk, err, _ = evaluate(z, False)
         f, ok = residual(hk, err)
+        ok &= np.abs(f) > DC_CONVERGED * tol  # converged rays stay put (the fast path stops)
         denom = f - f_prev
         step = np.where(np.abs(denom) > 1e-12, -f * (z - z_prev) / np.where(np.abs(denom) > 1e-12, denom, 1.0), f)
         step = np.clip(step, -4 * tol, 4 * tol)  # a secant through a silhouette jump can shoot off
@@ -295,6 +299,17 @@ def _box_hits(o: np.ndarray, d: np.ndarray, bmin, bmax, pad: float):
     return tmin, tmax
 
 
+def view_order(objects, boxes: dict, point) -> np.ndarray:
+    """Object indices by distance from `point` (world) to each posed bounding box, nearest
+    first: the paper's sorted lists (listObjectsFromView, listObjectsFromLight)."""
+    dist = []
+    for ob in objects:
+        bmin, bmax = boxes[ob.model]
+        p = ob.pose.inverse_apply(np.asarray(point, np.float64)[None])[0]
+        dist.append(float(np.linalg.norm(p - np.clip(p, bmin, bmax))))
+    return np.argsort(dist, kind="stable")
+
+
 class LightFieldRenderer:
     """Render frames of a dynamic scene from light fields alone.
 
@@ -304,16 +319,21 @@ class LightFieldRenderer:
 
     def __init__(self, fields: Fields, object_models: dict, ambient, options: RenderOptions | None = None):
         self.options = options or RenderOptions()
-        if self.options.interp not in INTERPOLATORS:
-            raise ValueError(f"unknown interpolation {self.options.interp!r}; choose from {', '.join(INTERPOLATORS)}")
-        missing = sorted({m for m in object_models.values() if m not in fields.models})
-        if missing:
-            from .fields import ContainerError
-
-            raise ContainerError(f"the container has no light fields for model(s) {', '.join(missing)}")
+        self._check(fields, object_models, self.options)
         self.models = {name: prepare_model(fields.models[name]) for name in set(object_models.values())}
         self.object_models = dict(object_models)
         self.ambient = np.asarray(ambient, np.float64)
+
+    @staticmethod
+    def _check(fields: Fields, object_models: dict, options: RenderOptions) -> None:
+        from .errors import ConfigError
+        from .fields import ContainerError
+
+        if options.interp not in INTERPOLATORS:
+            raise ConfigError(f"unknown interpolation {options.interp!r}; choose from {', '.join(INTERPOLATORS)}")
+        missing = sorted({m for m in object_models.values() if m not in fields.models})
+        if missing:
+            raise ContainerError(f"the container has no light fields for model(s) {', '.join(missing)}")
 
     # -- public ----------------------------------------------------------------------------
 
@@ -329,18 +349,12 @@ class LightFieldRenderer:
         albedo = np.zeros((n, 3))
         normal = np.zeros((n, 3))  # model-frame normals, for 'normal' models
         # Visit objects nearest first (the paper's listObjectsFromView).
-        boxes = []
-        for i, ob in enumerate(objs):
+        for i in view_order(objs, {n: (m.bmin, m.bmax) for n, m in self.models.items()}, frame.camera.position):
+            ob = objs[i]
             m = self.models[ob.model]
             om, dm = ob.pose.inverse_apply(o[:1]), ob.pose.inverse_apply_dir(d)
             om = np.broadcast_to(om, dm.shape)
             tmin, tmax = _box_hits(om, dm, m.bmin, m.bmax, pad=1e-6)
-            boxes.append((om, dm, tmin, tmax))
-        near = [float(np.min(np.where(b[3] >= np.maximum(b[2], 0), np.maximum(b[2], 0), np.inf))) for b in boxes]
-        for i in np.argsort(near, kind="stable"):
-            ob = objs[i]
-            m = self.models[ob.model]
-            om, dm, tmin, tmax = boxes[i]
             cand = np.flatnonzero((tmax >= np.maximum(tmin, 0)) & (np.maximum(tmin, 0) < best_t))
             if cand.size == 0:
                 continue
@@ -355,6 +369,7 @@ class LightFieldRenderer:
         rgb = np.zeros((n, 3))
         lights = frame.lights
         shadow = np.zeros((len(lights), n), bool)
+        cast = np.zeros((len(lights), n), bool)
         hit_px = np.flatnonzero(best_obj >= 0)
         rgb[hit_px] = self.ambient * albedo[hit_px]
         p_world = o[hit_px] + best_t[hit_px, None] * d[hit_px]
@@ -379,7 +394,8 @@ class LightFieldRenderer:
             facing = lit_px[(cos[lit_px] > 0) & vis[lit_px]]
             # Shadows cast by the other objects, nearest to the light first, early termination.
             self._occluders(frame, light, facing, o, d, best_t, best_obj, vis)
-            shadow[li, facing] = ~vis[facing]
+            cast[li, facing] = ~vis[facing]
+            shadow[li, lit_px] = ~((cos[lit_px] > 0) & vis[lit_px])
             term = cos[lit_px] * vis[lit_px] * scale[scale > 0]
             rgb[lit_px] += term[:, None] * light.color[None, :] * albedo[lit_px]
         bg = best_obj < 0
@@ -387,7 +403,8 @@ class LightFieldRenderer:
         dt = time.perf_counter() - t0
         return RenderResult(rgb=rgb.reshape(h, w, 3).astype(np.float32), object_id=best_obj.reshape(h, w),
                             shadow=shadow.reshape(len(lights), h, w), seconds=dt,
-                            extra={"t": np.where(bg, np.inf, best_t).reshape(h, w)})
+                            extra={"t": np.where(bg, np.inf, best_t).reshape(h, w),
+                                   "cast_shadow": cast.reshape(len(lights), h, w)})
 
     # -- internals ---------------------------------------------------------------------------
 
@@ -443,13 +460,7 @@ class LightFieldRenderer:
         objs = frame.objects
         pw = o[px] + best_t[px, None] * d[px]
         lw = light.position
-        order = []
-        for j, ob in enumerate(objs):
-            m = self.models[ob.model]
-            lm = ob.pose.inverse_apply(lw[None])[0]
-            cen = (m.bmin + m.bmax) / 2
-            order.append((float(np.linalg.norm(cen - lm)), j))
-        for _, j in sorted(order):
+        for j in view_order(objs, {n: (m.bmin, m.bmax) for n, m in self.models.items()}, lw):
             ob = objs[j]
             m = self.models[ob.model]
             todo = np.flatnonzero(vis[px] & (best_obj[px] != j))
@@ -475,3 +486,18 @@ class LightFieldRenderer:
                 gap = self.options.occluder_bias_cells * lut.cell
                 blocked = hit & (t_surf > 0) & (t_surf < dist[sel] - gap)
                 vis[px[todo[sel[blocked]]]] = False
+
+
+def make_renderer(fields: Fields, object_models: dict, ambient, options: RenderOptions | None = None, *,
+                  engine: str = "numba"):
+    """The light field renderer by engine name: 'numba' (fast, lftools.render_fast) or
+    'numpy' (this module, the reference the fast one is tested against)."""
+    from .registry import RENDERERS
+
+    try:
+        cls = RENDERERS[engine]()
+    except KeyError:
+        from .errors import ConfigError
+
+        raise ConfigError(f"unknown render engine {engine!r} (known: {', '.join(RENDERERS)})") from None
+    return cls(fields, object_models, ambient, options)

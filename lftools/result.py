@@ -14,14 +14,14 @@ class RenderResult:
     object_id: np.ndarray
     """(H, W) int16: index into `frame.objects` of the object hit, -1 for background."""
     shadow: np.ndarray
-    """(L, H, W) bool, one per `frame.lights`: the *cast shadow* of light l. The pixel's
-    surface point would receive light l (light on, inside its cone, facing it: n·ω > 0, and
-    not hidden from it by its own object) but another object blocks the light.
-
-    Self-shadowed points are left out on purpose: the light field renderer knows cos θ of P
-    only when P is the first hit seen from the light (the ratio field records first hits),
-    so an attached shadow (P on the far side) and a self-cast shadow both look "occluded by
-    itself" to it; both renderers therefore report the same, unambiguous set."""
+    """(L, H, W) bool, one per `frame.lights`: the *shadow* of light l: the light is on and
+    P is inside its cone (S_l > 0), yet no light of l arrives (P faces away, n·ω <= 0, or
+    something blocks it: its own object or another). Both renderers can decide this without
+    ambiguity. The stricter *cast* shadow (P faces the light, its own object does not hide
+    it, another object does) is in ``extra["cast_shadow"]``: the light field renderer knows
+    cos θ of P only where P is the first hit seen from the light, so attributing a dark
+    point to "itself" or to "another object" can differ between the two renderers even when
+    both agree that it is dark."""
     seconds: float = 0.0
     """Wall time of the render, seconds."""
     extra: dict = field(default_factory=dict)

@@ -22,10 +22,11 @@ Conventions and choices (each one is what a test in tests/test_truth.py checks):
   a closed mesh does physically (the line from the light enters the mesh before it reaches
   P) and what the light field's self-shadow test sees; it never leaks light through a
   surface. There n·ω is small, so the radiance it removes is small too.
-- `RenderResult.shadow` is the *cast* shadow (lftools/result.py): P would receive light l
-  (on, inside the cone, n·ω > 0), is not hidden from it by its own object (neither the
-  triangle test above nor a hit of its own object on the shadow ray), and another object
-  blocks it. The self-shadowed set goes to ``extra["self_shadow"]``. Both darken the pixel.
+- `RenderResult.shadow` (lftools/result.py): inside the light's cone but unlit (facing away
+  or occluded). ``extra["cast_shadow"]``: P would receive light l (on, inside the cone,
+  n·ω > 0), is not hidden from it by its own object (neither the triangle test above nor a
+  hit of its own object on the shadow ray), and another object blocks it. The
+  self-shadowed set goes to ``extra["self_shadow"]``. All of them darken the pixel.
 - Shadow rays start at P + ε g (ε = `shadow_epsilon` × the frame's world bounding-box
   diagonal) so that the surface does not shadow itself ("acne"); they run along the
   unnormalised L − P' with tfar = 1 − `SHADOW_TFAR_MARGIN`, so an occluder must lie strictly
@@ -200,6 +201,7 @@ class TruthRenderer:
         eps = self.shadow_epsilon * max(diag, 1e-12)
         P_off = P + eps * G
         self_shadow = np.zeros((len(frame.lights), n_pix), bool)
+        cast = np.zeros((len(frame.lights), n_pix), bool)
         for li, light in enumerate(frame.lights):
             if not light.on or len(idx) == 0:
                 continue
@@ -218,7 +220,8 @@ class TruthRenderer:
                 by_self[test] |= s_self
                 by_other[test] = s_other
             vis = recv & ~by_self & ~by_other
-            shadow[li, idx] = recv & ~by_self & by_other
+            shadow[li, idx] = (scale > 0) & ~vis
+            cast[li, idx] = recv & ~by_self & by_other
             self_shadow[li, idx] = by_self
             term = np.where(vis, cos_n * scale, 0.0)
             rgb[idx] += np.asarray(light.color, dtype=np.float64) * A * term[:, None]
@@ -235,7 +238,8 @@ class TruthRenderer:
             rgb=rgb.reshape(h, w, 3).astype(np.float32), object_id=obj_id.reshape(h, w),
             shadow=shadow.reshape(len(frame.lights), h, w), seconds=seconds,
             extra={"depth": depth.reshape(h, w), "normal": normal.reshape(h, w, 3), "albedo": albedo.reshape(h, w, 3),
-                   "self_shadow": self_shadow.reshape(len(frame.lights), h, w), "timing": timing, "triangles": int(sum(len(self.meshes[o.model].triangles) for o in objects)),
+                   "self_shadow": self_shadow.reshape(len(frame.lights), h, w),
+                   "cast_shadow": cast.reshape(len(frame.lights), h, w), "timing": timing, "triangles": int(sum(len(self.meshes[o.model].triangles) for o in objects)),
                    "shadow_epsilon_m": eps})
 
 

@@ -19,6 +19,8 @@ class Config:
     """Folder for frame_NNNN.exr (linear) and frame_NNNN.png (sRGB)."""
     interp: str = "quadrilinear"
     """Interpolation: nearest, bilinear-uv, quadrilinear, depth-corrected."""
+    engine: str = "numba"
+    """Render engine: numba (fast) or numpy (the reference)."""
     frames: list[int] | None = None
     """Frame indices to render (default: all)."""
 
@@ -28,11 +30,12 @@ def add_arguments(p):
     p.add_argument("scene", type=Path, help="scene file (poses, lights, camera per frame)")
     p.add_argument("-o", "--output", type=Path, default=Config.output, help="output folder")
     p.add_argument("--interp", default=Config.interp, help="nearest | bilinear-uv | quadrilinear | depth-corrected")
+    p.add_argument("--engine", default=Config.engine, help="numba (fast) | numpy (the reference)")
     p.add_argument("--frames", type=int, nargs="+", default=None, help="frame indices (default: all)")
 
 
 def run(ns):
-    return main(Config(container=ns.container, scene=ns.scene, output=ns.output, interp=ns.interp, frames=ns.frames))
+    return main(Config(container=ns.container, scene=ns.scene, output=ns.output, interp=ns.interp, engine=ns.engine, frames=ns.frames))
 
 
 def load_light_fields(path):
@@ -72,7 +75,7 @@ def frame_indices(scene, wanted):
 
 def main(cfg: Config) -> int:
     from lftools.imageio import frame_attrs, write_exr, write_png
-    from lftools.render import LightFieldRenderer, RenderOptions
+    from lftools.render import RenderOptions, make_renderer
     from lftools.scene import read_scene
 
     from .common import progress, save_config
@@ -81,7 +84,7 @@ def main(cfg: Config) -> int:
     t = time.perf_counter()
     fields = load_light_fields(cfg.container)
     load_s = time.perf_counter() - t
-    renderer = LightFieldRenderer(fields, scene.object_models, scene.ambient, RenderOptions(interp=cfg.interp))
+    renderer = make_renderer(fields, scene.object_models, scene.ambient, RenderOptions(interp=cfg.interp), engine=cfg.engine)
     times = []
     for i in progress(frame_indices(scene, cfg.frames), desc="render frames", unit="frame"):
         fr = scene.frames[i]

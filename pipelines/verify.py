@@ -29,6 +29,8 @@ class Config:
     """Folder for report.json, report.md and sheets/."""
     interp: str = "quadrilinear"
     """Interpolation of the light field renderer."""
+    engine: str = "numba"
+    """Render engine: numba (fast) or numpy (the reference)."""
     frames: list[int] | None = None
     """Frame indices (default: all)."""
     sheets: bool = True
@@ -41,12 +43,13 @@ def add_arguments(p):
     p.add_argument("--compressed", type=Path, default=None, help="compressed container (skipped if missing)")
     p.add_argument("-o", "--output", type=Path, default=Config.output, help="report folder")
     p.add_argument("--interp", default=Config.interp, help="nearest | bilinear-uv | quadrilinear | depth-corrected")
+    p.add_argument("--engine", default=Config.engine, help="numba (fast) | numpy (the reference)")
     p.add_argument("--frames", type=int, nargs="+", default=None, help="frame indices (default: all)")
     p.add_argument("--sheets", action=__import__("argparse").BooleanOptionalAction, default=True, help="write sheets")
 
 
 def run(ns):
-    return main(Config(scene=ns.scene, fields=ns.fields, compressed=ns.compressed, output=ns.output, interp=ns.interp,
+    return main(Config(scene=ns.scene, fields=ns.fields, compressed=ns.compressed, output=ns.output, interp=ns.interp, engine=ns.engine,
                        frames=ns.frames, sheets=ns.sheets))
 
 
@@ -56,27 +59,34 @@ def compare(truth, lf, lights) -> dict:
 
     out = {"psnr_db": float(psnr_srgb8(truth.rgb, lf.rgb)), "coverage_diff_px": int(coverage_diff(truth.object_id, lf.object_id)),
            "ms": 1000 * lf.seconds, "shadow": {}}
+    out["cast_shadow"] = {}
     for li, light in enumerate(lights):
         if not light.on:
             continue
-        a, b = truth.shadow[li], lf.shadow[li]
-        inter, union = int((a & b).sum()), int((a | b).sum())
-        out["shadow"][light.name] = {"inter": inter, "union": union, "iou": inter / union if union else 1.0,
-                                     "truth_px": int(a.sum()), "lf_px": int(b.sum())}
+        for key, a, b in (("shadow", truth.shadow[li], lf.shadow[li]),
+                          ("cast_shadow", truth.extra["cast_shadow"][li], lf.extra["cast_shadow"][li])):
+            inter, union = int((a & b).sum()), int((a | b).sum())
+            out[key][light.name] = {"inter": inter, "union": union, "iou": inter / union if union else 1.0,
+                                    "truth_px": int(a.sum()), "lf_px": int(b.sum())}
     return out
 
 
 def summarize(frames: list[dict], gt_ms: list[float]) -> dict:
     psnr = [f["psnr_db"] for f in frames]
-    pooled = {}
-    for f in frames:
-        for name, s in f["shadow"].items():
-            p = pooled.setdefault(name, [0, 0])
-            p[0] += s["inter"]
-            p[1] += s["union"]
-    ious = {k: (i / u if u else 1.0) for k, (i, u) in pooled.items()}
+    def pooled(key):
+        acc = {}
+        for f in frames:
+            for name, s in f[key].items():
+                p = acc.setdefault(name, [0, 0])
+                p[0] += s["inter"]
+                p[1] += s["union"]
+        return {k: (i / u if u else 1.0) for k, (i, u) in acc.items()}
+
+    ious, cast = pooled("shadow"), pooled("cast_shadow")
     return {"mean_psnr_db": float(np.mean(psnr)), "min_psnr_db": float(np.min(psnr)),
             "min_shadow_iou": float(min(ious.values())) if ious else 1.0, "shadow_iou": ious,
+            "min_shadow_iou_per_frame": float(min((s["iou"] for f in frames for s in f["shadow"].values()), default=1.0)),
+            "cast_shadow_iou": cast,
             "lf_ms_per_frame": float(np.median([f["ms"] for f in frames])), "gt_ms_per_frame": float(np.median(gt_ms)),
             "coverage_diff_px_mean": float(np.mean([f["coverage_diff_px"] for f in frames])), "frames": len(frames)}
 
@@ -99,13 +109,13 @@ def per_model_psnr(truth, lf, frame) -> dict:
 
 def _psnr_from(acc):
     se, n = acc
-    return 99.0 if se == 0 else 10 * math.log10(255.0 ** 2 / (se / n))
+    return 100.0 if se == 0 else 10 * math.log10(255.0 ** 2 / (se / n))
 
 
 def main(cfg: Config) -> int:
     from lftools.imageio import contact_sheet
     from lftools.meshes import load_mesh
-    from lftools.render import LightFieldRenderer, RenderOptions
+    from lftools.render import RenderOptions, make_renderer
     from lftools.scene import read_scene
     from lftools.truth import TruthRenderer
     from lftools.atomic import atomic_write_text
@@ -120,7 +130,7 @@ def main(cfg: Config) -> int:
     variants = {"fields": load_light_fields(cfg.fields)}
     if cfg.compressed is not None and Path(cfg.compressed).exists():
         variants["compressed"] = load_light_fields(cfg.compressed)
-    renderers = {k: LightFieldRenderer(v, scene.object_models, scene.ambient, RenderOptions(interp=cfg.interp))
+    renderers = {k: make_renderer(v, scene.object_models, scene.ambient, RenderOptions(interp=cfg.interp), engine=cfg.engine)
                  for k, v in variants.items()}
     rows = {k: [] for k in renderers}
     model_acc = {k: {} for k in renderers}
@@ -141,8 +151,10 @@ def main(cfg: Config) -> int:
                 from lftools.imageio import write_png
 
                 write_png(cfg.output / "sheets" / f"frame_{i:04d}.png", contact_sheet(truth.rgb, lf.rgb))
-    report = {"scene": str(cfg.scene), "interp": cfg.interp, "psnr": "8-bit sRGB, peak 255, all pixels (99 dB cap)",
-              "shadow_mask": "pixels that face the light, inside its cone, occluded by another object; IoU pooled over frames",
+    report = {"scene": str(cfg.scene), "interp": cfg.interp, "psnr": "8-bit sRGB, peak 255, all pixels (capped at 100 dB)",
+              "shadow_mask": "pixels inside the light's cone that it does not reach (facing away or occluded); IoU pooled "
+                             "over frames (summary.min_shadow_iou), per frame in frames[].shadow. cast_shadow: the "
+                             "stricter mask of points that face the light and are blocked by another object",
               "summary": summarize(rows["fields"], gt_ms), "frames": rows["fields"],
               "per_model_psnr_db": {m: _psnr_from(a) for m, a in model_acc["fields"].items()}}
     if "compressed" in rows:
@@ -151,10 +163,10 @@ def main(cfg: Config) -> int:
     atomic_write_text(cfg.output / "report.json", json.dumps(report, indent=2) + "\n")
     atomic_write_text(cfg.output / "report.md", markdown(report))
     save_config(cfg, cfg.output / "verify.config.json")
-    print(json.dumps({k: (round(v, 3) if isinstance(v, float) else v) for k, v in report["summary"].items() if k != "shadow_iou"}))
+    print(json.dumps({k: (round(v, 3) if isinstance(v, float) else v) for k, v in report["summary"].items() if k not in ("shadow_iou", "cast_shadow_iou")}))
     if "compressed" in report:
         s = report["compressed"]["summary"]
-        print(json.dumps({"compressed_" + k: (round(v, 3) if isinstance(v, float) else v) for k, v in s.items() if k != "shadow_iou"}))
+        print(json.dumps({"compressed_" + k: (round(v, 3) if isinstance(v, float) else v) for k, v in s.items() if k not in ("shadow_iou", "cast_shadow_iou")}))
     return 0
 
 
@@ -167,7 +179,9 @@ def markdown(report: dict) -> str:
         s = block["summary"]
         lines += [f"## Rendered from {label}", "",
                   f"- mean PSNR **{s['mean_psnr_db']:.2f} dB**, worst frame {s['min_psnr_db']:.2f} dB",
-                  f"- shadow IoU per light (pooled): " + ", ".join(f"{k} {v:.3f}" for k, v in s["shadow_iou"].items()),
+                  f"- shadow IoU per light (pooled): " + ", ".join(f"{k} {v:.3f}" for k, v in s["shadow_iou"].items())
+                  + f"; worst single frame {s['min_shadow_iou_per_frame']:.3f}",
+                  f"- cast-shadow IoU per light (pooled): " + ", ".join(f"{k} {v:.3f}" for k, v in s["cast_shadow_iou"].items()),
                   f"- silhouette error: {s['coverage_diff_px_mean']:.0f} px per frame (mean)",
                   f"- ms per frame (median): light field {s['lf_ms_per_frame']:.0f}, ground truth {s['gt_ms_per_frame']:.0f}", "",
                   "| frame | PSNR dB | coverage diff px | LF ms | GT ms | shadow IoU |", "|---:|---:|---:|---:|---:|---|"]

@@ -178,7 +178,9 @@ def test_limbs_are_modelled_along_x_with_the_joint_at_the_origin(generated):
         lo, hi = meshes[name].bounds
         assert np.argmax(hi - lo) == 0, name  # u runs along x on the side slabs: Nu = 64 along the limb
         assert scene.models[name].bake.uv[0] > scene.models[name].bake.uv[1]
-        assert -0.07 < lo[0] < 0 and "-x" not in scene.models[name].bake.slabs  # the joint end, hidden
+        # the distal end (+x) hangs down, seen by neither the camera nor the overhead lights;
+        # the joint end (-x) faces up and is where those lights read shadows from
+        assert -0.07 < lo[0] < 0 and "+x" not in scene.models[name].bake.slabs and "-x" in scene.models[name].bake.slabs
     for name in ("head", "upper_body", "foot"):
         lo, hi = meshes[name].bounds
         assert (lo <= 0.03).all() and (hi >= -0.03).all(), name  # the joint is at (or near) the origin

@@ -64,7 +64,7 @@ def test_moving_occluder_moves_the_shadow_as_in_the_ground_truth():
     cents = []
     for i in range(3):
         lf, gt = render_both(scene, fields, meshes, frame=i)
-        a, b = gt.shadow[0], lf.shadow[0]
+        a, b = gt.extra["cast_shadow"][0], lf.extra["cast_shadow"][0]
         assert a.sum() > 200
         iou = (a & b).sum() / (a | b).sum()
         assert iou > 0.9, (i, iou)
@@ -138,3 +138,30 @@ def test_every_interpolator_renders_without_nan_and_close_to_truth(interp):
     lf, gt = render_both(scene, fields, meshes, interp=interp)
     assert np.isfinite(lf.rgb).all()
     assert psnr_srgb8(gt.rgb, lf.rgb) > {"nearest": 22, "bilinear-uv": 24}.get(interp, 28)
+
+
+@pytest.mark.parametrize("interp", INTERPOLATORS)
+def test_numba_engine_matches_the_numpy_reference(interp):
+    """The fast path (lftools.render_fast) renders what the numpy reference renders."""
+    from lftools.render_fast import FastRenderer
+
+    doc = occluder_doc([-0.3, 0.4])
+    doc["lights"]["spot"] = {"type": "spot", "position": [-1.0, 2.0, 1.0], "direction": [0.4, -1, -0.3], "color": [0.3, 0.5, 1.4],
+                             "inner_deg": 15, "outer_deg": 30, "falloff": "inverse-square"}
+    doc["models"]["ball"] = textured_ball([1, 1, 1])["models"]["ball"]
+    doc["objects"]["ball"] = {"model": "ball", "translation": [0.8, 0.9, -0.5], "rotation": [20, 30, 40]}
+    scene, fields, _ = bake_doc(doc)
+    for fr in scene.frames:
+        a = LightFieldRenderer(fields, scene.object_models, scene.ambient, RenderOptions(interp=interp)).render(fr)
+        b = FastRenderer(fields, scene.object_models, scene.ambient, RenderOptions(interp=interp)).render(fr)
+        assert np.array_equal(a.object_id, b.object_id)
+        assert np.array_equal(a.shadow, b.shadow) and np.array_equal(a.extra["cast_shadow"], b.extra["cast_shadow"])
+        diff = np.abs(a.rgb - b.rgb).max(axis=-1)
+        if interp == "depth-corrected":
+            # The secant iteration near a silhouette amplifies last-bit differences between
+            # numpy's vector norms and numba's scalar sqrt: allow a handful of pixels to
+            # differ by up to 1% (measured: 1 pixel in 12288 by 5.6e-4).
+            assert (diff > 1e-4).sum() <= 5 and diff.max() < 1e-2
+        else:
+            assert diff.max() < 1e-4
+        assert (a.object_id >= 0).sum() > 1000 and a.shadow.any()

@@ -101,7 +101,7 @@ def test_lit_sphere_matches_lambert(falloff, light_pos):
     assert res.rgb.dtype == np.float32 and res.rgb.shape == (72, 96, 3) and res.object_id.dtype == np.int16
     # A lone convex sphere casts no shadow on anything; it shadows itself only in the
     # terminator band (shading vs geometric normal), reported as self shadow.
-    assert not res.shadow.any()
+    assert not res.extra["cast_shadow"].any()
     assert np.all(cos_true[res.extra["self_shadow"][0] & both] < TERMINATOR_COS)
     assert np.count_nonzero(res.extra["self_shadow"][0]) < 0.01 * np.count_nonzero(both)
     assert res.shadow.shape == (1, 72, 96)
@@ -139,7 +139,7 @@ def test_box_shadow_outline_on_plane():
     on_floor = res.object_id == 0
     assert np.count_nonzero(on_floor) > 0.5 * on_floor.size
     analytic = _in_convex_hull(P[..., [0, 2]].reshape(-1, 2), proj[:, [0, 2]]).reshape(on_floor.shape) & on_floor & ok
-    rendered = res.shadow[0] & on_floor
+    rendered = res.extra["cast_shadow"][0] & on_floor
     assert np.count_nonzero(analytic) > 200
     assert mask_iou(rendered, analytic) >= 0.98, mask_iou(rendered, analytic)
     # Radiance: shadowed floor is ambient only, lit floor adds the cosine term (n = +y).
@@ -148,7 +148,7 @@ def test_box_shadow_outline_on_plane():
     expect = scene.ambient * A + A * np.where(rendered, 0, cos)[..., None]
     assert np.abs(res.rgb[on_floor] - expect[on_floor]).max() < 1e-5
     # A flat-shaded box faces turned away from the light have n·ω ≤ 0: unlit, neither shadow.
-    assert not res.shadow[0][res.object_id == 1].any() and not res.extra["self_shadow"].any()
+    assert not res.extra["cast_shadow"][0][res.object_id == 1].any() and not res.extra["self_shadow"].any()
 
 
 def test_self_cast_shadow_is_not_a_cast_shadow():
@@ -173,10 +173,10 @@ def test_self_cast_shadow_is_not_a_cast_shadow():
     P = o + np.where(np.isfinite(res.extra["depth"]), res.extra["depth"], 0)[..., None] * d
     floor = (res.object_id == 0) & (np.abs(P[..., 1]) < 1e-4)  # the table's floor part, not its cube
     left, right = floor & (P[..., 0] < -0.5), floor & (P[..., 0] > 0.5)
-    assert res.extra["self_shadow"][0][left].sum() > 20 and not res.shadow[0][left].any()
-    assert res.shadow[0][right].sum() > 20 and not res.extra["self_shadow"][0][right].any()
+    assert res.extra["self_shadow"][0][left].sum() > 20 and not res.extra["cast_shadow"][0][left].any()
+    assert res.extra["cast_shadow"][0][right].sum() > 20 and not res.extra["self_shadow"][0][right].any()
     dark = np.abs(res.rgb - 0.2 * 0.8).max(-1) < 1e-6
-    assert dark[res.shadow[0] | res.extra["self_shadow"][0]].all()
+    assert dark[res.extra["cast_shadow"][0] | res.extra["self_shadow"][0]].all()
 
 
 def test_no_shadow_acne_under_grazing_light():
@@ -187,7 +187,7 @@ def test_no_shadow_acne_under_grazing_light():
     scene, frame, meshes = make(models, [("floor", "floor", Pose(PLANE_UP, np.zeros(3)))], [light], cam)
     res = render_truth(scene, frame, meshes)
     assert np.count_nonzero(res.object_id == 0) > 1000
-    assert not res.shadow.any()
+    assert not res.extra["cast_shadow"].any()
     assert (res.rgb[res.object_id == 0] > scene.ambient * 0.8 + 1e-4).all()
 
 
@@ -199,7 +199,7 @@ def test_light_behind_a_surface_does_not_leak():
     res = render_truth(scene, frame, meshes)
     floor = res.object_id == 0
     np.testing.assert_allclose(res.rgb[floor], np.broadcast_to(scene.ambient * 0.8, res.rgb[floor].shape), atol=1e-6)
-    assert not res.shadow.any()  # n·ω < 0: it would not receive light anyway
+    assert not res.extra["cast_shadow"].any()  # n·ω < 0: it would not receive light anyway
     # Seen from below, the one-sided normal (+y) faces the light above, the triangle does not:
     # dark, and a self shadow, not a cast one (see lftools/truth.py).
     cam_below = Camera(position=np.array([0.0, -3.0, 3.0]), target=np.zeros(3), resolution=(64, 48))
@@ -207,7 +207,7 @@ def test_light_behind_a_surface_does_not_leak():
     res = render_truth(scene, frame, meshes)
     floor = res.object_id == 0
     np.testing.assert_allclose(res.rgb[floor], np.broadcast_to(scene.ambient * 0.8, res.rgb[floor].shape), atol=1e-6)
-    assert not res.shadow.any() and res.extra["self_shadow"][0][floor].all()
+    assert not res.extra["cast_shadow"].any() and res.extra["self_shadow"][0][floor].all()
 
 
 # ---------------------------------------------------------------------------------------
@@ -237,7 +237,7 @@ def test_spot_cone_on_plane(direction):
         lit = (res.rgb - scene.ambient * A).max(-1) > 1e-6
         assert np.count_nonzero(circle) > 300
         assert mask_iou(lit & floor, circle) >= 0.98
-    assert not res.shadow.any()
+    assert not res.extra["cast_shadow"].any()
 
 
 # ---------------------------------------------------------------------------------------
@@ -306,3 +306,24 @@ def test_instances_object_ids_and_reuse():
     assert res.seconds > 0 and np.isinf(res.extra["depth"][res.object_id < 0]).all()
     with pytest.raises(ValueError, match="ball"):
         TruthRenderer(scene, {}).render(frame)
+
+
+def test_shadow_mask_is_unlit_inside_the_cone():
+    """RenderResult.shadow: inside the light's cone and unlit (facing away or occluded);
+    it contains the cast shadow and the self shadow, and nothing that is lit."""
+    doc = {"format": "lftools-scene", "version": 1, "ambient": [0.1, 0.1, 0.1],
+           "models": {"ball": {"procedural": {"kind": "sphere", "radius": 0.5, "resolution": 48}}},
+           "objects": {"ball": {"model": "ball"}},
+           "lights": {"key": {"type": "point", "position": [3.0, 0.5, 0.0], "color": [1, 1, 1]}},
+           "camera": {"position": [0, 0, 3], "target": [0, 0, 0], "resolution": [64, 48]}}
+    from lftools.meshes import load_mesh
+    from lftools.scene import scene_from_dict
+    from lftools.truth import TruthRenderer
+
+    scene = scene_from_dict(doc)
+    res = TruthRenderer(scene, {"ball": load_mesh(scene.models["ball"])}).render(scene.frames[0])
+    hit = res.object_id >= 0
+    dark = np.isclose(res.rgb[..., 0], 0.1 * 0.8, atol=1e-6)  # ambient × default albedo only
+    assert res.shadow[0].sum() > 100
+    assert np.array_equal(res.shadow[0], hit & dark)
+    assert not (res.extra["cast_shadow"][0] & ~res.shadow[0]).any()
