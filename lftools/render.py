@@ -92,7 +92,17 @@ class _Model:
     slabs: dict  # slab name -> Slab
 
 
-def prepare_model(mf: ModelFields) -> _Model:
+def is_pinhole(sf, cell: float, options: RenderOptions) -> bool:
+    """A 1x1 st slab needs depth correction unless its surface lies on the uv plane: when all
+    its depths fit in the agreement tolerance (a wall, a floor) the plain lookup is exact."""
+    if tuple(sf.slab.st_res) != (1, 1):
+        return False
+    hits = sf.depth[sf.hit]
+    span = float(hits.max() - hits.min()) * sf.depth_scale if hits.size else 0.0
+    return span > options.consistency_cells * cell + 2 * sf.depth_scale
+
+
+def prepare_model(mf: ModelFields, options: RenderOptions) -> _Model:
     luts, slabs = {}, {}
     for name, sf in mf.slabs.items():
         amb = sf.ambient.reshape(-1, 3).astype(np.float32) / 255.0
@@ -104,7 +114,7 @@ def prepare_model(mf: ModelFields) -> _Model:
         s = sf.slab
         cell = float(max(2 * s.uv_half[0] / s.uv_res[0], 2 * s.uv_half[1] / s.uv_res[1]))
         luts[name] = _Lut(s, np.concatenate([amb, dif], axis=1), depth, np.isfinite(depth), float(sf.depth_scale), cell,
-                          pinhole=tuple(s.st_res) == (1, 1))
+                          pinhole=is_pinhole(sf, cell, options))
         slabs[name] = s
     return _Model(mf.name, mf.diffuse_kind, np.asarray(mf.bounds_min, float), np.asarray(mf.bounds_max, float), luts, slabs)
 
@@ -320,7 +330,7 @@ class LightFieldRenderer:
     def __init__(self, fields: Fields, object_models: dict, ambient, options: RenderOptions | None = None):
         self.options = options or RenderOptions()
         self._check(fields, object_models, self.options)
-        self.models = {name: prepare_model(fields.models[name]) for name in set(object_models.values())}
+        self.models = {name: prepare_model(fields.models[name], self.options) for name in set(object_models.values())}
         self.object_models = dict(object_models)
         self.ambient = np.asarray(ambient, np.float64)
 

@@ -20,7 +20,7 @@ from numba import njit, prange
 numba.config.THREADING_LAYER = "workqueue"
 
 from .fields import Fields
-from .render import DC_CONVERGED, INTERPOLATORS, RenderOptions, view_order
+from .render import DC_CONVERGED, INTERPOLATORS, RenderOptions, is_pinhole, view_order
 from .result import RenderResult
 from .scene import Frame
 from .slabs import SLAB_AXES
@@ -59,7 +59,7 @@ class FastRenderer:
                 cell = max(2 * s.uv_half[0] / nu, 2 * s.uv_half[1] / nv)
                 slab_of[mi, SLAB_ORDER.index(sname)] = len(params)
                 params.append([*s.center, s.axis, s.sign, s.distance, *s.uv_half, *s.st_half, ns, nt, nu, nv, off,
-                               sf.depth_offset, sf.depth_scale, sf.depth_miss, cell, float(tuple(s.st_res) == (1, 1))])
+                               sf.depth_offset, sf.depth_scale, sf.depth_miss, cell, float(is_pinhole(sf, cell, self.options))])
                 c = np.zeros((s.rays, 5), np.uint8)
                 c[:, :3] = sf.ambient.reshape(-1, 3)
                 c[:, 3:3 + (1 if kinds[mi] == 0 else 2)] = sf.diffuse.reshape(s.rays, -1)

@@ -132,3 +132,27 @@ def test_write_is_atomic_when_interrupted(tmp_path, monkeypatch):
         write_fields(path, _tiny_fields())
     assert path.read_bytes() == before
     assert [p.name for p in tmp_path.iterdir()] == ["f.h5"]
+
+
+@pytest.mark.parametrize("diffuse", ["ratio", "normal"])
+def test_numba_bake_matches_the_numpy_reference(diffuse):
+    """lftools.bake_fast (ray generation + hit shading in numba) against the numpy path."""
+    from lftools.bake import bake_slab, raycasting_scene
+    from lftools.slabs import make_slabs, model_box
+
+    m = Model("ball", procedural={"kind": "sphere", "radius": 0.5, "resolution": 40},
+              texture=Texture(kind="checker", scale=0.13, colors=((0.9, 0.2, 0.1), (0.1, 0.4, 0.8))),
+              bake=BakeSettings(uv=(16, 16), st=(6, 6), diffuse=diffuse))
+    mesh = load_mesh(m)
+    c, h = model_box(*mesh.bounds)
+    rs = raycasting_scene(mesh)
+    for name, slab in make_slabs(c, h, ("+x", "-y", "+z"), (16, 12), (6, 4), 2.0).items():
+        a = bake_slab(rs, mesh, m, slab, diffuse=diffuse)
+        b = bake_slab(rs, mesh, m, slab, diffuse=diffuse, engine="numpy")
+        assert a.hit.sum() > 1000
+        np.testing.assert_array_equal(a.depth == a.depth_miss, b.depth == b.depth_miss)
+        assert (a.depth_offset, a.depth_scale) == pytest.approx((b.depth_offset, b.depth_scale), rel=1e-6)
+        for k in ("ambient", "diffuse", "depth"):
+            x, y = getattr(a, k).astype(int), getattr(b, k).astype(int)
+            # float32 rays vs float64 rays: a code may differ by one at a rounding tie
+            assert np.abs(x - y).max() <= 1 and (x != y).mean() < 1e-3, (name, k)
