@@ -66,27 +66,42 @@ def compare(truth, lf, lights) -> dict:
         for key, a, b in (("shadow", truth.shadow[li], lf.shadow[li]),
                           ("cast_shadow", truth.extra["cast_shadow"][li], lf.extra["cast_shadow"][li])):
             inter, union = int((a & b).sum()), int((a | b).sum())
+            # Boundary-tolerant figures: pixels within EDGE_BAND_PX of the truth's shadow edge
+            # are left out of both masks (a sub-pixel edge shift is not a wrong shadow).
+            keep = ~_edge_band(a, EDGE_BAND_PX)
+            inter_b, union_b = int((a & b & keep).sum()), int(((a | b) & keep).sum())
             out[key][light.name] = {"inter": inter, "union": union, "iou": inter / union if union else 1.0,
+                                    "inter_band": inter_b, "union_band": union_b,
                                     "truth_px": int(a.sum()), "lf_px": int(b.sum())}
     return out
 
 
+EDGE_BAND_PX = 1
+"""Half width of the band around the truth's shadow edge that the boundary-tolerant IoU skips."""
+
+
+def _edge_band(mask: np.ndarray, px: int) -> np.ndarray:
+    from scipy.ndimage import binary_dilation, binary_erosion
+
+    return binary_dilation(mask, iterations=px) & ~binary_erosion(mask, iterations=px)
+
+
 def summarize(frames: list[dict], gt_ms: list[float]) -> dict:
     psnr = [f["psnr_db"] for f in frames]
-    def pooled(key):
+    def pooled(key, suffix=""):
         acc = {}
         for f in frames:
             for name, s in f[key].items():
                 p = acc.setdefault(name, [0, 0])
-                p[0] += s["inter"]
-                p[1] += s["union"]
+                p[0] += s["inter" + suffix]
+                p[1] += s["union" + suffix]
         return {k: (i / u if u else 1.0) for k, (i, u) in acc.items()}
 
-    ious, cast = pooled("shadow"), pooled("cast_shadow")
+    ious, cast, band = pooled("shadow"), pooled("cast_shadow"), pooled("shadow", "_band")
     return {"mean_psnr_db": float(np.mean(psnr)), "min_psnr_db": float(np.min(psnr)),
             "min_shadow_iou": float(min(ious.values())) if ious else 1.0, "shadow_iou": ious,
             "min_shadow_iou_per_frame": float(min((s["iou"] for f in frames for s in f["shadow"].values()), default=1.0)),
-            "cast_shadow_iou": cast,
+            "cast_shadow_iou": cast, "shadow_iou_outside_edge_band": band,
             "lf_ms_per_frame": float(np.median([f["ms"] for f in frames])), "gt_ms_per_frame": float(np.median(gt_ms)),
             "coverage_diff_px_mean": float(np.mean([f["coverage_diff_px"] for f in frames])), "frames": len(frames)}
 
@@ -163,10 +178,10 @@ def main(cfg: Config) -> int:
     atomic_write_text(cfg.output / "report.json", json.dumps(report, indent=2) + "\n")
     atomic_write_text(cfg.output / "report.md", markdown(report))
     save_config(cfg, cfg.output / "verify.config.json")
-    print(json.dumps({k: (round(v, 3) if isinstance(v, float) else v) for k, v in report["summary"].items() if k not in ("shadow_iou", "cast_shadow_iou")}))
+    print(json.dumps({k: (round(v, 3) if isinstance(v, float) else v) for k, v in report["summary"].items() if k not in ("shadow_iou", "cast_shadow_iou", "shadow_iou_outside_edge_band")}))
     if "compressed" in report:
         s = report["compressed"]["summary"]
-        print(json.dumps({"compressed_" + k: (round(v, 3) if isinstance(v, float) else v) for k, v in s.items() if k not in ("shadow_iou", "cast_shadow_iou")}))
+        print(json.dumps({"compressed_" + k: (round(v, 3) if isinstance(v, float) else v) for k, v in s.items() if k not in ("shadow_iou", "cast_shadow_iou", "shadow_iou_outside_edge_band")}))
     return 0
 
 
@@ -182,6 +197,8 @@ def markdown(report: dict) -> str:
                   f"- shadow IoU per light (pooled): " + ", ".join(f"{k} {v:.3f}" for k, v in s["shadow_iou"].items())
                   + f"; worst single frame {s['min_shadow_iou_per_frame']:.3f}",
                   f"- cast-shadow IoU per light (pooled): " + ", ".join(f"{k} {v:.3f}" for k, v in s["cast_shadow_iou"].items()),
+                  f"- shadow IoU outside a {EDGE_BAND_PX}-px band around the truth's shadow edge: "
+                  + ", ".join(f"{k} {v:.3f}" for k, v in s["shadow_iou_outside_edge_band"].items()),
                   f"- silhouette error: {s['coverage_diff_px_mean']:.0f} px per frame (mean)",
                   f"- ms per frame (median): light field {s['lf_ms_per_frame']:.0f}, ground truth {s['gt_ms_per_frame']:.0f}", "",
                   "| frame | PSNR dB | coverage diff px | LF ms | GT ms | shadow IoU |", "|---:|---:|---:|---:|---:|---|"]
