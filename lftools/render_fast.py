@@ -96,6 +96,11 @@ class FastRenderer:
             lp[li] = [*l.position, *l.color, *l.direction, float(l.on), 1.0 if l.kind == "spot" else 0.0, ci, co,
                       1.0 if l.falloff == "inverse-square" else 0.0, 0.0, 0.0]
             light_order[li] = view_order(objs, boxes, l.position)
+        # World bounding spheres: a cheap, conservative pre-test before the box test.
+        cen_m = (self.boxes[om, :3] + self.boxes[om, 3:]) / 2
+        spheres = np.empty((nobj, 4))
+        spheres[:, :3] = np.einsum("nij,nj->ni", rot, cen_m) + tra
+        spheres[:, 3] = np.linalg.norm((self.boxes[om, 3:] - self.boxes[om, :3]) / 2, axis=1) * (1 + 1e-6) + 1e-5
         opt = self.options
         opts = np.array([opt.shadow_bias_steps, opt.shadow_bias_cells, opt.shadow_slope_max, opt.occluder_bias_cells,
                          opt.consistency_cells, float(opt.dc_iterations), 1.0 if opt.dc_coverage == "agreement" else 0.0,
@@ -107,7 +112,7 @@ class FastRenderer:
         tout = np.full(len(d), np.inf)
         _render_kernel(origin, d, om, rot, tra, order, lp[:nl] if nl else lp[:0], light_order[:nl] if nl else light_order[:0],
                        self.params, self.chan, self.depth, self.slab_of, self.kinds, self.boxes, self.ambient,
-                       self.mode, opts, rgb, obj_id, shadow, cast, tout)
+                       self.mode, opts, spheres, rgb, obj_id, shadow, cast, tout)
         dt = time.perf_counter() - t0
         return RenderResult(rgb=rgb.reshape(h, w, 3).astype(np.float32), object_id=obj_id.reshape(h, w),
                             shadow=shadow[:nl].reshape(nl, h, w), seconds=dt,
@@ -400,7 +405,7 @@ def _oct_decode(ox, oy):
 
 @njit(parallel=True, cache=True)
 def _render_kernel(origin, dirs, om, rot, tra, view_order, lp, light_order, params, chan, depth, slab_of, kinds, boxes,
-                   ambient, mode, opts, rgb, obj_id, shadow, cast, tout):
+                   ambient, mode, opts, spheres, rgb, obj_id, shadow, cast, tout):
     npx = dirs.shape[0]
     nl = lp.shape[0]
     for px in prange(npx):
@@ -413,6 +418,12 @@ def _render_kernel(origin, dirs, om, rot, tra, view_order, lp, light_order, para
         dwx, dwy, dwz = dirs[px, 0], dirs[px, 1], dirs[px, 2]
         for oi in range(view_order.shape[0]):
             i = view_order[oi]
+            # sphere pre-test (world): skip objects the ray misses or that lie beyond best_t
+            cx, cy, cz = spheres[i, 0] - origin[0], spheres[i, 1] - origin[1], spheres[i, 2] - origin[2]
+            tca = cx * dwx + cy * dwy + cz * dwz
+            rr = spheres[i, 3]
+            if cx * cx + cy * cy + cz * cz - tca * tca > rr * rr or tca + rr < 0 or tca - rr >= best_t:
+                continue
             m = om[i]
             o = _to_model(rot, tra, i, origin[0], origin[1], origin[2])
             d = _dir_to_model(rot, i, dwx, dwy, dwz)
@@ -490,6 +501,14 @@ def _render_kernel(origin, dirs, om, rot, tra, view_order, lp, light_order, para
             for oj in range(light_order.shape[1]):
                 j = light_order[li, oj]
                 if j == best:
+                    continue
+                # sphere pre-test (world) on the segment light → P
+                cx, cy, cz = spheres[j, 0] - lx, spheres[j, 1] - ly, spheres[j, 2] - lz
+                tca = min(max((cx * wx + cy * wy + cz * wz) / max(dist_w, 1e-12), 0.0), dist_w)
+                ex = cx - tca * wx / max(dist_w, 1e-12)
+                ey = cy - tca * wy / max(dist_w, 1e-12)
+                ez = cz - tca * wz / max(dist_w, 1e-12)
+                if ex * ex + ey * ey + ez * ez > spheres[j, 3] * spheres[j, 3]:
                     continue
                 mj = om[j]
                 lj = _to_model(rot, tra, j, lx, ly, lz)
