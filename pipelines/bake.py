@@ -17,16 +17,20 @@ class Config:
     """Fields container to write (atomically)."""
     models: list[str] | None = None
     """Bake only these models (default: all)."""
+    bare_cast: bool = False
+    """Afterwards, cast the same rays with a bare cast_rays loop and report both rates."""
 
 
 def add_arguments(p):
     p.add_argument("scene", type=Path, help="scene file (TOML) to bake")
     p.add_argument("-o", "--output", type=Path, default=Config.output, help="fields container to write (atomically)")
     p.add_argument("--models", nargs="+", default=None, help="bake only these models (default: all)")
+    p.add_argument("--bare-cast", action="store_true",
+                   help="afterwards cast the same rays with a bare cast_rays loop and report both rates")
 
 
 def run(ns):
-    return main(Config(scene=ns.scene, output=ns.output, models=ns.models))
+    return main(Config(scene=ns.scene, output=ns.output, models=ns.models, bare_cast=ns.bare_cast))
 
 
 def main(cfg: Config) -> int:
@@ -66,7 +70,40 @@ def main(cfg: Config) -> int:
     fields = Fields(models=out, scene_name=scene.name, attrs={"ambient": scene.ambient, "scene_file": str(cfg.scene)})
     write_fields(cfg.output, fields)
     stats = {"seconds": seconds, "rays": total, "rays_per_second": total / max(seconds, 1e-9), "models": per_model}
+    if cfg.bare_cast:
+        bare = bare_cast_seconds(models, meshes, out, bar_total=total)
+        stats.update(bare_cast_seconds=bare, bare_rays_per_second=total / bare, bake_over_bare=bare / seconds)
     save_config(cfg, cfg.output.with_suffix(".config.json"), stats=stats)
-    print(json.dumps({"output": str(cfg.output), "seconds": round(seconds, 2), "rays": total,
-                      "mrays_per_second": round(total / max(seconds, 1e-9) / 1e6, 2)}))
+    line = {"output": str(cfg.output), "seconds": round(seconds, 2), "rays": total,
+            "mrays_per_second": round(total / max(seconds, 1e-9) / 1e6, 2)}
+    if cfg.bare_cast:
+        line.update(bare_cast_seconds=round(stats["bare_cast_seconds"], 2),
+                    bare_mrays_per_second=round(stats["bare_rays_per_second"] / 1e6, 2),
+                    bake_rate_over_bare=round(stats["bake_over_bare"], 3))
+    print(json.dumps(line))
     return 0
+
+
+def bare_cast_seconds(models, meshes, baked, bar_total: int) -> float:
+    """Seconds of a bare RaycastingScene.cast_rays loop over exactly the rays the bake cast
+    (rays generated before the clock starts: this is the ray casting alone)."""
+    import numpy as np
+    import open3d as o3d
+
+    from lftools.bake import BATCH_RAYS, raycasting_scene
+
+    from .common import progress
+
+    spent = 0.0
+    with progress(total=bar_total, desc="bare cast_rays", unit="ray") as bar:
+        for m in models:
+            scene = raycasting_scene(meshes[m.name])
+            for sf in baked[m.name].slabs.values():
+                o, d, _ = sf.slab.grid_rays()
+                rays = np.concatenate([o, d], axis=-1).reshape(-1, 6).astype(np.float32)
+                t = time.perf_counter()
+                for i in range(0, len(rays), BATCH_RAYS):
+                    scene.cast_rays(o3d.core.Tensor.from_numpy(rays[i:i + BATCH_RAYS]))
+                spent += time.perf_counter() - t
+                bar.update(len(rays))
+    return spent
