@@ -80,6 +80,7 @@ class _Lut:
     step: float  # depth quantisation step, metres
     cell: float  # uv cell size, metres (the larger of the two axes)
     pinhole: bool = False  # st is 1x1: a single perspective image
+    flat: bool = False  # every hit on the uv plane
 
 
 @dataclass
@@ -92,14 +93,17 @@ class _Model:
     slabs: dict  # slab name -> Slab
 
 
-def is_pinhole(sf, cell: float, options: RenderOptions) -> bool:
-    """A 1x1 st slab needs depth correction unless its surface lies on the uv plane: when all
-    its depths fit in the agreement tolerance (a wall, a floor) the plain lookup is exact."""
-    if tuple(sf.slab.st_res) != (1, 1):
-        return False
+def is_flat(sf, cell: float, options: RenderOptions) -> bool:
+    """Every hit of the slab lies on its uv plane, within the agreement tolerance (a wall,
+    a floor): lookups there need no depth correction and the surface cannot shadow itself."""
     hits = sf.depth[sf.hit]
     span = float(hits.max() - hits.min()) * sf.depth_scale if hits.size else 0.0
-    return span > options.consistency_cells * cell + 2 * sf.depth_scale
+    return span <= options.consistency_cells * cell + 2 * sf.depth_scale
+
+
+def is_pinhole(sf, cell: float, options: RenderOptions) -> bool:
+    """A 1x1 st slab needs depth correction unless it is flat (then the plain lookup is exact)."""
+    return tuple(sf.slab.st_res) == (1, 1) and not is_flat(sf, cell, options)
 
 
 def prepare_model(mf: ModelFields, options: RenderOptions) -> _Model:
@@ -114,7 +118,7 @@ def prepare_model(mf: ModelFields, options: RenderOptions) -> _Model:
         s = sf.slab
         cell = float(max(2 * s.uv_half[0] / s.uv_res[0], 2 * s.uv_half[1] / s.uv_res[1]))
         luts[name] = _Lut(s, np.concatenate([amb, dif], axis=1), depth, np.isfinite(depth), float(sf.depth_scale), cell,
-                          pinhole=is_pinhole(sf, cell, options))
+                          pinhole=is_pinhole(sf, cell, options), flat=is_flat(sf, cell, options))
         slabs[name] = s
     return _Model(mf.name, mf.diffuse_kind, np.asarray(mf.bounds_min, float), np.asarray(mf.bounds_max, float), luts, slabs)
 
@@ -446,6 +450,10 @@ class LightFieldRenderer:
             if sel.size == 0:
                 continue
             lut = m.luts[name]
+            if normals is not None and lut.flat:
+                # A flat surface cannot shadow itself: cos θ from its stored normal, no lookup.
+                cos[sel] = np.clip(-(normals[sel] * wd[sel]).sum(axis=1), 0, None)
+                continue
             org = np.broadcast_to(lm, (sel.size, 3))
             # The ratio channel is cos θ for a light anywhere on this line (no falloff baked).
             hit, t_surf, chan, _ = lookup(lut, org, wd[sel], mode=self.options.interp, want_chan=normals is None,

@@ -20,7 +20,7 @@ from numba import njit, prange
 numba.config.THREADING_LAYER = "workqueue"
 
 from .fields import Fields
-from .render import DC_CONVERGED, INTERPOLATORS, RenderOptions, is_pinhole, view_order
+from .render import DC_CONVERGED, INTERPOLATORS, RenderOptions, is_flat, is_pinhole, view_order
 from .result import RenderResult
 from .scene import Frame
 from .slabs import SLAB_AXES
@@ -29,7 +29,7 @@ MODES = {name: i for i, name in enumerate(INTERPOLATORS)}
 NEAREST, BILINEAR_UV, QUADRILINEAR, DEPTH_CORRECTED = range(4)
 # slab parameter columns
 (P_CX, P_CY, P_CZ, P_AXIS, P_SIGN, P_DIST, P_UH0, P_UH1, P_SH0, P_SH1, P_NS, P_NT, P_NU, P_NV,
- P_OFF, P_DOFF, P_DSCALE, P_MISS, P_CELL, P_PIN, P_NCOL) = range(21)
+ P_OFF, P_DOFF, P_DSCALE, P_MISS, P_CELL, P_PIN, P_FLAT, P_NCOL) = range(22)
 SLAB_ORDER = ("+x", "-x", "+y", "-y", "+z", "-z")
 
 
@@ -59,7 +59,8 @@ class FastRenderer:
                 cell = max(2 * s.uv_half[0] / nu, 2 * s.uv_half[1] / nv)
                 slab_of[mi, SLAB_ORDER.index(sname)] = len(params)
                 params.append([*s.center, s.axis, s.sign, s.distance, *s.uv_half, *s.st_half, ns, nt, nu, nv, off,
-                               sf.depth_offset, sf.depth_scale, sf.depth_miss, cell, float(is_pinhole(sf, cell, self.options))])
+                               sf.depth_offset, sf.depth_scale, sf.depth_miss, cell, float(is_pinhole(sf, cell, self.options)),
+                               float(is_flat(sf, cell, self.options))])
                 c = np.zeros((s.rays, 5), np.uint8)
                 c[:, :3] = sf.ambient.reshape(-1, 3)
                 c[:, 3:3 + (1 if kinds[mi] == 0 else 2)] = sf.diffuse.reshape(s.rays, -1)
@@ -485,8 +486,12 @@ def _render_kernel(origin, dirs, om, rot, tra, view_order, lp, light_order, para
             if si < 0:
                 shadow[li, px] = True
                 continue  # no slab faces the light: unlit (the numpy reference does the same)
-            want = kinds[mb] == 0
-            hit, tsurf = _lookup(params, chan, depth, si, lm[0], lm[1], lm[2], wdx, wdy, wdz, mode, want, opts, out, tmp)
+            if kinds[mb] == 1 and params[si, P_FLAT] > 0:
+                # a flat surface cannot shadow itself: cos θ from its stored normal, no lookup
+                hit, tsurf = False, 0.0
+            else:
+                hit, tsurf = _lookup(params, chan, depth, si, lm[0], lm[1], lm[2], wdx, wdy, wdz, mode, kinds[mb] == 0,
+                                     opts, out, tmp)
             if kinds[mb] == 0:
                 cos = out[3] / 255.0 if hit else 0.0
             else:
