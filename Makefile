@@ -8,6 +8,14 @@ PY := $(VENV)/bin/python
 LF := $(VENV)/bin/lftools
 SCENE ?= out/scenes/benchmark/scene.toml
 STAMP := $(VENV)/.installed
+# `make demo PLAN=1`: plan the scene first (lftools plan) and bake/compress/render/verify the
+# planned scene instead; TARGET_PSNR is the plan's target (README "Planning").
+TARGET_PSNR ?= 33.9
+PLAN_INPUT := $(SCENE)
+PLANNED ?= out/scenes/planned/scene.toml
+ifeq ($(PLAN),1)
+override SCENE := $(PLANNED)
+endif
 
 .PHONY: setup demo test scene bake truth render verify compress table bench stability plan clean
 
@@ -26,8 +34,18 @@ $(STAMP): pyproject.toml
 scene: setup
 	$(LF) scene benchmark -o out/scenes/benchmark
 
+ifeq ($(PLAN),1)
+$(SCENE): $(PLAN_INPUT) | setup
+	$(LF) plan $(PLAN_INPUT) -o out/plan.json --scene-out $(SCENE) --target-psnr $(TARGET_PSNR)
+$(PLAN_INPUT): | setup
+	$(LF) scene benchmark -o $(dir $(PLAN_INPUT))
+else
 $(SCENE): | setup
 	$(LF) scene benchmark -o $(dir $(SCENE))
+endif
+
+plan: setup $(PLAN_INPUT)
+	$(LF) plan $(PLAN_INPUT) -o out/plan.json --scene-out $(PLANNED) --target-psnr $(TARGET_PSNR)
 
 bake: setup $(SCENE)
 	$(LF) bake $(SCENE) -o out/fields.h5

@@ -1,0 +1,77 @@
+"""Stage `plan`: scene → per-model bake and codec settings with their reasons (formats/plan.md).
+
+``lftools plan SCENE --target-psnr 30 -o out/plan.json --scene-out out/scenes/planned/scene.toml``
+reads the scene and its meshes' bounds, calls `lftools.plan.plan_scene`, writes the plan
+file and, with --scene-out, a derived scene file with the planned settings (mesh paths
+rewritten relative to it) that `lftools bake` and `lftools compress` take unchanged.
+Writes plan.config.json beside the plan for provenance.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+
+HELP = "choose every model's slabs, uv/st resolution, diffuse channel and codec from the scene (writes a plan and a planned scene)"
+
+
+@dataclass
+class Config:
+    scene: Path
+    """Scene file (TOML or JSON) to plan for."""
+    output: Path = Path("out/plan.json")
+    """Plan file to write (formats/plan.md)."""
+    scene_out: Path | None = None
+    """Derived scene file with the planned settings (none when not given)."""
+    target_psnr: float = 33.9
+    """Rendered PSNR to aim at, dB (8-bit sRGB against the ground truth)."""
+
+
+def add_arguments(p):
+    p.add_argument("scene", type=Path, help="scene file to plan for")
+    p.add_argument("-o", "--output", type=Path, default=Config.output, help="plan file to write (formats/plan.md)")
+    p.add_argument("--scene-out", type=Path, default=None, help="derived scene file with the planned settings")
+    p.add_argument("--target-psnr", type=float, default=Config.target_psnr, help=f"target rendered PSNR, dB (default {Config.target_psnr})")
+
+
+def run(ns):
+    return main(Config(scene=ns.scene, output=ns.output, scene_out=ns.scene_out, target_psnr=ns.target_psnr))
+
+
+def read_document(path: Path) -> dict:
+    """The scene file as a parsed document (read_scene has validated it already)."""
+    import json
+    import tomllib
+
+    text = Path(path).read_bytes()
+    return json.loads(text) if Path(path).suffix == ".json" else tomllib.loads(text.decode("utf-8"))
+
+
+def main(cfg: Config) -> int:
+    import json
+    import math
+
+    from lftools.errors import ConfigError
+    from lftools.meshes import load_mesh
+    from lftools.plan import PlanOptions, plan_scene, planned_document, write_plan
+    from lftools.scene import read_scene, write_scene
+
+    from .common import save_config
+
+    if not math.isfinite(cfg.target_psnr) or cfg.target_psnr <= 0:
+        raise ConfigError(f"--target-psnr must be a positive number of dB, got {cfg.target_psnr}")
+    scene = read_scene(cfg.scene)
+    bounds = {name: load_mesh(m).bounds for name, m in scene.models.items()}
+    plan = plan_scene(scene, bounds, options=PlanOptions(target_psnr_db=cfg.target_psnr))
+    plan["scene"] = str(cfg.scene)
+    if cfg.scene_out is not None:
+        doc = planned_document(read_document(cfg.scene), plan, scene_dir=Path(cfg.scene).parent, out_dir=Path(cfg.scene_out).parent)
+        # mesh paths are checked through the new folder ('..' must resolve): create it first
+        Path(cfg.scene_out).parent.mkdir(parents=True, exist_ok=True)
+        write_scene(cfg.scene_out, doc)  # validates, mesh files included, before writing
+        plan["scene_out"] = str(cfg.scene_out)
+    write_plan(cfg.output, plan)
+    save_config(cfg, cfg.output.with_name(cfg.output.stem + ".config.json"), totals=plan["totals"], given_totals=plan["given_totals"])
+    print(json.dumps({"output": str(cfg.output), "scene_out": None if cfg.scene_out is None else str(cfg.scene_out),
+                      "models": len(plan["models"]), **{f"planned_{k}": round(v, 3) for k, v in plan["totals"].items()},
+                      **{f"given_{k}": round(v, 3) for k, v in plan["given_totals"].items()}}))
+    return 0
