@@ -71,5 +71,8 @@ test: setup
 bench: setup
 	$(LF) bench -o bench
 
+stability: setup
+	$(LF) stability -o out/stability
+
 clean:
 	rm -rf out

@@ -2,6 +2,11 @@
 
 A killed writer leaves either the previous file or none, never a truncated one; the
 temporary name starts with '.' and ends with '.tmp' so that it is easy to clean up.
+
+Temporary files are named ``.<name>.<pid>.<random>.tmp``. A writer killed with SIGKILL (or a
+power cut) cannot remove its own; the next write of the same target removes those whose
+process is gone (`remove_stale`), so they never pile up (tests/test_determinism.py kills
+bake and compress at random moments). A temporary file of a live process is never touched.
 """
 from __future__ import annotations
 
@@ -16,7 +21,8 @@ def atomic_path(path):
     """Yield a temporary path next to `path`; on success rename it over `path`."""
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
+    remove_stale(path)
+    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.{os.getpid()}.", suffix=".tmp", dir=path.parent)
     os.close(fd)
     os.chmod(tmp, 0o666 & ~_umask())  # mkstemp makes 0600; a finished file gets the usual mode
     try:
@@ -28,6 +34,41 @@ def atomic_path(path):
         with contextlib.suppress(FileNotFoundError):
             os.unlink(tmp)
         raise
+
+
+def remove_stale(path) -> list:
+    """Remove the temporary files of `path` left by writers that no longer run; returns them.
+
+    Only names ``.<name>.<pid>.*.tmp`` whose pid is not a live process are removed (a pid
+    reused since is mistaken for the writer, and its file is kept: harmless)."""
+    path = Path(path)
+    prefix = f".{path.name}."
+    gone = []
+    try:
+        entries = list(path.parent.iterdir())
+    except OSError:
+        return gone
+    for p in entries:
+        n = p.name
+        if not (n.startswith(prefix) and n.endswith(".tmp")):
+            continue
+        pid = n[len(prefix):].split(".", 1)[0]
+        if not pid.isdigit() or _alive(int(pid)):
+            continue
+        with contextlib.suppress(FileNotFoundError):
+            p.unlink()
+            gone.append(p)
+    return gone
+
+
+def _alive(pid: int) -> bool:
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except PermissionError:  # exists, owned by someone else
+        return True
+    return True
 
 
 def _umask() -> int:

@@ -117,7 +117,9 @@ def write_fields(path, fields: Fields, *, extra_attrs: dict | None = None) -> No
                                        ("diffuse", "cos(theta) x 255" if mf.diffuse_kind == "ratio" else "octahedral normal, (o+1)/2 x 255, model frame"),
                                        ("depth", "code q: offset + scale*q metres along the unit ray from its uv crossing; q == miss: no hit")):
                         arr = getattr(sf, key)
-                        ds = h.create_dataset(key, data=arr, chunks=_chunks(arr.shape), compression=None)
+                        # track_times=False: no creation time in the file, so that the same bake
+                        # gives the same bytes (h5py's default today; explicit so it stays so)
+                        ds = h.create_dataset(key, data=arr, chunks=_chunks(arr.shape), compression=None, track_times=False)
                         ds.attrs["axes"] = "s,t,u,v" + (",c" if arr.ndim == 5 else "")
                         ds.attrs["units"] = units
 
@@ -164,14 +166,19 @@ def open_container(path, fmt: str, version: int):
         raise ContainerError(f"{name}: no such file") from None
     except OSError as e:
         raise ContainerError(f"{name}: not a readable HDF5 file (truncated or another kind): {str(e).split('(')[0].strip()}") from None
-    got = f.attrs.get("format")
-    if isinstance(got, bytes):
-        got = got.decode()
+    try:
+        got = f.attrs.get("format")
+        if isinstance(got, bytes):
+            got = got.decode()
+        ver = f.attrs.get("version") if got == fmt else None
+        ver_ok = ver is not None and int(ver) == version
+    except Exception as e:  # a damaged attribute: h5py raises OSError, RuntimeError, TypeError, ...
+        f.close()
+        raise ContainerError(f"{name}: damaged HDF5 attributes: {type(e).__name__}: {str(e).splitlines()[0] if str(e) else ''}") from None
     if got != fmt:
         f.close()
         raise ContainerError(f"{name}: not an {fmt} container (format attribute is {got!r})")
-    ver = f.attrs.get("version")
-    if ver is None or int(ver) != version:
+    if not ver_ok:
         f.close()
         raise ContainerError(f"{name}: {fmt} version {ver} is not supported (this lftools reads version {version})")
     return f
@@ -205,6 +212,8 @@ def read_fields(path) -> Fields:
             mf = read_model_meta(g, mname)
             for sname, h in g["slabs"].items():
                 slab, depth = read_slab_meta(h, sname, mf)
+                # Check dtypes before reading: an object (vlen) dataset must never become an array.
+                check_dtypes(h, depth["depth_bits"], f"{name}: models/{mname}/slabs/{sname}")
                 arrs = {k: h[k][()] for k in ("ambient", "diffuse", "depth")}
                 want = {"ambient": slab.shape + (3,), "depth": slab.shape,
                         "diffuse": slab.shape if mf.diffuse_kind == "ratio" else slab.shape + (2,)}
@@ -215,9 +224,22 @@ def read_fields(path) -> Fields:
             models[mname] = mf
         attrs = {k: (v.decode() if isinstance(v, bytes) else v) for k, v in f.attrs.items()}
         return Fields(models=models, scene_name=str(attrs.pop("scene", "")), attrs=attrs)
-    except ContainerError:
-        raise
-    except (KeyError, OSError, ValueError, TypeError) as e:
-        raise ContainerError(f"{name}: damaged fields container: {type(e).__name__}: {e}") from None
+    except ContainerError as e:
+        msg = str(e)
+        raise ContainerError(msg if msg.startswith(f"{name}:") else f"{name}: {msg}") from None
+    except Exception as e:  # whatever h5py or numpy raise on a damaged file, the reader says "damaged"
+        raise ContainerError(f"{name}: damaged fields container: {type(e).__name__}: {str(e).splitlines()[0] if str(e) else ''}") from None
     finally:
         f.close()
+
+
+def check_dtypes(h, depth_bits: int, where: str) -> None:
+    """Refuse a slab group whose datasets are not the documented dtypes (formats/fields.md):
+    ambient and diffuse uint8, depth uint8 (uint16 above 8 bits), depth_bits in 1..16."""
+    if not 1 <= depth_bits <= 16:
+        raise ContainerError(f"{where}: depth_bits {depth_bits} outside 1..16")
+    want = {"ambient": np.uint8, "diffuse": np.uint8, "depth": np.uint8 if depth_bits <= 8 else np.uint16}
+    for k, dt in want.items():
+        got = h[k].dtype
+        if got != np.dtype(dt):
+            raise ContainerError(f"{where}/{k}: dtype {got}, expected {np.dtype(dt)}")

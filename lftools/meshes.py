@@ -174,8 +174,53 @@ def load_mesh(model: Model) -> MeshData:
         raise MeshError(f"{path.name}: mesh file not found ({path})")
     if path.suffix.lower() not in (".ply", ".obj", ".gltf", ".glb", ".off", ".stl"):
         raise MeshError(f"{path.name}: unsupported mesh format {path.suffix!r} (PLY, OBJ, glTF, OFF, STL)")
-    mesh = o3d.io.read_triangle_mesh(str(path), enable_post_processing=False, print_progress=False)
+    mesh, said = _read_quietly(o3d, path)
+    if said and (len(mesh.vertices) == 0 or len(mesh.triangles) == 0):
+        # open3d returns an empty mesh for a file it cannot parse: say what it said
+        raise MeshError(f"{path.name}: cannot read the mesh: {said[0]}")
     return _from_legacy(mesh, path.name)
+
+
+def _read_quietly(o3d, path: Path):
+    """open3d's reader with what it prints captured, so that a bad file gives one error line.
+    open3d's logger writes to Python's sys.stdout, RPly (its PLY parser) to the C stderr:
+    both are captured. Returns (mesh, the lines printed, colour codes and '[Open3D WARNING]'
+    stripped)."""
+    import contextlib
+    import ctypes
+    import io
+    import os
+    import re
+    import sys
+    import tempfile
+
+    libc = ctypes.CDLL(None)
+    sys.stdout.flush()
+    sys.stderr.flush()
+    py = io.StringIO()
+    with tempfile.TemporaryFile() as cap:
+        saved = (os.dup(1), os.dup(2))
+        try:
+            os.dup2(cap.fileno(), 1)
+            os.dup2(cap.fileno(), 2)
+            with contextlib.redirect_stdout(py), contextlib.redirect_stderr(py):
+                try:
+                    mesh = o3d.io.read_triangle_mesh(str(path), enable_post_processing=False, print_progress=False)
+                except UnicodeDecodeError:
+                    # open3d's warning quoted bytes of the file that are not UTF-8 and its
+                    # Python logger could not decode them: the file is not a text mesh
+                    mesh = o3d.geometry.TriangleMesh()
+                    py.write(f"not a valid {path.suffix.lstrip('.').upper()} file (bytes that are not text)\n")
+            libc.fflush(None)  # C stdio buffers must land in `cap`, not after the restore
+        finally:
+            os.dup2(saved[0], 1)
+            os.dup2(saved[1], 2)
+            os.close(saved[0])
+            os.close(saved[1])
+        cap.seek(0)
+        text = cap.read().decode("utf-8", "replace") + py.getvalue()
+    lines = [re.sub(r"\x1b\[[0-9;]*m|\[Open3D \w+\]", "", ln).strip() for ln in text.splitlines()]
+    return mesh, [ln.replace(str(path), path.name) for ln in lines if ln]
 
 
 def texture_factor(tex: Texture | None, points: np.ndarray) -> np.ndarray:
