@@ -10,7 +10,8 @@ import argparse
 import importlib
 import sys
 
-STAGES = ("scene", "bake", "info", "truth", "render", "verify", "compress", "table", "bench", "stability", "plan")
+STAGES = ("scene", "bake", "info", "truth", "render", "verify", "compress", "table", "bench", "stability", "plan",
+          "resolutions")
 
 
 def _load(name):
