@@ -48,26 +48,31 @@ class Config:
     """Root children followed by each vector in tree search (lftools.vq.TreeVQ.beam)."""
     seed: int = 0
     """Seed of training samples and k-means; results depend on it."""
+    workers: int = 2
+    """Models compressed at once, in forked processes (one BLAS thread each); 1 = in process."""
 
 
 def add_arguments(p):
     p.add_argument("fields", type=Path, help="fields container to compress (from `lftools bake`)")
     p.add_argument("-o", "--output", type=Path, default=Config.output, help="compressed container to write (atomically)")
-    p.add_argument("--table", type=Path, default=Config.table, help="stem of the Table 1 files STEM.md, STEM.csv ('' for none)")
+    # str, not Path: Path('') is '.', which would make "--table ''" mean "here" instead of "none"
+    p.add_argument("--table", type=str, default=str(Config.table) if Config.table else "",
+                   help="stem of the Table 1 files STEM.md, STEM.csv ('' for none)")
     p.add_argument("--scene", type=Path, default=None, help="scene file with [models.NAME.codec] (default: the fields' scene_file)")
     p.add_argument("--models", nargs="+", default=None, help="compress only these models")
     p.add_argument("--block", nargs="+", default=[], help="MODEL=SHAPE overrides: a preset 80|20|16 or bu,bv,bs,bt; bare SHAPE for all")
     p.add_argument("--codewords", nargs="+", default=[], help="MODEL=K overrides (0 = raw); bare K for all")
     for name, typ in (("quantizer", str), ("search", str), ("coder", str), ("depth_weight", float), ("train_size", int),
-                      ("beam", int), ("seed", int)):
+                      ("beam", int), ("seed", int), ("workers", int)):
         p.add_argument("--" + name.replace("_", "-"), type=typ, default=getattr(Config, name), help=f"(default {getattr(Config, name)})")
 
 
 def run(ns):
-    table = ns.table if ns.table and str(ns.table) else None
+    table = Path(ns.table) if ns.table else None
     return main(Config(fields=ns.fields, output=ns.output, table=table, scene=ns.scene, models=ns.models, block=ns.block,
                        codewords=ns.codewords, quantizer=ns.quantizer, search=ns.search, coder=ns.coder,
-                       depth_weight=ns.depth_weight, train_size=ns.train_size, beam=ns.beam, seed=ns.seed))
+                       depth_weight=ns.depth_weight, train_size=ns.train_size, beam=ns.beam, seed=ns.seed,
+                       workers=ns.workers))
 
 
 def _overrides(items: list[str], names: list[str], what: str) -> dict:
@@ -126,6 +131,41 @@ def resolve_codecs(cfg: Config, fields) -> tuple[dict, str]:
     return codecs, source
 
 
+_JOB = {}
+
+
+def _compress_one(name):
+    from threadpoolctl import threadpool_limits
+
+    from lftools.compressed import compress_model
+
+    # One BLAS/OpenMP thread a worker: two workers on two cores, not four threads fighting.
+    with threadpool_limits(limits=1):
+        return name, compress_model(_JOB["fields"].models[name], _JOB["codecs"][name])
+
+
+def _compress_parallel(fields, codecs, workers: int, bar) -> dict:
+    """Models in a pool of `workers` forked processes, largest first (the fields are shared
+    by fork, not pickled). Each model is seeded on its own, so the result does not depend
+    on the order in which they finish."""
+    import multiprocessing as mp
+    from concurrent.futures import ProcessPoolExecutor, as_completed
+
+    _JOB.update(fields=fields, codecs=codecs)
+    order = sorted(fields.models, key=lambda n: -fields.models[n].rays)
+    out = {}
+    try:
+        with ProcessPoolExecutor(max_workers=workers, mp_context=mp.get_context("fork")) as pool:
+            for fut in as_completed([pool.submit(_compress_one, n) for n in order]):
+                name, res = fut.result()
+                out[name] = res
+                bar.set_postfix_str(name)
+                bar.update(1)
+    finally:
+        _JOB.clear()
+    return out
+
+
 def main(cfg: Config) -> int:
     import json
 
@@ -147,9 +187,13 @@ def main(cfg: Config) -> int:
     codecs, source = resolve_codecs(cfg, fields)
     out = {}
     with progress(total=len(fields.models), desc="compress", unit="model") as bar:
-        for name, mf in fields.models.items():
-            out[name] = compress_model(mf, codecs[name], progress=lambda s, n=name: bar.set_postfix_str(f"{n}: {s}"))
-            bar.update(1)
+        if cfg.workers <= 1 or len(fields.models) == 1:
+            for name, mf in fields.models.items():
+                out[name] = compress_model(mf, codecs[name], progress=lambda s, n=name: bar.set_postfix_str(f"{n}: {s}"))
+                bar.update(1)
+        else:
+            out = _compress_parallel(fields, codecs, cfg.workers, bar)
+    out = {n: out[n] for n in fields.models}  # container order = fields order, whatever finished first
     attrs = {k: v for k, v in fields.attrs.items() if k not in ("format", "version", "tool")}
     cf = CompressedFields(out, fields.scene_name, attrs)
     write_compressed(cfg.output, cf)
