@@ -29,7 +29,7 @@ ROOT = Path(__file__).resolve().parents[1]
 PY = str(ROOT / ".venv" / "bin" / "python")
 KILL_SEED = 20250611
 TABLE = "tables/t1"
-"""Where compress writes its Table 1 (``--table ''`` should mean none but crashes: see the xfail below)."""
+"""Where compress writes its Table 1 (``--table ''`` means none)."""
 BAKE_KILLS = 12
 COMPRESS_KILLS = 10
 
@@ -244,9 +244,6 @@ def test_killed_bake_and_compress_never_leave_a_partial_file(work):
     assert (out / "fields.h5").read_bytes() == new_f
 
 
-@pytest.mark.xfail(strict=True, reason="pipelines/compress.py: `--table ''` (documented as 'none') becomes Path('.'), "
-                   "which is truthy, so the stage writes the container and then crashes with a traceback in "
-                   "Path('.').with_suffix('.csv') (ValueError, exit 1)")
 def test_compress_with_no_table(work, tmp_path):
     p = lftools("compress", work / "ref" / "a.h5", "-o", tmp_path / "c.h5", "--table", "", cwd=work)
     assert p.returncode == 0, p.stderr
