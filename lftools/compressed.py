@@ -196,7 +196,7 @@ def compress_model(mf: ModelFields, codec: Codec = Codec(), *, progress=None, fi
         slabs[n] = cs
         pos += m
     cm = CompressedModel(_meta(mf), codec, slabs, codebook, pack_array(codebook, codec.codebook_coder, groups=spec.channels(kind)),
-                         zstd_compress(vq.tree_shape_.astype("<u2").tobytes()), pack_counts(counts))
+                         zstd_compress(vq.tree_shape_.astype("<u4").tobytes()), pack_counts(counts))
     encode_s = time.perf_counter() - t0
     say("verify")
     t0 = time.perf_counter()
@@ -348,7 +348,7 @@ def write_compressed(path, cf: CompressedFields) -> None:
                 if not cm.raw:
                     _blob(g, "codebook", cm.codebook_blob, cm.codec.codebook_coder, rows=cm.codewords, cols=cm.dim,
                           axes="codeword, component (s,t,u,v,c order within the block)", units="vector-space uint8")
-                    _blob(g, "tree_shape", cm.tree_blob, "zstd", dtype="<u2",
+                    _blob(g, "tree_shape", cm.tree_blob, "zstd", dtype="<u4",
                           meaning="children per node in depth-first preorder; leaves in that order are codewords")
                     _blob(g, "index_model", cm.counts_blob, "varint+zstd", alphabet=cm.codewords,
                           meaning="symbol counts of the index streams of all slabs")

@@ -23,9 +23,10 @@ Trees (``strategy``):
   KMeans(2) per node: meant for sweeps at small K.
 
 Encoding descends from the root, at each node choosing the nearest child centroid; the last
-step compares the rounded codewords themselves. Vectors are grouped by node and each group
-is one matrix product, so the cost is about ``Σ_levels branching`` distances per vector
-instead of K.
+step compares the rounded codewords themselves. With ``beam`` b > 1 each vector follows its
+b nearest root children and keeps the best of the b leaves reached. Vectors are grouped by
+node and each group is one matrix product (in chunks that bound memory), so the cost is
+about m + b·K/m distances per vector instead of K (16384: ~384 instead of 16384).
 
 Exactness: distances are computed as ``‖c‖²_w − 2 x·(w∘c)`` on values shifted by −128. With
 integer weights and ``3 · 128² · Σw < 2**24`` every term is an integer below float32's exact
@@ -42,8 +43,12 @@ import warnings
 
 import numpy as np
 
-LEAF_CAP = 4.0
-"""A child of an m-ary split gets at most LEAF_CAP × (its parent's leaves / children)."""
+LEAF_CAP = 2.0
+"""A child of an m-ary split gets at most LEAF_CAP × (its parent's leaves / children): on the
+benchmark head (533,872 vectors, K = 16384) a cap of 4 instead of 2 lowered the distortion by
+0.3% and doubled the tree's encode time."""
+SMALL_SPLIT = 1 << 24
+"""k-means splits with points × clusters below this run on one thread (see _kmeans)."""
 SHIFT = 128.0
 """Components are shifted by −SHIFT before distance products (halves their magnitude)."""
 FULL_SEARCH_CHUNK_BYTES = 64 << 20
@@ -69,13 +74,15 @@ class TreeVQ:
     train_size : vectors in the seeded training sample (all when fewer).
     max_iter, tol : k-means iterations and tolerance (sklearn.cluster.KMeans).
     init_trials : candidates per centre in k-means++ seeding (None: sklearn's 2 + log k).
+    init_size : k-means++ seeds from a seeded subsample of at most this many points (and at
+        least 4k); Lloyd iterations then use all of them.
     random_state : int seed; fit is deterministic given it.
     dtype : 'auto' | 'float32' | 'float64' for encoding distances (see module docstring).
     """
 
     def __init__(self, n_codewords: int = 16384, *, strategy: str = "mary", branching: int = 128, levels: int = 2, weights=None,
                  beam: int = 2, train_size: int = 524288, max_iter: int = 20, tol: float = 1e-4,
-                 init_trials: int | None = None, random_state: int = 0, dtype: str = "auto"):
+                 init_trials: int | None = None, init_size: int = 32768, random_state: int = 0, dtype: str = "auto"):
         self.n_codewords = n_codewords
         self.strategy = strategy
         self.branching = branching
@@ -86,6 +93,7 @@ class TreeVQ:
         self.max_iter = max_iter
         self.tol = tol
         self.init_trials = init_trials
+        self.init_size = init_size
         self.random_state = random_state
         self.dtype = dtype
 
@@ -93,7 +101,7 @@ class TreeVQ:
 
     def get_params(self, deep: bool = True) -> dict:
         return {k: getattr(self, k) for k in ("n_codewords", "strategy", "branching", "levels", "weights", "beam", "train_size",
-                                              "max_iter", "tol", "init_trials", "random_state", "dtype")}
+                                              "max_iter", "tol", "init_trials", "init_size", "random_state", "dtype")}
 
     def set_params(self, **params):
         for k, v in params.items():
@@ -153,16 +161,29 @@ class TreeVQ:
     def _kmeans(self, Z, cw, k):
         from sklearn.cluster import KMeans, kmeans_plusplus
 
+        from threadpoolctl import threadpool_limits
+
         seed = int(self._seeds.integers(1 << 31))
         Z32 = Z.astype(np.float32)
-        with warnings.catch_warnings():
+        # Small splits run single-threaded: their many small BLAS/OpenMP calls gain nothing
+        # from a second thread and lose much to thread hand-offs on a shared machine.
+        limit = 1 if len(Z32) * k < SMALL_SPLIT else None
+        with warnings.catch_warnings(), threadpool_limits(limits=limit):
             # Fewer distinct points than clusters cannot happen here (guarded); duplicate
             # centres after an empty-cluster relocation are dropped by the caller.
             warnings.simplefilter("ignore")
             # Seeding and Lloyd in float32 (half the memory traffic of float64; the data are
             # 8-bit). init_trials None is sklearn's 2 + log k candidates a centre: 1 was 6%
             # worse in distortion on the Head-sized sphere, for no time saved at depth 2.
-            init, _ = kmeans_plusplus(Z32, k, sample_weight=cw, random_state=seed, n_local_trials=self.init_trials)
+            # Seed from at most `init_size` points (k-means++ makes k passes over its input,
+            # Lloyd makes max_iter; at the root the seeding dominated and, in small BLAS calls,
+            # slowed 10x when other jobs shared the cores).
+            n_init_pts = max(int(self.init_size), 4 * k)
+            if len(Z32) > n_init_pts:
+                pick = np.sort(np.random.default_rng(seed).choice(len(Z32), n_init_pts, replace=False))
+                init, _ = kmeans_plusplus(Z32[pick], k, sample_weight=cw[pick], random_state=seed, n_local_trials=self.init_trials)
+            else:
+                init, _ = kmeans_plusplus(Z32, k, sample_weight=cw, random_state=seed, n_local_trials=self.init_trials)
             km = KMeans(n_clusters=k, init=init, n_init=1, max_iter=int(self.max_iter), tol=float(self.tol), random_state=seed)
             labels = km.fit_predict(Z32, sample_weight=cw)
         return km.cluster_centers_.astype(np.float64), labels
@@ -193,9 +214,10 @@ class TreeVQ:
         # Depth-first (stack, children pushed in reverse) so that leaves come out in DFS order.
         while stack:
             node, Zn, cn, k, levels = stack.pop()
-            if k >= len(Zn):  # as many leaves as distinct points: the points themselves
-                self._leaves_exact(node, Zn)
+            if k >= len(Zn) and (levels <= 1 or len(Zn) <= int(self.branching)):
+                self._leaves_exact(node, Zn)  # as many leaves as distinct points: the points
                 continue
+            k = min(k, len(Zn))  # more: split anyway, so a big exact codebook is still a tree
             if k == 1:
                 child = self._new_node(np.average(Zn, axis=0, weights=cn))
                 self._nodes_ch[node].append(child)
@@ -215,7 +237,7 @@ class TreeVQ:
                 continue
             # Leaves go where the distortion is (∝ child inertia), at most LEAF_CAP × the
             # even share, so that no child's final split (and its encoding) grows unbounded.
-            cap = max(1, int(LEAF_CAP * k / len(groups)))
+            cap = max(1, int(LEAF_CAP * k / len(groups))) if k < len(Zn) else len(Zn)  # exact: every point a leaf
             share = _allocate(k, [float((cc * ((zz - c) ** 2).sum(axis=1)).sum()) for c, zz, cc in groups],
                               [min(len(zz), cap) for _, zz, _ in groups])
             todo = []
@@ -341,15 +363,9 @@ class TreeVQ:
         beam = max(1, min(int(self.beam), len(self.children_[0])))
         if beam == 1 or len(X) == 0:
             return self.leaf_[self._descend(Xs, np.zeros(len(X), np.int64), np.arange(len(X)))]
-        # Beam at the root: each vector follows its `beam` nearest root children.
-        score = self._child_n2[0][None, :] - 2 * (Xs @ self._child_w[0].T)
-        # The beam nearest root children by repeated argmin (cheaper than a partition for a
-        # beam of 2 or 3): column 0 is the plain descent's choice.
-        top = np.empty((len(X), beam), np.int64)
-        for j in range(beam):
-            top[:, j] = np.argmin(score, axis=1)
-            if j + 1 < beam:
-                score[np.arange(len(X)), top[:, j]] = np.inf
+        # Beam at the root: each vector follows its `beam` nearest root children; column 0 is
+        # the plain descent's choice.
+        top = self._nearest(Xs, np.arange(len(X)), 0, beam)
         rows = np.repeat(np.arange(len(X)), beam)
         node = self.children_[0][top.reshape(-1)]
         leaf = self.leaf_[self._descend(Xs, node, rows)]
@@ -357,6 +373,22 @@ class TreeVQ:
         # Exact final choice among the candidates, with the same arithmetic as full search.
         d = np.stack([self._cb_n2[cand[:, j]] - 2 * np.einsum("nd,nd->n", Xs, self._cb_w[cand[:, j]]) for j in range(beam)], axis=1)
         return cand[np.arange(len(X)), np.argmin(d, axis=1)]
+
+    def _nearest(self, Xs, rows, nd: int, k: int = 1) -> np.ndarray:
+        """For vectors Xs[rows], the positions of the k nearest children of node nd, nearest
+        first ((len(rows),) for k = 1, else (len(rows), k)); in chunks that bound the
+        distance matrix to FULL_SEARCH_CHUNK_BYTES."""
+        cw, n2 = self._child_w[nd], self._child_n2[nd]
+        step = max(1, FULL_SEARCH_CHUNK_BYTES // (max(1, len(cw)) * np.dtype(self._dt).itemsize))
+        out = np.empty((len(rows), k), np.int64)
+        for a in range(0, len(rows), step):
+            score = n2[None, :] - 2 * (Xs[rows[a:a + step]] @ cw.T)
+            r = np.arange(len(score))
+            for j in range(k):  # repeated argmin: cheaper than a partition for k of 2 or 3
+                out[a:a + step, j] = np.argmin(score, axis=1)
+                if j + 1 < k:
+                    score[r, out[a:a + step, j]] = np.inf
+        return out[:, 0] if k == 1 else out
 
     def _descend(self, Xs, node, rows) -> np.ndarray:
         """Greedy descent of paths (node[i] for vector rows[i]) to leaves; returns leaf nodes."""
@@ -371,12 +403,10 @@ class TreeVQ:
             for a, b in zip(starts, ends):
                 nd = int(nodes[a])
                 sel = act[a:b]
-                cw = self._child_w[nd]
-                if len(cw) == 1:
+                if len(self.children_[nd]) == 1:
                     node[sel] = self.children_[nd][0]
                     continue
-                score = self._child_n2[nd][None, :] - 2 * (Xs[rows[sel]] @ cw.T)
-                node[sel] = self.children_[nd][np.argmin(score, axis=1)]
+                node[sel] = self.children_[nd][self._nearest(Xs, rows[sel], nd)]
             active = act[self.leaf_[node[act]] < 0]
         return node
 
