@@ -4,9 +4,8 @@
 out/compressed.h5, out/table1.md, out/table1.csv and out/compressed.config.json.
 Per-model block shape and codewords come from the scene file's [models.NAME.codec]
 (`--scene`, default: the fields container's `scene_file` attribute); `--block` and
-`--codewords` override them per model. Models run one after the other: k-means and the
-distance products already use both cores (OpenMP / BLAS threads), so a process pool would
-only oversubscribe them.
+`--codewords` override them per model. Models run in `--workers` (2) forked processes with
+one BLAS/OpenMP thread each, largest first; `--workers 1` runs them in process on both cores.
 """
 from __future__ import annotations
 
@@ -141,7 +140,9 @@ def _compress_one(name):
 
     # One BLAS/OpenMP thread a worker: two workers on two cores, not four threads fighting.
     with threadpool_limits(limits=1):
-        return name, compress_model(_JOB["fields"].models[name], _JOB["codecs"][name])
+        cm = compress_model(_JOB["fields"].models[name], _JOB["codecs"][name])
+    cm.quantizer = None  # in-memory training state: not worth pickling back
+    return name, cm
 
 
 def _compress_parallel(fields, codecs, workers: int, bar) -> dict:
