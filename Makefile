@@ -57,7 +57,7 @@ render: setup $(SCENE)
 	$(LF) render out/fields.h5 $(SCENE) -o out/frames
 
 verify: setup $(SCENE)
-	$(LF) verify $(SCENE) --fields out/fields.h5 --compressed out/compressed.h5 -o out/verify
+	$(LF) verify $(SCENE) --fields out/fields.h5 --compressed out/compressed.h5 -o out/verify --table out/table1
 
 compress: setup
 	$(LF) compress out/fields.h5 -o out/compressed.h5 --table out/table1

@@ -35,6 +35,8 @@ class Config:
     """Frame indices (default: all)."""
     sheets: bool = True
     """Write a side-by-side sheet (truth | light field | difference x4) per frame."""
+    table: Path | None = None
+    """Table 1 stem (from `lftools compress`): rewrite STEM.md/.csv with the rendered PSNR per model."""
 
 
 def add_arguments(p):
@@ -46,11 +48,13 @@ def add_arguments(p):
     p.add_argument("--engine", default=Config.engine, help="numba (fast) | numpy (the reference)")
     p.add_argument("--frames", type=int, nargs="+", default=None, help="frame indices (default: all)")
     p.add_argument("--sheets", action=__import__("argparse").BooleanOptionalAction, default=True, help="write sheets")
+    p.add_argument("--table", type=Path, default=None,
+                   help="Table 1 stem from `lftools compress` (e.g. out/table1): fill in its rendered PSNR per model")
 
 
 def run(ns):
     return main(Config(scene=ns.scene, fields=ns.fields, compressed=ns.compressed, output=ns.output, interp=ns.interp, engine=ns.engine,
-                       frames=ns.frames, sheets=ns.sheets))
+                       frames=ns.frames, sheets=ns.sheets, table=ns.table))
 
 
 def compare(truth, lf, lights) -> dict:
@@ -175,6 +179,8 @@ def main(cfg: Config) -> int:
     if "compressed" in rows:
         report["compressed"] = {"summary": summarize(rows["compressed"], gt_ms), "frames": rows["compressed"],
                                 "per_model_psnr_db": {m: _psnr_from(a) for m, a in model_acc["compressed"].items()}}
+    if cfg.table is not None and "compressed" in report:
+        write_rendered_table(cfg.compressed, cfg.table, report["compressed"]["per_model_psnr_db"])
     atomic_write_text(cfg.output / "report.json", json.dumps(report, indent=2) + "\n")
     atomic_write_text(cfg.output / "report.md", markdown(report))
     save_config(cfg, cfg.output / "verify.config.json")
@@ -183,6 +189,23 @@ def main(cfg: Config) -> int:
         s = report["compressed"]["summary"]
         print(json.dumps({"compressed_" + k: (round(v, 3) if isinstance(v, float) else v) for k, v in s.items() if k not in ("shadow_iou", "cast_shadow_iou", "shadow_iou_outside_edge_band")}))
     return 0
+
+
+def write_rendered_table(compressed: Path, stem: Path, rendered: dict) -> None:
+    """Table 1 again, with each model's rendered PSNR (its pixels, compressed render against
+    the ground truth, over the animation) in the rendered_psnr column."""
+    from lftools.atomic import atomic_write_text
+    from lftools.compressed import read_compressed
+    from lftools.table import COLUMNS, TABLE_NOTES, container_table, format_csv, format_markdown
+
+    cf = read_compressed(compressed)
+    rows = container_table(cf, rendered_psnr=rendered)
+    stem = Path(stem)
+    atomic_write_text(stem.with_suffix(".csv"), format_csv(rows, COLUMNS))
+    atomic_write_text(stem.with_suffix(".md"), format_markdown(rows, COLUMNS, title=f"Table 1: {cf.scene_name or compressed.name}",
+                                                              notes=TABLE_NOTES + " Rendered PSNR: the model's pixels in the "
+                                                              "render from the compressed container against the ground truth, "
+                                                              "all frames (lftools verify)."))
 
 
 def markdown(report: dict) -> str:
