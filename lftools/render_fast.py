@@ -23,7 +23,6 @@ from .fields import Fields
 from .render import DC_CONVERGED, INTERPOLATORS, RenderOptions, is_flat, is_pinhole, view_order
 from .result import RenderResult
 from .scene import Frame
-from .slabs import SLAB_AXES
 
 MODES = {name: i for i, name in enumerate(INTERPOLATORS)}
 NEAREST, BILINEAR_UV, QUADRILINEAR, DEPTH_CORRECTED = range(4)

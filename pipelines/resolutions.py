@@ -9,7 +9,6 @@ models ('flat-ratio': walls and floor with the ratio channel instead of stored n
 from __future__ import annotations
 
 import json
-import shutil
 import tomllib
 from pathlib import Path
 

@@ -8,7 +8,6 @@ from __future__ import annotations
 
 import json
 import math
-import time
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -217,9 +216,9 @@ def markdown(report: dict) -> str:
         s = block["summary"]
         lines += [f"## Rendered from {label}", "",
                   f"- mean PSNR **{s['mean_psnr_db']:.2f} dB**, worst frame {s['min_psnr_db']:.2f} dB",
-                  f"- shadow IoU per light (pooled): " + ", ".join(f"{k} {v:.3f}" for k, v in s["shadow_iou"].items())
+                  "- shadow IoU per light (pooled): " + ", ".join(f"{k} {v:.3f}" for k, v in s["shadow_iou"].items())
                   + f"; worst single frame {s['min_shadow_iou_per_frame']:.3f}",
-                  f"- cast-shadow IoU per light (pooled): " + ", ".join(f"{k} {v:.3f}" for k, v in s["cast_shadow_iou"].items()),
+                  "- cast-shadow IoU per light (pooled): " + ", ".join(f"{k} {v:.3f}" for k, v in s["cast_shadow_iou"].items()),
                   f"- shadow IoU outside a {EDGE_BAND_PX}-px band around the truth's shadow edge: "
                   + ", ".join(f"{k} {v:.3f}" for k, v in s["shadow_iou_outside_edge_band"].items()),
                   f"- silhouette error: {s['coverage_diff_px_mean']:.0f} px per frame (mean)",
