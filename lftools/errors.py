@@ -1,7 +1,19 @@
-"""The errors a user can cause; the CLI prints them as one line and exits 2."""
-from .fields import ContainerError
-from .meshes import MeshError
-from .scene import SceneError
+"""The errors a user can cause; the CLI prints them as one line and exits 2.
+
+A leaf module: every package raises these, none of them is imported here.
+"""
+
+
+class SceneError(ValueError):
+    """A scene file (or document) is invalid: one line naming the file and the field."""
+
+
+class MeshError(ValueError):
+    """A mesh file cannot be used: one line naming the file and what is wrong."""
+
+
+class ContainerError(ValueError):
+    """A fields or compressed container cannot be read: one line naming the file."""
 
 
 class ConfigError(ValueError):

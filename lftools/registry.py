@@ -3,11 +3,11 @@
 Quantizers are factories ``f(n_codewords, *, weights, random_state, **params)`` returning an
 unfitted scikit-learn-style estimator (fit / transform(X, search=...) / inverse_transform,
 ``codebook_``); entropy coders are classes with ``encode(symbols, counts) -> bytes`` and
-``decode(data, n, counts)`` (lftools.entropy).
+``decode(data, n, counts)`` (lftools.codec.entropy).
 """
 from __future__ import annotations
 
-from .entropy import CODERS
+from lftools.codec.entropy import CODERS
 
 QUANTIZERS = {}
 
@@ -23,7 +23,7 @@ def register_quantizer(name: str):
 @register_quantizer("tree")
 def _tree(n_codewords, *, weights=None, random_state=0, **params):
     """m-ary tree of k-means splits (TreeVQ strategy='mary'; 128 x ~128 leaves, beam 2)."""
-    from .vq import TreeVQ
+    from lftools.codec.vq import TreeVQ
 
     return TreeVQ(n_codewords, strategy="mary", weights=weights, random_state=random_state, **params)
 
@@ -31,7 +31,7 @@ def _tree(n_codewords, *, weights=None, random_state=0, **params):
 @register_quantizer("tree-greedy")
 def _tree_greedy(n_codewords, *, weights=None, random_state=0, **params):
     """Binary tree grown by the largest distortion decrease (TreeVQ strategy='greedy')."""
-    from .vq import TreeVQ
+    from lftools.codec.vq import TreeVQ
 
     return TreeVQ(n_codewords, strategy="greedy", weights=weights, random_state=random_state, **params)
 
@@ -52,13 +52,13 @@ def make_coder(name: str):
 
 
 def _numba_renderer():
-    from .render_fast import FastRenderer
+    from lftools.render.numba_engine import FastRenderer
 
     return FastRenderer
 
 
 def _numpy_renderer():
-    from .render import LightFieldRenderer
+    from lftools.render.reference import LightFieldRenderer
 
     return LightFieldRenderer
 

@@ -36,11 +36,11 @@ def run(ns):
 def main(cfg: Config) -> int:
     import json
 
-    from lftools.bake import bake_model
+    from lftools.fields.bake import bake_model
     from lftools.errors import ConfigError
-    from lftools.fields import Fields, write_fields
-    from lftools.meshes import load_mesh
-    from lftools.scene import read_scene
+    from lftools.fields.container import Fields, write_fields
+    from lftools.scene.meshes import load_mesh
+    from lftools.scene.model import read_scene
 
     from .common import progress, save_config
 
@@ -52,7 +52,7 @@ def main(cfg: Config) -> int:
     models = [scene.models[n] for n in names]
     meshes = {m.name: load_mesh(m) for m in models}  # fail on a bad mesh before any work
     total = 0
-    from lftools.bake import model_box, make_slabs
+    from lftools.fields.bake import model_box, make_slabs
 
     for m in models:
         c, h = model_box(*meshes[m.name].bounds)
@@ -90,7 +90,7 @@ def bare_cast_seconds(models, meshes, baked, bar_total: int) -> float:
     import numpy as np
     import open3d as o3d
 
-    from lftools.bake import BATCH_RAYS, raycasting_scene
+    from lftools.fields.bake import BATCH_RAYS, raycasting_scene
 
     from .common import progress
 

@@ -56,7 +56,7 @@ class Config:
     repeat: int = 3
     """Runs per timing; the median is reported."""
     rd_sweep: list[str] = field(default_factory=lambda: ["head:80", "upper_arm:80,20,16"])
-    """Rate-distortion models and their block presets, MODEL:B1,B2 (presets of lftools.blocks)."""
+    """Rate-distortion models and their block presets, MODEL:B1,B2 (presets of lftools.codec.blocks)."""
     rd_codewords: list[int] = field(default_factory=lambda: [256, 1024, 4096, 16384])
     """Codebook sizes of the rate-distortion sweep."""
     rd_full_max: float = 2.5e9
@@ -125,7 +125,7 @@ def _scales(items):
 
 
 def _sweep_spec(items, fields):
-    from lftools.blocks import BLOCK_PRESETS
+    from lftools.codec.blocks import BLOCK_PRESETS
     from lftools.errors import ConfigError
 
     out = []
@@ -145,9 +145,9 @@ class _Context:
     """What the sections share: scene, meshes, fields, ground-truth frames."""
 
     def __init__(self, cfg: Config):
-        from lftools.fields import read_fields
-        from lftools.meshes import load_mesh
-        from lftools.scene import read_scene
+        from lftools.fields.container import read_fields
+        from lftools.scene.meshes import load_mesh
+        from lftools.scene.model import read_scene
 
         self.cfg = cfg
         self.scene = read_scene(cfg.scene)
@@ -161,7 +161,7 @@ class _Context:
     def truths(self):
         """Ground truth of cfg.frames, timed with cfg.repeat (shared by rd and render)."""
         if self._truth is None:
-            from lftools.bench import truth_frames
+            from lftools.experiments.bench import truth_frames
 
             self._truth = truth_frames(self.scene, self.meshes, self.cfg.frames, repeat=self.cfg.repeat)
         return self._truth
@@ -174,8 +174,8 @@ class _Context:
 def section_rd(ctx: _Context) -> dict:
     import numpy as np
 
-    from lftools import bench as B
-    from lftools.render import RenderOptions, make_renderer
+    from lftools.experiments import bench as B
+    from lftools.render.reference import RenderOptions, make_renderer
 
     cfg = ctx.cfg
     truths, _ = ctx.truths()
@@ -286,18 +286,18 @@ def section_render(ctx: _Context) -> dict:
 
     import numpy as np
 
-    from lftools import bench as B
-    from lftools.benchmark import SKELETON
-    from lftools.compressed import decode_compressed
-    from lftools.fields import read_fields
-    from lftools.render import RenderOptions, make_renderer
-    from lftools.truth import TruthRenderer
+    from lftools.experiments import bench as B
+    from lftools.scene.builtin import SKELETON
+    from lftools.codec.container import decode_compressed
+    from lftools.fields.container import read_fields
+    from lftools.render.reference import RenderOptions, make_renderer
+    from lftools.render.truth import TruthRenderer
 
     cfg = ctx.cfg
     scene = ctx.scene
     truths, _ = ctx.truths()
     # The default configuration (fields as baked, quadrilinear, numba) is rendered alongside
-    # every other measurement (lftools.bench.paired_ms): each point's time is also a ratio to
+    # every other measurement (lftools.experiments.bench.paired_ms): each point's time is also a ratio to
     # it, which a change of the machine's load does not move.
     ref = make_renderer(ctx.fields, scene.object_models, scene.ambient, RenderOptions(), engine="numba")
     gt = TruthRenderer(scene, ctx.meshes)
@@ -359,11 +359,11 @@ def section_render(ctx: _Context) -> dict:
 def section_complexity(ctx: _Context) -> dict:
     import numpy as np
 
-    from lftools import bench as B
-    from lftools.benchmark import SKELETON
-    from lftools.metrics import psnr_srgb8
-    from lftools.render import RenderOptions, make_renderer
-    from lftools.truth import TruthRenderer
+    from lftools.experiments import bench as B
+    from lftools.scene.builtin import SKELETON
+    from lftools.eval.metrics import psnr_srgb8
+    from lftools.render.reference import RenderOptions, make_renderer
+    from lftools.render.truth import TruthRenderer
 
     cfg = ctx.cfg
     scene = ctx.scene
@@ -402,7 +402,7 @@ def section_complexity(ctx: _Context) -> dict:
 
 
 def section_throughput(ctx: _Context) -> dict:
-    from lftools import bench as B
+    from lftools.experiments import bench as B
 
     cfg = ctx.cfg
     scene = ctx.scene
@@ -660,7 +660,7 @@ def charts(results: dict, out: Path) -> list[str]:
 def main(cfg: Config) -> int:
     import os
 
-    from lftools import bench as B
+    from lftools.experiments import bench as B
     from lftools.atomic import atomic_write_text
     from lftools.errors import ConfigError
 

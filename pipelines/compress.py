@@ -38,13 +38,13 @@ class Config:
     search: str = "tree"
     """Encoder search: 'tree' or 'full' (the exhaustive reference)."""
     coder: str = "ans"
-    """Entropy coder of the index streams (lftools.entropy.CODERS)."""
+    """Entropy coder of the index streams (lftools.codec.entropy.CODERS)."""
     depth_weight: float = 4.0
-    """Distortion weight of depth against colour (lftools.blocks.CHANNEL_WEIGHTS)."""
+    """Distortion weight of depth against colour (lftools.codec.blocks.CHANNEL_WEIGHTS)."""
     train_size: int = 524288
     """Training sample of vectors per model (seeded)."""
     beam: int = 2
-    """Root children followed by each vector in tree search (lftools.vq.TreeVQ.beam)."""
+    """Root children followed by each vector in tree search (lftools.codec.vq.TreeVQ.beam)."""
     seed: int = 0
     """Seed of training samples and k-means; results depend on it."""
     workers: int = 2
@@ -90,7 +90,7 @@ def _overrides(items: list[str], names: list[str], what: str) -> dict:
 
 
 def _block(v: str):
-    from lftools.blocks import BLOCK_PRESETS, block_spec
+    from lftools.codec.blocks import BLOCK_PRESETS, block_spec
     from lftools.errors import ConfigError
 
     try:
@@ -101,9 +101,9 @@ def _block(v: str):
 
 def resolve_codecs(cfg: Config, fields) -> tuple[dict, str]:
     """Per-model Codec from the scene file and the overrides; also says where they came from."""
-    from lftools.compressed import Codec
+    from lftools.codec.container import Codec
     from lftools.errors import ConfigError
-    from lftools.scene import CodecSettings, read_scene
+    from lftools.scene.model import CodecSettings, read_scene
 
     names = list(fields.models)
     scene_path = cfg.scene or (Path(str(fields.attrs["scene_file"])) if fields.attrs.get("scene_file") else None)
@@ -136,7 +136,7 @@ _JOB = {}
 def _compress_one(name):
     from threadpoolctl import threadpool_limits
 
-    from lftools.compressed import compress_model
+    from lftools.codec.container import compress_model
 
     # One BLAS/OpenMP thread a worker: two workers on two cores, not four threads fighting.
     with threadpool_limits(limits=1):
@@ -171,10 +171,10 @@ def main(cfg: Config) -> int:
     import json
 
     from lftools.atomic import atomic_write_text
-    from lftools.compressed import compress_model, CompressedFields, write_compressed
+    from lftools.codec.container import compress_model, CompressedFields, write_compressed
     from lftools.errors import ConfigError
-    from lftools.fields import read_fields
-    from lftools.table import COLUMNS, TABLE_NOTES, container_table, format_csv, format_markdown
+    from lftools.fields.container import read_fields
+    from lftools.codec.table import COLUMNS, TABLE_NOTES, container_table, format_csv, format_markdown
 
     from .common import progress, save_config
 

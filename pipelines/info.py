@@ -26,7 +26,7 @@ def describe(fields) -> dict:
 
 
 def run(ns):
-    from lftools.fields import read_fields
+    from lftools.fields.container import read_fields
 
     d = describe(read_fields(ns.file))
     if ns.json:

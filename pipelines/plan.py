@@ -1,7 +1,7 @@
 """Stage `plan`: scene → per-model bake and codec settings with their reasons (formats/plan.md).
 
 ``lftools plan SCENE --target-psnr 30 -o out/plan.json --scene-out out/scenes/planned/scene.toml``
-reads the scene and its meshes' bounds, calls `lftools.plan.plan_scene`, writes the plan
+reads the scene and its meshes' bounds, calls `lftools.plan.planner.plan_scene`, writes the plan
 file and, with --scene-out, a derived scene file with the planned settings (mesh paths
 rewritten relative to it) that `lftools bake` and `lftools compress` take unchanged.
 Writes plan.config.json beside the plan for provenance.
@@ -51,9 +51,9 @@ def main(cfg: Config) -> int:
     import math
 
     from lftools.errors import ConfigError
-    from lftools.meshes import load_mesh
-    from lftools.plan import PlanOptions, plan_scene, planned_document, write_plan
-    from lftools.scene import read_scene, write_scene
+    from lftools.scene.meshes import load_mesh
+    from lftools.plan.planner import PlanOptions, plan_scene, planned_document, write_plan
+    from lftools.scene.model import read_scene, write_scene
 
     from .common import save_config
 

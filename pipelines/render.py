@@ -42,7 +42,7 @@ def load_light_fields(path):
     """Fields from a fields container, or decoded from a compressed container (at load)."""
     import h5py
 
-    from lftools.fields import ContainerError, read_fields
+    from lftools.fields.container import ContainerError, read_fields
 
     path = Path(path)
     try:
@@ -53,7 +53,7 @@ def load_light_fields(path):
     if isinstance(fmt, bytes):
         fmt = fmt.decode()
     if fmt == "lftools-compressed":
-        from lftools.compressed import decode_compressed
+        from lftools.codec.container import decode_compressed
 
         return decode_compressed(path)
     if fmt != "lftools-fields":
@@ -74,9 +74,9 @@ def frame_indices(scene, wanted):
 
 
 def main(cfg: Config) -> int:
-    from lftools.imageio import frame_attrs, write_exr, write_png
-    from lftools.render import RenderOptions, make_renderer
-    from lftools.scene import read_scene
+    from lftools.render.frames import frame_attrs, write_exr, write_png
+    from lftools.render.reference import RenderOptions, make_renderer
+    from lftools.scene.model import read_scene
 
     from .common import progress, save_config
 

@@ -82,7 +82,7 @@ def run(ns):
         fields = out / "fields.h5"
         bake_stage.main(bake_stage.Config(scene=out / "scene.toml", output=fields))
         verify_stage.main(verify_stage.Config(scene=out / "scene.toml", fields=fields, output=out / "verify", sheets=False))
-        from lftools.fields import read_fields
+        from lftools.fields.container import read_fields
 
         raw = describe(read_fields(fields))["total_raw_mb"]
         s = json.loads((out / "verify" / "report.json").read_text())["summary"]

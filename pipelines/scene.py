@@ -60,9 +60,9 @@ def write_ply(path: Path, mesh) -> None:
 def main(cfg: Config) -> int:
     import json
 
-    from lftools.benchmark import build_benchmark
+    from lftools.scene.builtin import build_benchmark
     from lftools.errors import ConfigError
-    from lftools.scene import write_scene
+    from lftools.scene.model import write_scene
 
     from .common import progress, save_config
 

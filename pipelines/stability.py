@@ -1,4 +1,4 @@
-"""Stage `stability`: where the method fails (lftools.stability sweeps), one chart per sweep.
+"""Stage `stability`: where the method fails (lftools.experiments.stability sweeps), one chart per sweep.
 
 ``lftools stability -o out/stability`` writes out/stability/results.json (every point of
 every sweep, the measured thresholds, the limits), one PNG chart per sweep
@@ -23,7 +23,7 @@ class Config:
     output: Path = Path("out/stability")
     """Folder for results.json and one PNG chart per sweep."""
     sweeps: list[str] = field(default_factory=list)
-    """Sweeps to run (default: all of lftools.stability.SWEEPS)."""
+    """Sweeps to run (default: all of lftools.experiments.stability.SWEEPS)."""
     resolution: list[int] = field(default_factory=lambda: [128, 96])
     """Frame width and height in pixels (128×96: the silhouette of a 1 m ball 3 m away is
     ~140 px long, so one pixel more or less does not swing the PSNR by a dB)."""
@@ -43,7 +43,7 @@ def run(ns):
 
 
 def main(cfg: Config) -> int:
-    from lftools import stability as S
+    from lftools.experiments import stability as S
     from lftools.atomic import atomic_write_text
     from lftools.errors import ConfigError
 
@@ -126,7 +126,7 @@ def chart(sw, path: Path) -> None:
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    from lftools import stability as S
+    from lftools.experiments import stability as S
     from lftools.atomic import atomic_path
 
     spec = CHARTS.get(sw.name, {"x": sw.parameter, "panels": [("psnr", "psnr_object")]})

@@ -15,7 +15,7 @@ def add_arguments(p):
 
 def run(ns):
     from lftools.errors import ConfigError
-    from lftools.table import (COLUMNS, PAPER_COLUMNS, TABLE_NOTES, container_table, format_csv, format_markdown,
+    from lftools.codec.table import (COLUMNS, PAPER_COLUMNS, TABLE_NOTES, container_table, format_csv, format_markdown,
                                paper_table, read_table_csv)
 
     if ns.paper:
@@ -32,7 +32,7 @@ def run(ns):
         if ns.file.suffix == ".csv":
             rows, cols = read_table_csv(ns.file.read_text()), COLUMNS
         else:
-            from lftools.compressed import read_compressed
+            from lftools.codec.container import read_compressed
 
             rows, cols = container_table(read_compressed(ns.file)), COLUMNS
         title, notes = f"Table 1: {ns.file.name}", TABLE_NOTES

@@ -47,10 +47,10 @@ def main(cfg: Config) -> int:
     import statistics
 
     from lftools.errors import ConfigError
-    from lftools.imageio import frame_attrs, write_exr, write_png
-    from lftools.meshes import load_mesh
-    from lftools.scene import read_scene
-    from lftools.truth import TruthRenderer
+    from lftools.render.frames import frame_attrs, write_exr, write_png
+    from lftools.scene.meshes import load_mesh
+    from lftools.scene.model import read_scene
+    from lftools.render.truth import TruthRenderer
 
     from .common import progress, save_config
 

@@ -58,7 +58,7 @@ def run(ns):
 
 def compare(truth, lf, lights) -> dict:
     """Per-frame figures of a light field render against the ground truth."""
-    from lftools.metrics import coverage_diff, psnr_srgb8
+    from lftools.eval.metrics import coverage_diff, psnr_srgb8
 
     out = {"psnr_db": float(psnr_srgb8(truth.rgb, lf.rgb)), "coverage_diff_px": int(coverage_diff(truth.object_id, lf.object_id)),
            "ms": 1000 * lf.seconds, "shadow": {}}
@@ -111,7 +111,7 @@ def summarize(frames: list[dict], gt_ms: list[float]) -> dict:
 
 def per_model_psnr(truth, lf, frame) -> dict:
     """Squared error sums per model over the pixels whose ground-truth object is an instance of it."""
-    from lftools.imageio import to_srgb8
+    from lftools.render.frames import to_srgb8
 
     a, b = to_srgb8(truth.rgb).astype(np.float64), to_srgb8(lf.rgb).astype(np.float64)
     se = ((a - b) ** 2).sum(axis=-1)
@@ -131,11 +131,11 @@ def _psnr_from(acc):
 
 
 def main(cfg: Config) -> int:
-    from lftools.imageio import contact_sheet
-    from lftools.meshes import load_mesh
-    from lftools.render import RenderOptions, make_renderer
-    from lftools.scene import read_scene
-    from lftools.truth import TruthRenderer
+    from lftools.render.frames import contact_sheet
+    from lftools.scene.meshes import load_mesh
+    from lftools.render.reference import RenderOptions, make_renderer
+    from lftools.scene.model import read_scene
+    from lftools.render.truth import TruthRenderer
     from lftools.atomic import atomic_write_text
 
     from .common import progress, save_config
@@ -166,7 +166,7 @@ def main(cfg: Config) -> int:
                 tot[0] += acc[0]
                 tot[1] += acc[1]
             if cfg.sheets and k == "fields":
-                from lftools.imageio import write_png
+                from lftools.render.frames import write_png
 
                 write_png(cfg.output / "sheets" / f"frame_{i:04d}.png", contact_sheet(truth.rgb, lf.rgb))
     report = {"scene": str(cfg.scene), "interp": cfg.interp, "psnr": "8-bit sRGB, peak 255, all pixels (capped at 100 dB)",
@@ -194,8 +194,8 @@ def write_rendered_table(compressed: Path, stem: Path, rendered: dict) -> None:
     """Table 1 again, with each model's rendered PSNR (its pixels, compressed render against
     the ground truth, over the animation) in the rendered_psnr column."""
     from lftools.atomic import atomic_write_text
-    from lftools.compressed import read_compressed
-    from lftools.table import COLUMNS, TABLE_NOTES, container_table, format_csv, format_markdown
+    from lftools.codec.container import read_compressed
+    from lftools.codec.table import COLUMNS, TABLE_NOTES, container_table, format_csv, format_markdown
 
     cf = read_compressed(compressed)
     rows = container_table(cf, rendered_psnr=rendered)

@@ -8,10 +8,10 @@ import pytest
 
 def bake_doc(doc):
     """Scene document → (scene, fields, meshes): every model baked, in memory."""
-    from lftools.bake import bake_model
-    from lftools.fields import Fields
-    from lftools.meshes import load_mesh
-    from lftools.scene import scene_from_dict
+    from lftools.fields.bake import bake_model
+    from lftools.fields.container import Fields
+    from lftools.scene.meshes import load_mesh
+    from lftools.scene.model import scene_from_dict
 
     scene = scene_from_dict(doc)
     meshes = {n: load_mesh(m) for n, m in scene.models.items()}

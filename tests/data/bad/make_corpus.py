@@ -192,11 +192,11 @@ def write(name: str, data) -> None:
 def containers(manifest: list) -> None:
     import h5py
 
-    from lftools.bake import bake_model
-    from lftools.compressed import Codec, CompressedFields, compress_model, write_compressed
-    from lftools.fields import Fields, write_fields
-    from lftools.meshes import load_mesh
-    from lftools.scene import BakeSettings, Model
+    from lftools.fields.bake import bake_model
+    from lftools.codec.container import Codec, CompressedFields, compress_model, write_compressed
+    from lftools.fields.container import Fields, write_fields
+    from lftools.scene.meshes import load_mesh
+    from lftools.scene.model import BakeSettings, Model
 
     m = Model("ball", procedural={"kind": "sphere", "radius": 0.5, "resolution": 8},
               bake=BakeSettings(slabs=("+z",), uv=(4, 4), st=(2, 2)))
@@ -382,9 +382,9 @@ def reader_outcome(path: Path, kind: str) -> str:
         os.close(r)
         out = "ok"
         try:
-            from lftools.compressed import decode_compressed
+            from lftools.codec.container import decode_compressed
             from lftools.errors import USER_ERRORS
-            from lftools.fields import read_fields
+            from lftools.fields.container import read_fields
 
             (read_fields if kind == "fields" else decode_compressed)(path)
         except USER_ERRORS:

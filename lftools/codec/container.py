@@ -1,0 +1,439 @@
+"""Compression of per-model fields and the compressed container (formats/compressed.md).
+
+Per model (DESIGN.md §6): every slab's rays → block vectors (lftools.codec.blocks); all-MISS blocks
+are skipped (a skip map per slab); the other blocks of all slabs train one tree-structured
+VQ (lftools.codec.vq) and are encoded against its rounded codebook; coverage is then enforced
+exactly (blocks.enforce_coverage); the index stream of each slab is entropy-coded with one
+static model per model (lftools.codec.entropy), the codebook too. ``codewords == 0`` stores the
+model raw (the paper's Lower column, rate 1).
+
+`decode_compressed(path)` gives the same in-memory `Fields` as `lftools.fields.container.read_fields`
+(same shapes, dtypes and metadata; the values are the quantised ones), so the renderer renders
+from the compressed container directly.
+"""
+from __future__ import annotations
+
+import json
+import time
+import zlib
+from dataclasses import dataclass, field, replace
+from pathlib import Path
+
+import numpy as np
+
+from lftools import __version__
+from lftools.atomic import atomic_path
+from lftools.codec.blocks import (DEPTH_TOP, MISS_THRESHOLD, BlockSpec, block_spec, channel_weights, empty_vector,
+                     enforce_coverage, from_blocks, slab_to_blocks)
+from lftools.codec.entropy import (entropy_bits, get_coder, pack_array, pack_counts, symbol_counts, unpack_array, unpack_counts,
+                      zstd_compress, zstd_decompress)
+from lftools.fields.container import (FIELDS_FORMAT, FIELDS_VERSION, ContainerError, Fields, ModelFields, SlabFields, open_container,
+                     read_model_meta, read_slab_meta, write_model_meta, write_slab_meta)
+
+COMPRESSED_FORMAT = "lftools-compressed"
+COMPRESSED_VERSION = 1
+
+
+@dataclass(frozen=True)
+class Codec:
+    """Resolved compression settings of one model (stored with it, formats/compressed.md)."""
+
+    block: BlockSpec = BlockSpec()
+    """Block shape and where depth goes (lftools.codec.blocks.BlockSpec, or a preset name)."""
+    codewords: int = 16384
+    """Requested codebook size K; 0 stores the model raw."""
+    quantizer: str = "tree"
+    """Quantizer name in lftools.registry.QUANTIZERS."""
+    params: dict = field(default_factory=dict)
+    """Extra quantizer hyperparameters (e.g. branching, beam, train_size)."""
+    weights: dict = field(default_factory=dict)
+    """Distortion weight per channel group {'rgb', 'diffuse', 'depth'} (blocks.CHANNEL_WEIGHTS)."""
+    search: str = "tree"
+    """Encoder: 'tree' (descent) or 'full' (exhaustive search, the reference)."""
+    coder: str = "ans"
+    """Entropy coder of the index streams (lftools.codec.entropy.CODERS)."""
+    codebook_coder: str = "lzma"
+    """Lossless coder of the codebook bytes (lftools.codec.entropy.BYTE_CODERS)."""
+    seed: int = 0
+    """Seed of the training sample and of k-means; results depend on it."""
+
+    def __post_init__(self):
+        object.__setattr__(self, "block", block_spec(self.block))
+        if int(self.codewords) < 0:
+            raise ValueError("codewords must be >= 0")
+
+    def to_dict(self) -> dict:
+        return {"block": self.block.to_dict(), "codewords": int(self.codewords), "quantizer": self.quantizer,
+                "params": dict(self.params), "weights": dict(self.weights), "search": self.search,
+                "coder": self.coder, "codebook_coder": self.codebook_coder, "seed": int(self.seed), "depth_top": DEPTH_TOP, "miss_threshold": MISS_THRESHOLD}
+
+    @classmethod
+    def from_dict(cls, d: dict) -> "Codec":
+        keys = ("block", "codewords", "quantizer", "params", "weights", "search", "coder", "codebook_coder", "seed")
+        return cls(**{k: d[k] for k in keys if k in d})
+
+
+@dataclass
+class CompressedSlab:
+    """One slab: its geometry and depth coding, skip map and coded index stream (or raw arrays)."""
+
+    fields: SlabFields  # geometry + depth attributes; arrays are None (or the raw arrays)
+    grid: tuple = ()
+    blocks: int = 0
+    empty: int = 0
+    skip: bytes = b""
+    index: bytes = b""
+    side_depth: bytes = b""
+
+    @property
+    def coded(self) -> int:
+        return self.blocks - self.empty
+
+
+@dataclass
+class CompressedModel:
+    meta: ModelFields  # metadata; slabs empty
+    codec: Codec
+    slabs: dict  # name -> CompressedSlab
+    codebook: np.ndarray | None = None  # (K, dim) uint8
+    codebook_blob: bytes = b""
+    tree_blob: bytes = b""
+    counts_blob: bytes = b""
+    stats: dict = field(default_factory=dict)
+    quantizer: object = None  # the fitted quantizer, in memory after compress_model only
+
+    @property
+    def raw(self) -> bool:
+        return self.codebook is None
+
+    @property
+    def dim(self) -> int:
+        return self.codec.block.dim(self.meta.diffuse_kind)
+
+    @property
+    def codewords(self) -> int:
+        return 0 if self.codebook is None else len(self.codebook)
+
+    def stored_bytes(self) -> dict:
+        """Bytes stored per part (what the table reports as coded sizes)."""
+        if self.raw:
+            raw = sum(sf.fields.ambient.nbytes + sf.fields.diffuse.nbytes + sf.fields.depth.nbytes for sf in self.slabs.values())
+            return {"raw": raw, "codebook": 0, "tree": 0, "counts": 0, "skip": 0, "index": 0, "side": 0}
+        return {"raw": 0, "codebook": len(self.codebook_blob), "tree": len(self.tree_blob), "counts": len(self.counts_blob),
+                "skip": sum(len(s.skip) for s in self.slabs.values()), "index": sum(len(s.index) for s in self.slabs.values()),
+                "side": sum(len(s.side_depth) for s in self.slabs.values())}
+
+
+@dataclass
+class CompressedFields:
+    models: dict  # name -> CompressedModel
+    scene_name: str = ""
+    attrs: dict = field(default_factory=dict)  # the fields container's root attributes
+
+
+# ---------------------------------------------------------------------------------------
+# Compute
+
+
+def _shell(sf: SlabFields, arrays=(None, None, None)) -> SlabFields:
+    return SlabFields(sf.slab, *arrays, depth_offset=sf.depth_offset, depth_scale=sf.depth_scale, depth_bits=sf.depth_bits)
+
+
+def _meta(mf: ModelFields) -> ModelFields:
+    return replace(mf, slabs={})
+
+
+def compress_model(mf: ModelFields, codec: Codec = Codec(), *, progress=None, fitted=None) -> CompressedModel:
+    """Quantise and entropy-code one model's fields; `progress(str)` is told each step.
+
+    `fitted`: a quantizer already fitted on this model's vectors with this codec (e.g. the
+    ``.quantizer`` of an earlier result), reused instead of training; sweeps over
+    `codec.search` or `codec.coder` then train once.
+    Returns a CompressedModel whose ``stats`` holds timings (train_s, encode_s, decode_s),
+    counts (vectors, empty_blocks, coverage repair) and per-channel PSNR over hit rays.
+    """
+    from lftools.registry import make_quantizer
+
+    say = progress or (lambda s: None)
+    if codec.codewords == 0:
+        slabs = {n: CompressedSlab(_shell(sf, (sf.ambient, sf.diffuse, sf.depth))) for n, sf in mf.slabs.items()}
+        cm = CompressedModel(_meta(mf), codec, slabs)
+        cm.stats = {"train_s": 0.0, "encode_s": 0.0, "decode_s": 0.0, "vectors": 0, "empty_blocks": 0,
+                    "psnr_rgb": float("inf"), "psnr_diffuse": float("inf"), "psnr_depth": float("inf"), "psnr_field": float("inf")}
+        return cm
+    codec = clamp_block(codec, mf)
+    spec, kind = codec.block, mf.diffuse_kind
+    say("blocks")
+    blocks = {n: slab_to_blocks(sf, spec) for n, sf in mf.slabs.items()}
+    X = np.concatenate([b.vectors[~b.empty] for b in blocks.values()]) if blocks else np.zeros((0, spec.dim(kind)), np.uint8)
+    w = channel_weights(spec, kind, codec.weights)
+    say("train")
+    t0 = time.perf_counter()
+    if fitted is None:
+        vq = make_quantizer(codec.quantizer, int(codec.codewords), weights=w, random_state=int(codec.seed), **codec.params).fit(X)
+    else:
+        vq = fitted
+    train_s = time.perf_counter() - t0
+    say("encode")
+    t0 = time.perf_counter()
+    idx = vq.transform(X, search=codec.search) if len(X) else np.zeros(0, np.int64)
+    codebook = vq.codebook_
+    repair = None
+    if spec.depth == "vector":
+        codebook, idx, repair = enforce_coverage(X, idx, codebook, spec.samples, spec.channels(kind), w)
+    codebook = canonical_codebook(codebook, spec, kind)
+    K = len(codebook)
+    counts = symbol_counts(idx, K)
+    coder = get_coder(codec.coder)
+    slabs, pos = {}, 0
+    for n, b in blocks.items():
+        m = int((~b.empty).sum())
+        cs = CompressedSlab(_shell(mf.slabs[n]), tuple(b.grid), len(b.empty), int(b.empty.sum()),
+                            skip=zstd_compress(np.packbits(b.empty).tobytes()),
+                            index=coder.encode(idx[pos:pos + m], counts))
+        if spec.depth == "side":
+            cs.side_depth = zstd_compress(np.ascontiguousarray(b.side_depth).tobytes())
+        slabs[n] = cs
+        pos += m
+    cm = CompressedModel(_meta(mf), codec, slabs, codebook, pack_array(codebook, codec.codebook_coder, groups=spec.channels(kind)),
+                         zstd_compress(vq.tree_shape_.astype("<u4").tobytes()), pack_counts(counts))
+    encode_s = time.perf_counter() - t0
+    say("verify")
+    t0 = time.perf_counter()
+    dec = decode_model(cm)
+    decode_s = time.perf_counter() - t0
+    cm.stats = {"train_s": train_s, "encode_s": encode_s, "decode_s": decode_s, "vectors": int(sum(len(b.empty) for b in blocks.values())),
+                "empty_blocks": int(sum(b.empty.sum() for b in blocks.values())), "coded_vectors": int(len(X)),
+                "codewords_trained": int(vq.n_codewords_), "entropy_bits": entropy_bits(counts),
+                "tree_depth": int(vq.depth_), "coverage_repair": repair.to_dict() if repair else None,
+                **field_psnr(mf, dec)}
+    cm.quantizer = vq  # in memory only (not stored): lets a sweep reuse the training
+    return cm
+
+
+def clamp_block(codec: Codec, mf: ModelFields) -> Codec:
+    """The codec with its block clamped to the model's grids: a 2×2 st block over a 1×1 st
+    grid (walls, floors) is a 1×1 st block, instead of padding every vector with copies."""
+    if not mf.slabs:
+        return codec
+    bu, bv, bs, bt = codec.block.shape
+    lim = [max(getattr(sf.slab, a)[i] for sf in mf.slabs.values()) for a, i in (("uv_res", 0), ("uv_res", 1), ("st_res", 0), ("st_res", 1))]
+    shape = tuple(min(b, n) for b, n in zip((bu, bv, bs, bt), lim))
+    return codec if shape == codec.block.shape else replace(codec, block=BlockSpec(shape, codec.block.depth))
+
+
+def canonical_codebook(codebook: np.ndarray, spec: BlockSpec, kind: str) -> np.ndarray:
+    """The codebook as stored: colour and diffuse bytes of MISS samples set to 0.
+
+    Those bytes are don't-care (the decoder writes 0 there, as the bake does, and the
+    encoder filled them with the block's mean hit colour only to help k-means), so zeroing
+    them changes no decoded ray and lets the codebook coder skip them."""
+    cb = np.array(codebook, np.uint8, copy=True)
+    if spec.depth != "vector" or len(cb) == 0:
+        return cb
+    v = cb.reshape(len(cb), spec.samples, spec.channels(kind))
+    v[:, :, :-1][v[:, :, -1] >= MISS_THRESHOLD] = 0
+    return cb
+
+
+def decode_model(cm: CompressedModel) -> ModelFields:
+    """The model's (quantised) fields, as lftools.fields.container.ModelFields."""
+    mf = replace(cm.meta, slabs={})
+    if cm.raw:
+        for n, cs in cm.slabs.items():
+            mf.slabs[n] = cs.fields
+        return mf
+    spec, kind = cm.codec.block, cm.meta.diffuse_kind
+    counts = unpack_counts(cm.counts_blob, len(cm.codebook))
+    coder = get_coder(cm.codec.coder)
+    for n, cs in cm.slabs.items():
+        sf = cs.fields
+        empty = np.unpackbits(np.frombuffer(zstd_decompress(cs.skip), np.uint8), count=cs.blocks).astype(bool)
+        idx = coder.decode(cs.index, cs.coded, counts)
+        if len(idx) and idx.max() >= len(cm.codebook):
+            raise ValueError(f"slab {n}: index {idx.max()} outside the codebook ({len(cm.codebook)})")
+        vec = np.empty((cs.blocks, cm.codebook.shape[1]), np.uint8)
+        vec[empty] = empty_vector(spec, kind)
+        vec[~empty] = cm.codebook[idx]
+        side = None
+        if spec.depth == "side":
+            dt = np.uint8 if sf.depth_bits <= 8 else np.uint16
+            side = np.frombuffer(zstd_decompress(cs.side_depth), dt).reshape(sf.slab.shape).copy()
+        a, d, z = from_blocks(vec, cs.grid, sf.slab.shape, spec, kind, sf.depth_miss, side_depth=side)
+        mf.slabs[n] = _shell(sf, (a, d, z))
+    return mf
+
+
+def _psnr(err2: float, peak: float) -> float:
+    return float("inf") if err2 <= 0 else float(10 * np.log10(peak * peak / err2))
+
+
+def field_psnr(ref: ModelFields, dec: ModelFields) -> dict:
+    """PSNR of the decoded fields over the reference's hit rays, per channel group, on the
+    stored codes: psnr_rgb (ambient), psnr_diffuse, psnr_depth (peak 2**bits − 1: 8-bit
+    codes at 8 bits), psnr_field (all channels of a ray pooled, depth on the same 8-bit-peak
+    scale)."""
+    sums = {"rgb": [0.0, 0], "diffuse": [0.0, 0], "depth": [0.0, 0]}
+    peak = 255.0
+    for n, a in ref.slabs.items():
+        b = dec.slabs[n]
+        hit = a.hit
+        peak = float(a.depth_miss)
+        for key, x, y in (("rgb", a.ambient, b.ambient), ("diffuse", a.diffuse, b.diffuse), ("depth", a.depth, b.depth)):
+            e = (x[hit].astype(np.float64) - y[hit].astype(np.float64)) ** 2
+            sums[key][0] += float(e.sum())
+            sums[key][1] += e.size
+    out = {f"psnr_{k}": _psnr(s / max(c, 1), 255.0 if k != "depth" else peak) for k, (s, c) in sums.items()}
+    scale = (255.0 / peak) ** 2
+    tot = sums["rgb"][0] + sums["diffuse"][0] + sums["depth"][0] * scale
+    cnt = sums["rgb"][1] + sums["diffuse"][1] + sums["depth"][1]
+    out["psnr_field"] = _psnr(tot / max(cnt, 1), 255.0)
+    return out
+
+
+def compress_fields(fields: Fields, codecs: dict, *, progress=None) -> CompressedFields:
+    """Compress every model; codecs: model name → Codec (missing models get Codec())."""
+    models = {}
+    for name, mf in fields.models.items():
+        models[name] = compress_model(mf, codecs.get(name, Codec()), progress=(lambda s, n=name: progress(n, s)) if progress else None)
+    attrs = {k: v for k, v in fields.attrs.items() if k not in ("format", "version", "tool")}
+    return CompressedFields(models, fields.scene_name, attrs)
+
+
+# ---------------------------------------------------------------------------------------
+# Container
+
+
+def _blob(g, name: str, data: bytes, codec: str, **attrs):
+    ds = g.create_dataset(name, data=np.frombuffer(data, np.uint8))
+    ds.attrs["codec"] = codec
+    ds.attrs["crc32"] = zlib.crc32(data)
+    for k, v in attrs.items():
+        ds.attrs[k] = v
+    return ds
+
+
+def _read_blob(g, name: str, where: str) -> bytes:
+    ds = g[name]
+    data = ds[()].tobytes()
+    if zlib.crc32(data) != int(ds.attrs["crc32"]):
+        raise ContainerError(f"{where}/{name}: checksum mismatch (damaged file)")
+    return data
+
+
+def write_compressed(path, cf: CompressedFields) -> None:
+    """Write the compressed container atomically (formats/compressed.md)."""
+    import h5py
+
+    with atomic_path(path) as tmp:
+        with h5py.File(tmp, "w") as f:
+            f.attrs["format"] = COMPRESSED_FORMAT
+            f.attrs["version"] = COMPRESSED_VERSION
+            f.attrs["tool"] = f"lftools {__version__}"
+            f.attrs["scene"] = cf.scene_name
+            f.attrs["source_format"] = FIELDS_FORMAT
+            f.attrs["source_version"] = FIELDS_VERSION
+            for k, v in cf.attrs.items():
+                if k not in ("format", "version", "tool", "scene", "source_format", "source_version"):
+                    f.attrs[k] = v
+            models = f.create_group("models")
+            for name, cm in cf.models.items():
+                g = models.create_group(name)
+                write_model_meta(g, cm.meta)
+                g.attrs["codec"] = json.dumps(cm.codec.to_dict())
+                g.attrs["storage"] = "raw" if cm.raw else "vq"
+                g.attrs["codewords"] = cm.codewords
+                g.attrs["dim"] = cm.dim
+                g.attrs["stats"] = json.dumps(cm.stats)
+                if not cm.raw:
+                    _blob(g, "codebook", cm.codebook_blob, cm.codec.codebook_coder, rows=cm.codewords, cols=cm.dim,
+                          axes="codeword, component (s,t,u,v,c order within the block)", units="vector-space uint8")
+                    _blob(g, "tree_shape", cm.tree_blob, "zstd", dtype="<u4",
+                          meaning="children per node in depth-first preorder; leaves in that order are codewords")
+                    _blob(g, "index_model", cm.counts_blob, "varint+zstd", alphabet=cm.codewords,
+                          meaning="symbol counts of the index streams of all slabs")
+                sg = g.create_group("slabs")
+                for sname, cs in cm.slabs.items():
+                    h = sg.create_group(sname)
+                    write_slab_meta(h, cs.fields)
+                    if cm.raw:
+                        for key in ("ambient", "diffuse", "depth"):
+                            arr = getattr(cs.fields, key)
+                            ds = h.create_dataset(key, data=arr)
+                            ds.attrs["axes"] = "s,t,u,v" + (",c" if arr.ndim == 5 else "")
+                            ds.attrs["codec"] = "raw"
+                        continue
+                    h.attrs["grid"] = np.asarray(cs.grid, np.int64)
+                    h.attrs["blocks"] = cs.blocks
+                    h.attrs["empty_blocks"] = cs.empty
+                    _blob(h, "skip", cs.skip, "zstd(packbits)", count=cs.blocks, axes="block (C order over grid s,t,u,v)")
+                    _blob(h, "index", cs.index, cm.codec.coder, symbols=cs.coded, word="<u4",
+                          axes="non-empty block (C order over grid)")
+                    if cm.codec.block.depth == "side":
+                        _blob(h, "side_depth", cs.side_depth, "zstd", dtype="<u1" if cs.fields.depth_bits <= 8 else "<u2",
+                              axes="s,t,u,v")
+
+
+def read_compressed(path) -> CompressedFields:
+    """Read a compressed container (no decoding); raises ContainerError with a one-line message."""
+    name = Path(path).name
+    f = open_container(path, COMPRESSED_FORMAT, COMPRESSED_VERSION)
+    try:
+        models = {}
+        for mname, g in f["models"].items():
+            where = f"{name}: models/{mname}"
+            meta = read_model_meta(g, mname)
+            codec = Codec.from_dict(json.loads(g.attrs["codec"]))
+            raw = str(g.attrs["storage"]) == "raw"
+            cm = CompressedModel(meta, codec, {}, stats=json.loads(g.attrs["stats"]))
+            if not raw:
+                cm.codebook_blob = _read_blob(g, "codebook", where)
+                cm.tree_blob = _read_blob(g, "tree_shape", where)
+                cm.counts_blob = _read_blob(g, "index_model", where)
+                cm.codebook = unpack_array(cm.codebook_blob, codec.codebook_coder)
+                if cm.codebook.shape != (int(g.attrs["codewords"]), int(g.attrs["dim"])):
+                    raise ContainerError(f"{where}/codebook: shape {cm.codebook.shape} disagrees with the model attributes")
+            for sname, h in g["slabs"].items():
+                slab, depth = read_slab_meta(h, sname, meta)
+                if raw:
+                    arrs = tuple(h[k][()] for k in ("ambient", "diffuse", "depth"))
+                    want = (slab.shape + (3,), slab.shape if meta.diffuse_kind == "ratio" else slab.shape + (2,), slab.shape)
+                    for k, a, s in zip(("ambient", "diffuse", "depth"), arrs, want):
+                        if a.shape != s:
+                            raise ContainerError(f"{where}/slabs/{sname}/{k}: shape {a.shape}, expected {s}")
+                    cm.slabs[sname] = CompressedSlab(SlabFields(slab, *arrs, **depth))
+                    continue
+                cs = CompressedSlab(SlabFields(slab, None, None, None, **depth), tuple(int(x) for x in h.attrs["grid"]),
+                                    int(h.attrs["blocks"]), int(h.attrs["empty_blocks"]),
+                                    _read_blob(h, "skip", f"{where}/slabs/{sname}"), _read_blob(h, "index", f"{where}/slabs/{sname}"))
+                if codec.block.depth == "side":
+                    cs.side_depth = _read_blob(h, "side_depth", f"{where}/slabs/{sname}")
+                cm.slabs[sname] = cs
+            models[mname] = cm
+        attrs = {k: (v.decode() if isinstance(v, bytes) else v) for k, v in f.attrs.items()}
+        scene = str(attrs.pop("scene", ""))
+        return CompressedFields(models, scene, attrs)
+    except ContainerError:
+        raise
+    except (KeyError, OSError, ValueError, TypeError, json.JSONDecodeError) as e:
+        raise ContainerError(f"{name}: damaged compressed container: {type(e).__name__}: {str(e).splitlines()[0] if str(e) else ''}") from None
+    finally:
+        f.close()
+
+
+def decode_fields(cf: CompressedFields) -> Fields:
+    """Decode every model of an in-memory CompressedFields."""
+    attrs = {k: v for k, v in cf.attrs.items() if k not in ("source_format", "source_version")}
+    return Fields(models={n: decode_model(cm) for n, cm in cf.models.items()}, scene_name=cf.scene_name, attrs=attrs)
+
+
+def decode_compressed(path) -> Fields:
+    """Read and decode a compressed container into the `Fields` that read_fields returns for
+    the fields container it was made from: same models, slabs, shapes, dtypes and metadata;
+    quantised values; ``attrs`` keeps this container's format/version/tool plus every other
+    root attribute of the source (ambient, scene_file, …)."""
+    cf = path if isinstance(path, CompressedFields) else read_compressed(path)
+    try:
+        return decode_fields(cf)
+    except (ValueError, OSError) as e:
+        raise ContainerError(f"{Path(str(path)).name}: cannot decode: {str(e).splitlines()[0]}") from None

@@ -1,0 +1,340 @@
+"""Lossless entropy coding of index streams and codebooks, with the `constriction` package.
+
+Index streams: a static categorical model over the alphabet {0, …, K−1} built from the
+stream's own symbol counts; the counts are the stored *model* (the decoder rebuilds the same
+fixed-point model from them), the coded words are the *payload*. A memoryless code cannot
+beat the zeroth-order entropy of the stream, ``H = −Σ p log2 p`` bits per symbol with
+p = counts / n, so that is what `StreamStats` compares the payload with.
+
+Coders (registry names): 'ans' — constriction.stream.stack.AnsCoder (a stack: encode in
+reverse, decode forwards); 'range' — constriction.stream.queue.RangeEncoder/RangeDecoder.
+Both use ``constriction.stream.model.Categorical(counts, perfect=False)``; constriction gives
+every symbol of the alphabet a non-zero probability, so the model is valid for any stream
+the counts describe. A one-symbol alphabet is padded to two symbols (constriction needs two).
+No coder is written here by hand.
+
+Frequency tables (`pack_counts`): counts as LEB128 varints (7 bits a byte, high bit = more),
+then zstd. 16385 counts take 64 KB as uint32 but a few KB this way (most counts of a
+16384-codeword stream are below 128: one byte each, and zstd squeezes those).
+
+Byte arrays (codebooks), `BYTE_CODERS`: 'lzma' (LZMA2 raw stream, preset 9e, lc=lp=pb=0:
+an LZ coder whose literals and matches are range-coded with adaptive context models),
+'zstd', and 'ans-bytes' (`pack_bytes`: a static categorical model over byte values per column
+group, constriction's ANS). Measured on a 16384 × 80 codebook of a textured sphere (the
+paper's Head configuration; 1,310,720 B): ans-bytes per channel 726 KB, zstd-19 508 KB,
+lzma 441 KB, after MISS samples' don't-care bytes are zeroed (lftools.codec.container); a
+codeword repeats its rays' bytes (flat colour, MISS runs), which only an LZ coder exploits.
+
+Every coded blob is ``bytes``; ``len(blob)`` is what is stored.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+ZSTD_LEVEL = 19
+"""zstd level for the small side tables (frequency tables, skip maps): tiny inputs, so the
+slowest level costs milliseconds."""
+
+
+# ---------------------------------------------------------------------------------------
+# Varints + zstd: the stored frequency tables
+
+
+def varint_bytes(values: np.ndarray) -> bytes:
+    """Non-negative integers → concatenated LEB128 varints (little-endian base 128)."""
+    v = np.asarray(values, np.uint64).reshape(-1)
+    if v.size == 0:
+        return b""
+    nb = np.maximum(1, (np.floor(np.log2(np.maximum(v, 1).astype(np.float64))).astype(np.int64) // 7) + 1)
+    nb[v == 0] = 1
+    width = int(nb.max())
+    shifts = (7 * np.arange(width)).astype(np.uint64)
+    groups = ((v[:, None] >> shifts[None, :]) & np.uint64(0x7F)).astype(np.uint8)
+    k = np.arange(width)[None, :]
+    groups[k < (nb[:, None] - 1)] |= 0x80
+    return groups[k < nb[:, None]].tobytes()
+
+
+def varint_values(data: bytes, count: int) -> np.ndarray:
+    """Inverse of `varint_bytes`: the first `count` varints of `data` as int64."""
+    b = np.frombuffer(data, np.uint8)
+    ends = np.flatnonzero(b < 0x80)
+    if len(ends) < count:
+        raise ValueError(f"varint table truncated: {len(ends)} of {count} values")
+    ends = ends[:count]
+    starts = np.r_[0, ends[:-1] + 1] if count else np.zeros(0, np.int64)
+    out = np.zeros(count, np.int64)
+    width = int((ends - starts).max()) + 1 if count else 0
+    for k in range(width):
+        pos = starts + k
+        ok = pos <= ends
+        out[ok] |= (b[pos[ok]].astype(np.int64) & 0x7F) << (7 * k)
+    return out
+
+
+def zstd_compress(data: bytes, level: int = ZSTD_LEVEL) -> bytes:
+    import zstandard
+
+    return zstandard.ZstdCompressor(level=level).compress(data)
+
+
+def zstd_decompress(data: bytes) -> bytes:
+    """zstd frame → bytes; a damaged or truncated frame raises ValueError."""
+    import zstandard
+
+    try:
+        return zstandard.ZstdDecompressor().decompress(data)
+    except zstandard.ZstdError as e:
+        raise ValueError(f"zstd: {e}") from None
+
+
+def pack_counts(counts: np.ndarray) -> bytes:
+    """Frequency table (alphabet,) non-negative ints → varints → zstd bytes."""
+    return zstd_compress(varint_bytes(counts))
+
+
+def unpack_counts(data: bytes, alphabet: int) -> np.ndarray:
+    """Inverse of `pack_counts` for a table of `alphabet` entries."""
+    return varint_values(zstd_decompress(data), alphabet)
+
+
+# ---------------------------------------------------------------------------------------
+# Entropy
+
+
+def symbol_counts(symbols: np.ndarray, alphabet: int) -> np.ndarray:
+    """(alphabet,) int64 counts of symbols in [0, alphabet)."""
+    s = np.asarray(symbols).reshape(-1)
+    if s.size and (s.min() < 0 or s.max() >= alphabet):
+        raise ValueError(f"symbols outside [0, {alphabet})")
+    return np.bincount(s.astype(np.int64), minlength=alphabet)[:alphabet] if alphabet else np.zeros(0, np.int64)
+
+
+def entropy_bits(counts: np.ndarray) -> float:
+    """Zeroth-order entropy in bits per symbol of a stream with these symbol counts (0 if empty)."""
+    c = np.asarray(counts, np.float64)
+    n = c.sum()
+    if n <= 0:
+        return 0.0
+    p = c[c > 0] / n
+    return float(-(p * np.log2(p)).sum())
+
+
+# ---------------------------------------------------------------------------------------
+# Coders
+
+
+def _model(counts: np.ndarray):
+    import constriction
+
+    c = np.asarray(counts, np.float64)
+    if c.size < 2:  # constriction needs two symbols; the pad has probability ~0
+        c = np.concatenate([c, np.zeros(2 - c.size)])
+    if not (c > 0).any():  # an empty stream: any valid model
+        c = np.ones_like(c)
+    return constriction.stream.model.Categorical(c, perfect=False)
+
+
+def _words(data: bytes) -> np.ndarray:
+    if len(data) % 4:
+        raise ValueError("coded stream length is not a multiple of 4 bytes (truncated?)")
+    return np.frombuffer(data, "<u4").astype(np.uint32)
+
+
+class AnsCoder:
+    """constriction's ANS stack coder with a static categorical model."""
+
+    name = "ans"
+
+    def encode(self, symbols: np.ndarray, counts: np.ndarray) -> bytes:
+        import constriction
+
+        s = np.ascontiguousarray(np.asarray(symbols).reshape(-1), np.int32)
+        enc = constriction.stream.stack.AnsCoder()
+        if s.size:
+            enc.encode_reverse(s, _model(counts))
+        return enc.get_compressed().astype("<u4").tobytes()
+
+    def decode(self, data: bytes, n: int, counts: np.ndarray) -> np.ndarray:
+        import constriction
+
+        if n == 0:
+            return np.zeros(0, np.int64)
+        dec = constriction.stream.stack.AnsCoder(_words(data))
+        return dec.decode(_model(counts), int(n)).astype(np.int64)
+
+
+class RangeCoder:
+    """constriction's range coder (a queue) with a static categorical model."""
+
+    name = "range"
+
+    def encode(self, symbols: np.ndarray, counts: np.ndarray) -> bytes:
+        import constriction
+
+        s = np.ascontiguousarray(np.asarray(symbols).reshape(-1), np.int32)
+        enc = constriction.stream.queue.RangeEncoder()
+        if s.size:
+            enc.encode(s, _model(counts))
+        return enc.get_compressed().astype("<u4").tobytes()
+
+    def decode(self, data: bytes, n: int, counts: np.ndarray) -> np.ndarray:
+        import constriction
+
+        if n == 0:
+            return np.zeros(0, np.int64)
+        dec = constriction.stream.queue.RangeDecoder(_words(data))
+        return dec.decode(_model(counts), int(n)).astype(np.int64)
+
+
+CODERS = {"ans": AnsCoder, "range": RangeCoder}
+
+
+def get_coder(name: str):
+    try:
+        return CODERS[name]()
+    except KeyError:
+        raise ValueError(f"unknown entropy coder {name!r} (known: {', '.join(CODERS)})") from None
+
+
+@dataclass
+class CodedIndices:
+    """An entropy-coded index stream: payload (coder words) + model (packed counts)."""
+
+    payload: bytes
+    model: bytes
+    n: int
+    alphabet: int
+    coder: str = "ans"
+
+
+@dataclass
+class StreamStats:
+    """Bits of a coded stream against its zeroth-order entropy (bits per symbol)."""
+
+    n: int
+    entropy_bits: float
+    payload_bits: float
+    model_bits: float
+
+    @property
+    def total_bits(self) -> float:
+        return self.payload_bits + self.model_bits
+
+
+def encode_indices(symbols: np.ndarray, alphabet: int, *, coder: str = "ans") -> CodedIndices:
+    """Entropy-code symbols in [0, alphabet) with a static model of their own counts."""
+    counts = symbol_counts(symbols, alphabet)
+    return CodedIndices(get_coder(coder).encode(symbols, counts), pack_counts(counts), int(np.size(symbols)), int(alphabet), coder)
+
+
+def decode_indices(coded: CodedIndices) -> np.ndarray:
+    """Inverse of `encode_indices`: (n,) int64 symbols."""
+    counts = unpack_counts(coded.model, coded.alphabet)
+    return get_coder(coded.coder).decode(coded.payload, coded.n, counts)
+
+
+def stream_stats(coded: CodedIndices, symbols: np.ndarray | None = None) -> StreamStats:
+    """Bits per symbol of the payload and of the model against the stream's entropy."""
+    counts = unpack_counts(coded.model, coded.alphabet) if symbols is None else symbol_counts(symbols, coded.alphabet)
+    n = max(coded.n, 1)
+    return StreamStats(coded.n, entropy_bits(counts), 8 * len(coded.payload) / n, 8 * len(coded.model) / n)
+
+
+# ---------------------------------------------------------------------------------------
+# Byte arrays (codebooks)
+
+
+def pack_bytes(data: np.ndarray, *, groups: int = 1, coder: str = "ans") -> bytes:
+    """Entropy-code a (rows, cols) uint8 array, columns split into `groups` interleaved
+    classes (column j belongs to class j % groups: e.g. one class per ray channel), each with
+    its own static categorical model over byte values. Layout: uint32 rows, uint32 cols,
+    uint32 groups, then per class: uint32 len(table), table (packed counts), uint32
+    len(payload), payload."""
+    a = np.ascontiguousarray(np.asarray(data, np.uint8))
+    if a.ndim != 2:
+        a = a.reshape(1, -1)
+    rows, cols = a.shape
+    out = [np.array([rows, cols, groups], "<u4").tobytes()]
+    for g in range(groups):
+        sym = a[:, g::groups].reshape(-1)
+        counts = symbol_counts(sym, 256)
+        table, payload = pack_counts(counts), get_coder(coder).encode(sym, counts)
+        out += [np.array([len(table)], "<u4").tobytes(), table, np.array([len(payload)], "<u4").tobytes(), payload]
+    return b"".join(out)
+
+
+def _lzma_filters():
+    """LZMA2 raw-stream filter chain of the 'lzma' byte coder: preset 9 | extreme, no
+    literal context (lc=lp=pb=0: the best of the few tried on a codebook, 1% apart)."""
+    import lzma
+
+    return [{"id": lzma.FILTER_LZMA2, "preset": 9 | lzma.PRESET_EXTREME, "lc": 0, "lp": 0, "pb": 0}]
+
+
+def lzma_compress(data: bytes) -> bytes:
+    import lzma
+
+    return lzma.compress(data, format=lzma.FORMAT_RAW, filters=_lzma_filters())
+
+
+def lzma_decompress(data: bytes) -> bytes:
+    """LZMA2 raw stream → bytes; a damaged or truncated stream raises ValueError."""
+    import lzma
+
+    try:
+        return lzma.decompress(data, format=lzma.FORMAT_RAW, filters=_lzma_filters())
+    except lzma.LZMAError as e:
+        raise ValueError(f"lzma: {e}") from None
+
+
+def pack_array(a: np.ndarray, coder: str = "lzma", *, groups: int = 1) -> bytes:
+    """Losslessly code a 2-D uint8 array with a byte coder: 12-byte header (uint32 rows,
+    cols, groups) then the coder's bytes ('ans-bytes' has its own layout, `pack_bytes`)."""
+    a = np.ascontiguousarray(np.asarray(a, np.uint8))
+    if coder == "ans-bytes":
+        return pack_bytes(a, groups=groups)
+    head = np.array([a.shape[0], a.shape[1], groups], "<u4").tobytes()
+    if coder == "lzma":
+        return head + lzma_compress(a.tobytes())
+    if coder == "zstd":
+        return head + zstd_compress(a.tobytes())
+    raise ValueError(f"unknown byte coder {coder!r} (known: {', '.join(BYTE_CODERS)})")
+
+
+def unpack_array(blob: bytes, coder: str = "lzma") -> np.ndarray:
+    """Inverse of `pack_array`."""
+    if coder == "ans-bytes":
+        return unpack_bytes(blob)
+    if len(blob) < 12:
+        raise ValueError("coded array shorter than its header")
+    rows, cols, _ = (int(x) for x in np.frombuffer(blob[:12], "<u4"))
+    body = {"lzma": lzma_decompress, "zstd": zstd_decompress}
+    if coder not in body:
+        raise ValueError(f"unknown byte coder {coder!r} (known: {', '.join(BYTE_CODERS)})")
+    raw = body[coder](blob[12:])
+    if len(raw) != rows * cols:
+        raise ValueError(f"coded array holds {len(raw)} bytes, header says {rows} x {cols}")
+    return np.frombuffer(raw, np.uint8).reshape(rows, cols).copy()
+
+
+BYTE_CODERS = ("lzma", "zstd", "ans-bytes")
+
+
+def unpack_bytes(blob: bytes, *, coder: str = "ans") -> np.ndarray:
+    """Inverse of `pack_bytes`: the (rows, cols) uint8 array."""
+    rows, cols, groups = (int(x) for x in np.frombuffer(blob[:12], "<u4"))
+    pos = 12
+    a = np.zeros((rows, cols), np.uint8)
+    for g in range(groups):
+        ncol = len(range(g, cols, groups))
+        lt = int(np.frombuffer(blob[pos:pos + 4], "<u4")[0]); pos += 4
+        counts = unpack_counts(blob[pos:pos + lt], 256); pos += lt
+        lp = int(np.frombuffer(blob[pos:pos + 4], "<u4")[0]); pos += 4
+        sym = get_coder(coder).decode(blob[pos:pos + lp], rows * ncol, counts); pos += lp
+        a[:, g::groups] = sym.reshape(rows, ncol)
+    if pos != len(blob):
+        raise ValueError(f"byte stream has {len(blob) - pos} trailing bytes")
+    return a

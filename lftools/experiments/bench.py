@@ -1,0 +1,916 @@
+"""Benchmark measurements as library functions (the `bench` stage, pipelines/bench.py, runs
+and charts them). Nothing here prints or touches files; every function returns plain dicts
+of numbers (JSON-ready) and, where a later step needs it, the decoded fields.
+
+Conventions shared by every measurement:
+
+- Times are wall-clock seconds from ``time.perf_counter``; a timing repeated ``repeat``
+  times reports the median (`median_seconds`). The machine is shared: compare the two
+  things measured in the same run (ratios), never a time from another run.
+- Bits per ray = stored bits / rays of the model (every slab, hit or MISS). A ray holds
+  5 bytes raw (R, G, B, ratio, depth): 40 bits; 6 bytes (48 bits) with a 2-byte normal.
+- Field PSNR: `lftools.codec.container.field_psnr` (decoded 8-bit codes over the hit rays, all
+  channels pooled; depth on the same 8-bit peak). Lossless codecs report ``None`` (infinite).
+- Rendered PSNR: `lftools.eval.metrics.psnr_srgb8` semantics (8-bit sRGB, peak 255) of the light
+  field frame against the ground truth (`lftools.render.truth.TruthRenderer`); ``psnr_db`` is the
+  mean over frames of the whole-frame PSNR, ``model_psnr_db[m]`` pools the squared error
+  over the pixels whose ground-truth object is an instance of model m (a model's share of a
+  frame is small, so its own pixels are what its compression changes).
+"""
+from __future__ import annotations
+
+import io
+import math
+import os
+import time
+from dataclasses import replace
+
+import numpy as np
+
+from lftools.fields.container import Fields, ModelFields, SlabFields
+
+RAW_BITS_PER_BYTE = 8
+
+
+# ---------------------------------------------------------------------------------------
+# Machine and timing
+
+
+def machine_info() -> dict:
+    """Core count, load average, time and versions: what a later run needs to compare."""
+    import platform
+
+    info = {"cpu_count": os.cpu_count(), "loadavg": [round(x, 2) for x in os.getloadavg()],
+            "time": time.strftime("%Y-%m-%dT%H:%M:%S%z"), "python": platform.python_version(),
+            "platform": platform.platform(), "machine": platform.machine()}
+    try:
+        import numba
+
+        info["numba"] = numba.__version__
+        info["numba_threads"] = int(numba.get_num_threads())
+    except ImportError:  # pragma: no cover - numba is a dependency
+        pass
+    try:
+        import open3d
+
+        info["open3d"] = open3d.__version__
+    except ImportError:  # pragma: no cover
+        pass
+    info["numpy"] = np.__version__
+    return info
+
+
+def median_seconds(fn, *, repeat: int = 3, warmup: int = 0):
+    """Run ``fn()`` warmup + repeat times; returns (median seconds of the timed runs, their
+    seconds (list), the last result)."""
+    out = None
+    for _ in range(warmup):
+        out = fn()
+    times = []
+    for _ in range(max(1, repeat)):
+        t = time.perf_counter()
+        out = fn()
+        times.append(time.perf_counter() - t)
+    return float(np.median(times)), times, out
+
+
+# ---------------------------------------------------------------------------------------
+# Rate and distortion of one model
+
+
+def raw_bits_per_ray(mf: ModelFields) -> float:
+    return RAW_BITS_PER_BYTE * mf.bytes_per_ray
+
+
+def _rays(mf: ModelFields) -> int:
+    return int(sum(sf.slab.rays for sf in mf.slabs.values()))
+
+
+def vq_point(mf: ModelFields, *, block="80", codewords: int = 1024, search: str = "tree", coder: str = "ans",
+             train_size: int = 65536, seed: int = 0, fitted=None, params: dict | None = None):
+    """Compress one model with the tree VQ (lftools.codec.container.compress_model) and account it.
+
+    Returns (row, decoded ModelFields, CompressedModel). row: block, dim, codewords (as
+    trained), search, bits_per_ray_fixed (the paper's fixed-length accounting,
+    lftools.codec.table.model_row: codebook K·dim B + ceil(log2 K) bits per coded vector + the
+    1-bit skip map [+ raw side depth for preset '16']), bits_per_ray_coded (every byte the
+    container stores for the model: coded codebook, tree, frequency table, skip maps,
+    entropy-coded indices, side depth), field PSNRs, entropy and bits per index, train /
+    encode / decode seconds. `fitted` reuses a trained quantizer (then train_s is 0).
+    """
+    from lftools.codec.container import Codec, compress_model, decode_model
+    from lftools.codec.table import MB, model_row
+
+    codec = Codec(block=block, codewords=int(codewords), search=search, coder=coder, seed=seed,
+                  params={"train_size": int(train_size), **(params or {})})
+    cm = compress_model(mf, codec, fitted=fitted)
+    t = time.perf_counter()
+    dec = decode_model(cm)
+    decode_s = time.perf_counter() - t
+    r = model_row(cm)
+    rays = _rays(mf)
+    st = cm.stats
+    row = {"codec": "vq", "source": "sweep", "model": mf.name, "block": str(block), "block_shape": list(cm.codec.block.shape),
+           "block_depth": cm.codec.block.depth, "dim": int(cm.dim), "codewords_requested": int(codewords),
+           "codewords": int(cm.codewords), "search": search, "coder": coder, "train_size": int(train_size),
+           "bits_per_ray_fixed": r["total_mb"] * MB * 8 / rays, "bits_per_ray_coded": r["total_coded_mb"] * MB * 8 / rays,
+           "bits_per_index": r["bits_per_index"], "entropy_bits": r["entropy_bits"],
+           "coded_vectors": int(st.get("coded_vectors", 0)), "vectors": int(st.get("vectors", 0)),
+           "psnr_field": _finite(st.get("psnr_field")), "psnr_rgb": _finite(st.get("psnr_rgb")),
+           "psnr_diffuse": _finite(st.get("psnr_diffuse")), "psnr_depth": _finite(st.get("psnr_depth")),
+           "train_s": float(st.get("train_s", 0.0)), "encode_s": float(st.get("encode_s", 0.0)), "decode_s": decode_s}
+    return row, dec, cm
+
+
+def _finite(x):
+    return None if x is None or not math.isfinite(float(x)) else float(x)
+
+
+def raw_bytes(mf: ModelFields) -> bytes:
+    """The model's raw 8-bit fields as they sit in the container, slab after slab: ambient
+    (s,t,u,v,c), diffuse, depth (planar by channel group)."""
+    return b"".join(np.ascontiguousarray(a).tobytes() for sf in mf.slabs.values()
+                    for a in (sf.ambient, sf.diffuse, sf.depth))
+
+
+def zstd_points(mf: ModelFields, levels=(1, 3, 9, 19), *, threads: int = -1, repeat: int = 1) -> list[dict]:
+    """Lossless zstd on the raw fields (`raw_bytes`) at each level: bits per ray, compress and
+    decompress seconds (median of `repeat`). threads: zstd worker threads (-1: all cores)."""
+    import zstandard
+
+    data = raw_bytes(mf)
+    rays = _rays(mf)
+    rows = []
+    for lvl in levels:
+        cctx = zstandard.ZstdCompressor(level=int(lvl), threads=int(threads))
+        c_s, _, blob = median_seconds(lambda: cctx.compress(data), repeat=repeat)
+        d_s, _, back = median_seconds(lambda: zstandard.ZstdDecompressor().decompress(blob), repeat=repeat)
+        if back != data:  # pragma: no cover - zstd is lossless
+            raise AssertionError("zstd round trip changed the data")
+        rows.append({"codec": "zstd", "model": mf.name, "level": int(lvl), "threads": int(threads), "lossless": True,
+                     "bits_per_ray_coded": 8 * len(blob) / rays, "bytes": len(blob), "psnr_field": None,
+                     "encode_s": c_s, "decode_s": d_s})
+    return rows
+
+
+def _drop_low_bits(a: np.ndarray, k: int) -> np.ndarray:
+    """Keep the top 8-k bits of uint8 codes, reconstructed at the middle of their bin."""
+    if k <= 0:
+        return a.copy()
+    v = (a.astype(np.int32) >> k << k) + (1 << (k - 1))
+    return np.minimum(v, 255).astype(np.uint8)
+
+
+def zstd_lossy_points(mf: ModelFields, drop_bits=(1, 2, 3, 4), *, level: int = 9, threads: int = -1):
+    """A lossy zstd curve: the low `k` bits of the colour and diffuse codes dropped (the depth
+    codes kept exactly, so coverage and shadows are untouched), then zstd at `level`.
+    Returns [(row, decoded ModelFields)]."""
+    import zstandard
+
+    from lftools.codec.container import field_psnr
+
+    rays = _rays(mf)
+    out = []
+    for k in drop_bits:
+        slabs = {}
+        for n, sf in mf.slabs.items():
+            amb, dif = _drop_low_bits(sf.ambient, k), _drop_low_bits(sf.diffuse, k)
+            miss = ~sf.hit
+            amb[miss] = 0  # MISS rays keep the bake's zeros (don't-care for the renderer)
+            dif[miss] = 0
+            slabs[n] = SlabFields(sf.slab, amb, dif, sf.depth, sf.depth_offset, sf.depth_scale, sf.depth_bits)
+        dec = replace(mf, slabs=slabs)
+        t = time.perf_counter()
+        blob = zstandard.ZstdCompressor(level=int(level), threads=int(threads)).compress(raw_bytes(dec))
+        enc_s = time.perf_counter() - t
+        row = {"codec": "zstd-lsb", "model": mf.name, "drop_bits": int(k), "level": int(level), "lossless": False,
+               "bits_per_ray_coded": 8 * len(blob) / rays, "bytes": len(blob), "encode_s": enc_s,
+               **{key: _finite(v) for key, v in field_psnr(mf, dec).items()}}
+        out.append((row, dec))
+    return out
+
+
+def webp_points(mf: ModelFields, qualities=(50, 75, 90, 98), *, method: int = 4, side_level: int = 9,
+                threads: int = -1):
+    """An image codec on the ambient field: every st view (the Nu × Nv RGB image of one
+    (s, t)) of every slab is one lossy WebP image (Pillow) at `quality`; the diffuse and depth
+    codes are kept lossless, zstd at `side_level` (depth carries coverage: a lossy depth would
+    move silhouettes). MISS pixels are don't-care: they are filled with the view's mean hit
+    colour before encoding (so the codec spends nothing on the jump to the bake's zero) and
+    set back to 0 on decode; a view without any hit is not stored. Bits = WebP bytes (each
+    image's RIFF header included) + the zstd side stream.
+    Returns [(row, decoded ModelFields)]."""
+    import zstandard
+    from PIL import Image
+
+    from lftools.codec.container import field_psnr
+
+    rays = _rays(mf)
+    side = b"".join(np.ascontiguousarray(a).tobytes() for sf in mf.slabs.values() for a in (sf.diffuse, sf.depth))
+    side_bytes = len(zstandard.ZstdCompressor(level=int(side_level), threads=int(threads)).compress(side))
+    out = []
+    for q in qualities:
+        t = time.perf_counter()
+        webp_bytes, images = 0, 0
+        slabs = {}
+        for n, sf in mf.slabs.items():
+            amb = np.zeros_like(sf.ambient)
+            hit = sf.hit
+            ns, nt = sf.ambient.shape[:2]
+            for i in range(ns):
+                for j in range(nt):
+                    h = hit[i, j]
+                    if not h.any():
+                        continue
+                    img = sf.ambient[i, j].copy()
+                    img[~h] = img[h].mean(axis=0).astype(np.uint8)
+                    buf = io.BytesIO()
+                    Image.fromarray(img).save(buf, format="WEBP", quality=int(q), method=int(method))
+                    webp_bytes += buf.tell()
+                    images += 1
+                    buf.seek(0)
+                    back = np.asarray(Image.open(buf).convert("RGB"))
+                    amb[i, j] = np.where(h[..., None], back, 0)
+            slabs[n] = SlabFields(sf.slab, amb, sf.diffuse, sf.depth, sf.depth_offset, sf.depth_scale, sf.depth_bits)
+        seconds = time.perf_counter() - t
+        dec = replace(mf, slabs=slabs)
+        row = {"codec": "webp", "model": mf.name, "quality": int(q), "method": int(method), "images": images,
+               "webp_bytes": webp_bytes, "side_bytes": side_bytes, "side": f"diffuse + depth lossless, zstd level {side_level}",
+               "bits_per_ray_coded": 8 * (webp_bytes + side_bytes) / rays, "lossless": False, "codec_s": seconds,
+               **{key: _finite(v) for key, v in field_psnr(mf, dec).items()}}
+        out.append((row, dec))
+    return out
+
+
+def pareto(points: list[dict], x: str, y: str) -> list[dict]:
+    """The points no other point beats (lower x and higher y), sorted by x."""
+    pts = sorted((p for p in points if p.get(x) is not None and p.get(y) is not None), key=lambda p: (p[x], -p[y]))
+    front, best = [], -math.inf
+    for p in pts:
+        if p[y] > best:
+            front.append(p)
+            best = p[y]
+    return front
+
+
+PSNR_TOLERANCE_DB = 0.1
+"""PSNRs this close count as equal when a codec's best point is compared with another's: a
+lossy decode can land a few hundredths of a dB above the raw fields by chance (noise that
+happens to cancel an interpolation error), which must not read as 'the lossless codec never
+gets there'."""
+
+
+def bits_needed(front: list[dict], psnr: float, *, x: str, y: str, tol_db: float = PSNR_TOLERANCE_DB):
+    """Bits per ray a codec needs to reach `psnr`, linearly interpolated along its Pareto
+    front (time-sharing two operating points). None when `psnr` lies below the front's first
+    point (the sweep does not say how few bits would do) and inf above its last point by more
+    than `tol_db`."""
+    if not front:
+        return None
+    if psnr < front[0][y]:
+        return None
+    if front[-1][y] < psnr <= front[-1][y] + tol_db:
+        return front[-1][x]
+    for a, b in zip(front, front[1:]):
+        if a[y] <= psnr <= b[y]:
+            f = 0.0 if b[y] == a[y] else (psnr - a[y]) / (b[y] - a[y])
+            return a[x] + f * (b[x] - a[x])
+    return front[-1][x] if psnr <= front[-1][y] else math.inf
+
+
+def compare_at_equal_psnr(vq: list[dict], baseline: list[dict], *, x: str = "bits_per_ray_coded",
+                          y: str = "rendered_psnr_db") -> list[dict]:
+    """For each point of the VQ's Pareto front: the baseline's bits per ray at the same PSNR
+    (`bits_needed`) and whether the VQ needs fewer. ``beats`` is None where the PSNR lies
+    below the baseline's sweep (not comparable); ``baseline_bits`` is None where the
+    baseline never reaches that PSNR in its sweep (then the VQ beats it)."""
+    fb = pareto(baseline, x, y)
+    out = []
+    for p in pareto(vq, x, y):
+        need = bits_needed(fb, p[y], x=x, y=y)
+        reaches = need is not None and math.isfinite(need)
+        out.append({"psnr_db": p[y], "vq_bits": p[x], "codewords": p.get("codewords"), "block": p.get("block"),
+                    "baseline_bits": need if reaches else None,
+                    "beats": None if need is None else (bool(p[x] < need) if reaches else True),
+                    "note": "below the baseline's sweep" if need is None else ("" if reaches else "the baseline never reaches this PSNR"),
+                    "baseline_over_vq_bits": need / p[x] if reaches and p[x] > 0 else None})
+    return out
+
+
+def index_stream(cm) -> np.ndarray:
+    """Every slab's decoded VQ indices of a CompressedModel, concatenated (int64)."""
+    from lftools.codec.entropy import get_coder, unpack_counts
+
+    counts = unpack_counts(cm.counts_blob, cm.codewords)
+    coder = get_coder(cm.codec.coder)
+    parts = [coder.decode(cs.index, cs.coded, counts) for cs in cm.slabs.values() if cs.coded]
+    return np.concatenate(parts) if parts else np.zeros(0, np.int64)
+
+
+def summarize_comparison(rows: list[dict]) -> dict:
+    """Where along the VQ's front it beats a baseline at equal PSNR: the VQ bits-per-ray
+    range, the PSNR range and the baseline's bits there; `never` when it beats nowhere."""
+    win = [r for r in rows if r["beats"]]
+    lose = [r for r in rows if r["beats"] is False]
+    na = [r for r in rows if r["beats"] is None]
+    out = {"points": len(rows), "beats": len(win), "loses": len(lose), "not_comparable": len(na), "never": not win}
+    if win:
+        out.update(vq_bits_min=min(r["vq_bits"] for r in win), vq_bits_max=max(r["vq_bits"] for r in win),
+                   psnr_min=min(r["psnr_db"] for r in win), psnr_max=max(r["psnr_db"] for r in win),
+                   baseline_bits=[r["baseline_bits"] for r in win])
+    if lose:
+        out.update(loses_at_vq_bits=[r["vq_bits"] for r in lose], loses_at_psnr=[r["psnr_db"] for r in lose])
+    return out
+
+
+def _run(variant: dict, interp: str, engine: str = "numba"):
+    for r in variant.get("runs", []):
+        if r["interp"] == interp and r["engine"] == engine:
+            return r
+    return None
+
+
+def headlines(sections: dict) -> dict:
+    """The figures the closing note quotes, from the sections' results (see pipelines/bench.py)."""
+    h = {}
+    r = sections.get("render")
+    if r:
+        base = next((v for v in r["variants"] if v["source"] == "fields" and v["uv_scale"] == 1 and v["st_scale"] == 1), None)
+        comp = next((v for v in r["variants"] if v["source"] == "compressed"), None)
+        ref_ms = r.get("ref_ms")
+        if base:
+            q = _run(base, "quadrilinear")
+            if q:
+                h["default"] = {"interp": "quadrilinear", "engine": "numba", "rendered_psnr_db": q["psnr_db"],
+                                "ms_per_frame": ref_ms, "ms_per_frame_note": "median of every render of the default "
+                                "configuration in the render section (it is timed alongside each point)",
+                                "gt_ms_per_frame": r["lf_vs_gt"]["gt"]["ms"], "lf_ms_alongside_gt": r["lf_vs_gt"]["lf"]["ms"],
+                                "gt_over_lf": r["gt_over_lf"]}
+            h["numba_over_numpy_speed"] = {i: _run(base, i, "numpy")["ratio_to_ref"] / _run(base, i)["ratio_to_ref"]
+                                           for i in INTERP_ORDER if _run(base, i, "numpy") and _run(base, i)}
+        if comp:
+            q = _run(comp, "quadrilinear")
+            h["compressed"] = {"path": comp["path"], "how": comp["how"], "load_s": comp["load_s"],
+                               "fields_load_s": comp["fields_load_s"], "bytes": comp["bytes"],
+                               "rendered_psnr_db": q["psnr_db"] if q else None, "ms_per_frame": q["ms"] if q else None,
+                               "over_fields": q["ratio_to_ref"] if q else None,
+                               "meets_33ms": bool(q and q["ms"] <= 1000 / 30),
+                               "ms_per_frame_by_interp": {x["interp"]: x["ms"] for x in comp["runs"]},
+                               "interps_meeting_33ms": [x["interp"] for x in comp["runs"] if x["ms"] <= 1000 / 30]}
+        if "profile" in r:
+            h["profile_ms"] = {k: v for k, v in r["profile"].items() if k not in ("frame", "interp")}
+    c = sections.get("complexity")
+    if c and c["levels"]:
+        big = max(c["levels"], key=lambda l: l["triangles"])
+        lv0 = next((l for l in c["levels"] if l["level"] == 0), None)
+        h["complexity"] = {"largest_triangles": big["triangles"], "largest_gt_over_lf": big["gt_over_lf"],
+                           "largest_lf_ms": big["lf_ms"], "largest_gt_ms": big["gt_ms"],
+                           "base_triangles": lv0["triangles"] if lv0 else None,
+                           "base_gt_over_lf": lv0["gt_over_lf"] if lv0 else None,
+                           "crossing_triangles": c.get("crossing_triangles")}
+    d = sections.get("rd")
+    if d:
+        h["rd"] = {}
+        for name, res in d["models"].items():
+            h["rd"][name] = {"raw_rendered_psnr_db": res["raw_rendered_psnr_db"],
+                             "vs_zstd": summarize_comparison(res["tree_vs_zstd"]),
+                             "vs_webp": summarize_comparison(res["tree_vs_webp"]),
+                             "zstd_lossless_bits": {p["level"]: p["bits_per_ray_coded"] for p in res["points"] if p["codec"] == "zstd"}}
+    t = sections.get("throughput")
+    if t:
+        b = t["bake"]
+        h["bake"] = {"cast_rays_per_s": b["cast_rays"]["rays_per_s"],
+                     **{f"{k}_rays_per_s": b[k]["rays_per_s"] for k in b if k.startswith("bake_")},
+                     **{f"{k}_fraction_of_cast": b[k]["fraction_of_cast"] for k in b if k.startswith("bake_")}}
+        h["coders_msym_per_s"] = {n: {"encode": t["coders"][n]["encode_symbols_per_s"] / 1e6,
+                                      "decode": t["coders"][n]["decode_symbols_per_s"] / 1e6}
+                                  for n in ("ans", "range") if n in t["coders"]}
+    return h
+
+
+INTERP_ORDER = ("nearest", "bilinear-uv", "quadrilinear", "depth-corrected")
+
+
+# ---------------------------------------------------------------------------------------
+# Rendering against the ground truth
+
+
+def substitute(fields: Fields, models: dict) -> Fields:
+    """The fields with some models' ModelFields replaced (shallow: arrays are shared)."""
+    return Fields(models={**fields.models, **models}, scene_name=fields.scene_name, attrs=dict(fields.attrs))
+
+
+def truth_frames(scene, meshes: dict, frame_ids, *, repeat: int = 1) -> tuple[dict, dict]:
+    """Ground-truth RenderResult per frame id, and the median ms per frame id over `repeat`."""
+    from lftools.render.truth import TruthRenderer
+
+    tr = TruthRenderer(scene, meshes)
+    out, ms = {}, {}
+    for i in frame_ids:
+        s, _, res = median_seconds(lambda: tr.render(scene.frames[i]), repeat=repeat)
+        out[i] = res
+        ms[i] = 1000 * s
+    return out, ms
+
+
+def _model_masks(truth, frame) -> dict:
+    masks = {}
+    for k, ob in enumerate(frame.objects):
+        m = truth.object_id == k
+        masks[ob.model] = masks.get(ob.model, False) | m
+    return masks
+
+
+def paired_ms(renderers: dict, scene, frame_ids, *, repeat: int = 3, warmup: bool = True) -> dict:
+    """Time several renderers (anything with ``render(frame)``) on the same frames,
+    interleaved: per frame, `repeat` rounds, each round rendering once with every renderer
+    (in an order that rotates), so that a change of the machine's load hits all of them
+    alike. Returns {name: {"ms": median over frames of the per-frame medians, "ms_frames",
+    "last": {frame id: last result}}} and "ratio": {name: median over frames of
+    ms(name) / ms(first name)} (paired ratios: the figure to compare across runs)."""
+    names = list(renderers)
+    ids = list(frame_ids)
+    if warmup and ids:
+        for n in names:
+            renderers[n].render(scene.frames[ids[0]])  # numba loads its cached kernels on the first call
+    per = {n: [] for n in names}
+    last = {n: {} for n in names}
+    for i in ids:
+        fr = scene.frames[i]
+        times = {n: [] for n in names}
+        for k in range(max(1, repeat)):
+            for n in names[k % len(names):] + names[:k % len(names)]:
+                t = time.perf_counter()
+                last[n][i] = renderers[n].render(fr)
+                times[n].append(time.perf_counter() - t)
+        for n in names:
+            per[n].append(1000 * float(np.median(times[n])))
+    out = {n: {"ms": float(np.median(per[n])) if per[n] else None, "ms_frames": per[n], "last": last[n]} for n in names}
+    ref = per[names[0]] if names else []
+    out["ratio"] = {n: float(np.median([a / b for a, b in zip(per[n], ref)])) if ref else None for n in names}
+    return out
+
+
+def render_eval(fields: Fields | None, scene, frame_ids, truths: dict, *, interp: str = "quadrilinear", engine: str = "numba",
+                repeat: int = 3, models=(), options=None, renderer=None, reference=None) -> dict:
+    """Render `frame_ids` from `fields` and compare with `truths` (frame id → ground truth).
+
+    Returns init_s (renderer construction; 0 when a built `renderer` is passed instead of
+    fields), ms (median over frames of the per-frame median of `repeat` renders, after one
+    untimed warm-up render), ms_frames, psnr_db (mean whole-frame PSNR), model_psnr_db
+    {model: PSNR pooled over that model's ground-truth pixels} for `models`,
+    coverage_diff_px (mean pixels whose hit/miss differs from the truth). With a
+    `reference` renderer (e.g. the default configuration) it is timed alongside
+    (`paired_ms`): ref_ms and ratio_to_ref = median per-frame ms / ref ms."""
+    from lftools.render.frames import to_srgb8
+    from lftools.eval.metrics import psnr_srgb8
+    from lftools.render.reference import RenderOptions, make_renderer
+
+    opts = options or RenderOptions(interp=interp)
+    if options is not None and options.interp != interp:
+        opts = replace(options, interp=interp)
+    t = time.perf_counter()
+    r = renderer if renderer is not None else make_renderer(fields, scene.object_models, scene.ambient, opts, engine=engine)
+    init_s = 0.0 if renderer is not None else time.perf_counter() - t
+    ids = list(frame_ids)
+    timing = paired_ms({"x": r, **({"ref": reference} if reference is not None else {})}, scene, ids, repeat=repeat)
+    psnr, cov = [], []
+    acc = {m: [0.0, 0] for m in models}
+    for i in ids:
+        fr = scene.frames[i]
+        res = timing["x"]["last"][i]
+        truth = truths[i]
+        psnr.append(float(psnr_srgb8(truth.rgb, res.rgb)))
+        cov.append(int(np.count_nonzero((truth.object_id >= 0) != (res.object_id >= 0))))
+        if models:
+            se = ((to_srgb8(truth.rgb).astype(np.float64) - to_srgb8(res.rgb).astype(np.float64)) ** 2).sum(axis=-1)
+            masks = _model_masks(truth, fr)
+            for m in models:
+                mk = masks.get(m)
+                if mk is None or not np.any(mk):
+                    continue
+                acc[m][0] += float(se[mk].sum())
+                acc[m][1] += int(np.count_nonzero(mk)) * 3
+    out = {"interp": opts.interp, "engine": engine, "init_s": init_s, "ms": timing["x"]["ms"],
+           "ms_frames": timing["x"]["ms_frames"], "psnr_db": float(np.mean(psnr)) if psnr else None, "psnr_frames": psnr,
+           "coverage_diff_px": float(np.mean(cov)) if cov else None,
+           "model_psnr_db": {m: _pooled_psnr(*a) for m, a in acc.items()}, "frames": ids}
+    if reference is not None:
+        ratios = [a / b for a, b in zip(timing["x"]["ms_frames"], timing["ref"]["ms_frames"])]
+        out.update(ref_ms=timing["ref"]["ms"], ref_ms_frames=timing["ref"]["ms_frames"],
+                   ratio_to_ref=float(np.median(ratios)) if ratios else None)
+    return out
+
+
+def swap_model(renderer, mf: ModelFields) -> bool:
+    """Write `mf` in place of the same-named model inside a built numba renderer
+    (lftools.render.numba_engine.FastRenderer), so that a sweep over one model's decoded fields does
+    not rebuild the whole scene's arrays for every point (about 1.5 s each here).
+
+    The model's slab parameters and arrays come from a FastRenderer built on that model
+    alone (so every per-slab flag is derived by the renderer's own code), copied into the
+    rows and offsets of the big one. Only when every slab has the shape already there;
+    returns False (nothing changed) otherwise or for another engine, and the caller builds a
+    renderer. tests/test_bench.py checks that a swapped renderer renders what a freshly
+    built one does."""
+    try:
+        from lftools.render import numba_engine as rf
+    except ImportError:  # pragma: no cover
+        return False
+    if not isinstance(renderer, rf.FastRenderer) or mf.name not in renderer.model_index:
+        return False
+    mi = renderer.model_index[mf.name]
+    small = rf.FastRenderer(Fields(models={mf.name: mf}), {"_": mf.name}, renderer.ambient, renderer.options)
+    if small.params.shape[1] != renderer.params.shape[1] or \
+            set(np.flatnonzero(small.slab_of[0] >= 0)) != set(np.flatnonzero(renderer.slab_of[mi] >= 0)):
+        return False
+    shape_cols = (rf.P_NS, rf.P_NT, rf.P_NU, rf.P_NV)
+    pairs = []
+    for k in np.flatnonzero(small.slab_of[0] >= 0):
+        src, dst = int(small.slab_of[0, k]), int(renderer.slab_of[mi, k])
+        if not np.array_equal(small.params[src, list(shape_cols)], renderer.params[dst, list(shape_cols)]):
+            return False
+        pairs.append((src, dst))
+    for src, dst in pairs:
+        s_off, d_off = int(small.params[src, rf.P_OFF]), int(renderer.params[dst, rf.P_OFF])
+        n = int(np.prod(small.params[src, list(shape_cols)]))
+        renderer.chan[d_off:d_off + n] = small.chan[s_off:s_off + n]
+        renderer.depth[d_off:d_off + n] = small.depth[s_off:s_off + n]
+        row = small.params[src].copy()
+        row[rf.P_OFF] = d_off
+        renderer.params[dst] = row
+    return True
+
+
+def _pooled_psnr(se: float, n: int):
+    from lftools.eval.metrics import PSNR_CAP_DB
+
+    if n == 0:
+        return None
+    return PSNR_CAP_DB if se == 0 else min(10 * math.log10(255.0 ** 2 / (se / n)), PSNR_CAP_DB)
+
+
+# ---------------------------------------------------------------------------------------
+# Resolution variants (re-baked)
+
+
+def _scaled(res, f: float) -> tuple:
+    return tuple(max(1, int(round(n * f))) for n in res)
+
+
+def scaled_scene(scene, *, uv_scale: float = 1.0, st_scale: float = 1.0, models=None):
+    """The scene with every model's (or only `models`') uv and st resolutions scaled.
+
+    A 1×1 st grid (the flat models: walls, floor, lower column) stays 1×1: it is a single
+    perspective image by design (lftools.render.reference.is_pinhole), not a resolution to scale."""
+    new = {}
+    for name, m in scene.models.items():
+        if models is not None and name not in models:
+            new[name] = m
+            continue
+        b = m.bake
+        st = tuple(b.st) if tuple(b.st) == (1, 1) else _scaled(b.st, st_scale)
+        new[name] = replace(m, bake=replace(b, uv=_scaled(b.uv, uv_scale), st=st))
+    return replace(scene, models=new)
+
+
+def scene_rays(scene) -> int:
+    """Rays a bake of `scene` casts (every model, every slab), without baking."""
+    n = 0
+    for m in scene.models.values():
+        b = m.bake
+        n += len(b.slabs) * int(np.prod(b.uv)) * int(np.prod(b.st))
+    return n
+
+
+def bake_scene(scene, meshes: dict, *, progress=None) -> tuple[Fields, dict]:
+    """Bake every model of `scene` (lftools.fields.bake.bake_model). Returns (Fields, stats:
+    seconds, rays, rays_per_s, bytes)."""
+    from lftools.fields.bake import bake_model
+
+    t = time.perf_counter()
+    models = {n: bake_model(m, meshes[n], progress=progress) for n, m in scene.models.items()}
+    seconds = time.perf_counter() - t
+    fields = Fields(models=models, scene_name=scene.name, attrs={"ambient": np.asarray(scene.ambient)})
+    rays = sum(mf.rays for mf in models.values())
+    return fields, {"seconds": seconds, "rays": rays, "rays_per_s": rays / max(seconds, 1e-9),
+                    "bytes": int(sum(mf.raw_bytes for mf in models.values()))}
+
+
+# ---------------------------------------------------------------------------------------
+# Scene complexity
+
+
+def subdivide_midpoint(mesh, iterations: int = 1):
+    """Split every triangle into four at its edge midpoints, `iterations` times.
+
+    The surface does not move (every new vertex lies on an old flat triangle), so the light
+    fields baked from the original mesh stay valid; vertex colours are averaged and vertex
+    normals averaged then normalised (the interpolated shading normal changes by the
+    normalisation only); per-corner uvs are interpolated. Triangles grow 4× per iteration."""
+    from lftools.scene.meshes import MeshData
+
+    v, f = np.asarray(mesh.vertices, np.float64), np.asarray(mesh.triangles, np.int64)
+    nrm = None if mesh.normals is None else np.asarray(mesh.normals, np.float64)
+    col = None if mesh.colors is None else np.asarray(mesh.colors, np.float64)
+    uvs = None if mesh.uvs is None else np.asarray(mesh.uvs, np.float64)
+    for _ in range(int(iterations)):
+        e = np.concatenate([f[:, [0, 1]], f[:, [1, 2]], f[:, [2, 0]]])  # (3F, 2): edges 01, 12, 20
+        key = np.sort(e, axis=1)
+        uniq, inv = np.unique(key, axis=0, return_inverse=True)
+        inv = inv.reshape(-1)
+        nv = len(v)
+        v = np.concatenate([v, (v[uniq[:, 0]] + v[uniq[:, 1]]) / 2])
+        if nrm is not None:
+            m = nrm[uniq[:, 0]] + nrm[uniq[:, 1]]
+            m /= np.maximum(np.linalg.norm(m, axis=1, keepdims=True), 1e-300)
+            nrm = np.concatenate([nrm, m])
+        if col is not None:
+            col = np.concatenate([col, (col[uniq[:, 0]] + col[uniq[:, 1]]) / 2])
+        nf = len(f)
+        m01, m12, m20 = (nv + inv[:nf], nv + inv[nf:2 * nf], nv + inv[2 * nf:])
+        a, b, c = f[:, 0], f[:, 1], f[:, 2]
+        f = np.concatenate([np.stack([a, m01, m20], 1), np.stack([m01, b, m12], 1), np.stack([m20, m12, c], 1),
+                            np.stack([m01, m12, m20], 1)])
+        if uvs is not None:
+            ua, ub, uc = uvs[:, 0], uvs[:, 1], uvs[:, 2]
+            u01, u12, u20 = (ua + ub) / 2, (ub + uc) / 2, (uc + ua) / 2
+            uvs = np.concatenate([np.stack([ua, u01, u20], 1), np.stack([u01, ub, u12], 1), np.stack([u20, u12, uc], 1),
+                                  np.stack([u01, u12, u20], 1)])
+    return MeshData(v, f, nrm, col, uvs, mesh.texture)
+
+
+def decimate(mesh, target_triangles: int):
+    """open3d quadric decimation to about `target_triangles` (the surface moves: fields baked
+    from the original no longer match it exactly). Vertex colours are kept, normals recomputed."""
+    import open3d as o3d
+
+    from lftools.scene.meshes import MeshData
+
+    m = o3d.geometry.TriangleMesh(o3d.utility.Vector3dVector(mesh.vertices), o3d.utility.Vector3iVector(mesh.triangles))
+    if mesh.colors is not None:
+        m.vertex_colors = o3d.utility.Vector3dVector(np.clip(mesh.colors, 0, 1))
+    d = m.simplify_quadric_decimation(int(max(target_triangles, 4)))
+    d.compute_vertex_normals()
+    v, f = np.asarray(d.vertices, np.float64), np.asarray(d.triangles, np.int64)
+    col = np.asarray(d.vertex_colors, np.float64) if mesh.colors is not None and d.has_vertex_colors() else None
+    return MeshData(v, f, np.asarray(d.vertex_normals, np.float64) if mesh.normals is not None else None, col)
+
+
+def frame_triangles(scene, meshes: dict, models=None) -> int:
+    """Triangles of frame 0's objects (instances counted), optionally only of `models`."""
+    return int(sum(len(meshes[o.model].triangles) for o in scene.frames[0].objects if models is None or o.model in models))
+
+
+def crossing(x, y1, y2):
+    """Where two curves sampled at the same x cross (linear in log x), or None.
+
+    Returns the x of the first sign change of y1 − y2 between neighbouring samples."""
+    x, d = np.asarray(x, float), np.asarray(y1, float) - np.asarray(y2, float)
+    for i in range(len(x) - 1):
+        if d[i] == 0:
+            return float(x[i])
+        if d[i] * d[i + 1] < 0:
+            lx = np.log(x[i]) + (np.log(x[i + 1]) - np.log(x[i])) * d[i] / (d[i] - d[i + 1])
+            return float(np.exp(lx))
+    return float(x[-1]) if len(x) and d[-1] == 0 else None
+
+
+# ---------------------------------------------------------------------------------------
+# Throughput
+
+
+def bake_throughput(model, mesh, *, slab: str | None = None, repeat: int = 3, engines=("numba", "numpy")) -> dict:
+    """Bake rays per second of one slab of `model` with each engine against bare
+    ``RaycastingScene.cast_rays`` on the same rays (generated beforehand, in the bake's
+    batches of BATCH_RAYS, not timed), all in this call: medians of `repeat`."""
+    import open3d as o3d
+
+    from lftools.fields.bake import BATCH_RAYS, bake_slab, raycasting_scene
+    from lftools.fields.slabs import make_slabs, model_box
+
+    b = model.bake
+    center, half = model_box(*mesh.bounds)
+    slabs = make_slabs(center, half, b.slabs, b.uv, b.st, b.st_distance)
+    name = slab or next(iter(slabs))
+    sl = slabs[name]
+    scene = raycasting_scene(mesh)
+    ns, nt, nu, nv = sl.shape
+    rows = max(1, BATCH_RAYS // (nt * nu * nv))
+    batches = []
+    for s0 in range(0, ns, rows):
+        o, d, _ = sl.grid_rays(slice(s0, min(ns, s0 + rows)))
+        batches.append(o3d.core.Tensor(np.ascontiguousarray(np.concatenate([o, d], axis=-1).reshape(-1, 6), np.float32)))
+
+    def bare():
+        for rays in batches:
+            scene.cast_rays(rays)["t_hit"].numpy()
+
+    out = {"model": model.name, "slab": name, "rays": int(sl.rays), "triangles": int(len(mesh.triangles)), "repeat": repeat}
+    cast_s, cast_all, _ = median_seconds(bare, repeat=repeat, warmup=1)
+    out["cast_rays"] = {"seconds": cast_s, "rays_per_s": sl.rays / cast_s, "all_s": cast_all}
+    for eng in engines:
+        s, all_s, _ = median_seconds(lambda: bake_slab(scene, mesh, model, sl, depth_bits=b.depth_bits, diffuse=b.diffuse,
+                                                         engine=eng), repeat=repeat, warmup=1)
+        out[f"bake_{eng}"] = {"seconds": s, "rays_per_s": sl.rays / s, "all_s": all_s, "fraction_of_cast": cast_s / s}
+    return out
+
+
+def model_vectors(mf: ModelFields, block="80") -> np.ndarray:
+    """The non-empty block vectors of a model (what the quantizer trains on and encodes)."""
+    from lftools.codec.blocks import block_spec, slab_to_blocks
+    from lftools.codec.container import Codec, clamp_block
+
+    spec = clamp_block(Codec(block=block_spec(block)), mf).block
+    blocks = [slab_to_blocks(sf, spec) for sf in mf.slabs.values()]
+    return np.concatenate([b.vectors[~b.empty] for b in blocks])
+
+
+def vq_train_seconds(mf: ModelFields, *, block="80", codewords: int = 1024, train_size: int = 65536, seed: int = 0,
+                     repeat: int = 2, X: np.ndarray | None = None) -> list[float]:
+    """Seconds of `repeat` trainings of the tree VQ on the model's vectors, exactly as
+    lftools.codec.container.compress_model trains it (registry 'tree', the block's channel
+    weights, `train_size`, `seed`): one list entry per run."""
+    from lftools.codec.blocks import block_spec, channel_weights
+    from lftools.codec.container import Codec, clamp_block
+    from lftools.registry import make_quantizer
+
+    spec = clamp_block(Codec(block=block_spec(block)), mf).block
+    X = model_vectors(mf, block) if X is None else X
+    w = channel_weights(spec, mf.diffuse_kind, {})
+    out = []
+    for _ in range(max(1, repeat)):
+        t = time.perf_counter()
+        make_quantizer("tree", int(codewords), weights=w, random_state=int(seed), train_size=int(train_size)).fit(X)
+        out.append(time.perf_counter() - t)
+    return out
+
+
+def vq_encode_throughput(vq, X: np.ndarray, *, searches=("tree", "full"), sample: int = 32768, repeat: int = 3,
+                         seed: int = 0) -> dict:
+    """Encode seconds and vectors per second of a fitted quantizer on a seeded sample of X
+    (results depend on `seed`), for each search; medians of `repeat`."""
+    rng = np.random.default_rng(seed)
+    Xs = X if len(X) <= sample else X[np.sort(rng.choice(len(X), size=sample, replace=False))]
+    out = {"vectors": int(len(Xs))}
+    ref = None
+    for s in searches:
+        sec, _, idx = median_seconds(lambda: vq.transform(Xs, search=s), repeat=repeat, warmup=0)
+        out[s] = {"seconds": sec, "vectors_per_s": len(Xs) / sec}
+        if s == "full":
+            ref = idx
+        else:
+            out[s]["_idx"] = idx
+    if ref is not None and "tree" in out:
+        tree_idx = out["tree"].pop("_idx")
+        out["tree"]["agrees_with_full"] = float(np.mean(tree_idx == ref))
+        dt, df = vq.distortion(Xs, tree_idx).mean(), vq.distortion(Xs, ref).mean()
+        out["tree"]["distortion_over_full"] = float(dt / df) if df > 0 else 1.0
+    for s in searches:
+        out[s].pop("_idx", None)
+    return out
+
+
+def coder_throughput(symbols: np.ndarray, alphabet: int, *, coders=("ans", "range"), repeat: int = 3) -> dict:
+    """Encode and decode symbols per second of each entropy coder (lftools.codec.entropy.CODERS)
+    on one index stream with its own static model; bits per symbol against the entropy."""
+    from lftools.codec.entropy import entropy_bits, get_coder, symbol_counts
+
+    counts = symbol_counts(symbols, alphabet)
+    out = {"symbols": int(len(symbols)), "alphabet": int(alphabet), "entropy_bits": float(entropy_bits(counts))}
+    for name in coders:
+        c = get_coder(name)
+        es, _, blob = median_seconds(lambda: c.encode(symbols, counts), repeat=repeat, warmup=1)
+        ds, _, back = median_seconds(lambda: c.decode(blob, len(symbols), counts), repeat=repeat, warmup=1)
+        if not np.array_equal(back, symbols):  # pragma: no cover - coders are lossless
+            raise AssertionError(f"coder {name} round trip changed the symbols")
+        out[name] = {"encode_s": es, "decode_s": ds, "encode_symbols_per_s": len(symbols) / es,
+                     "decode_symbols_per_s": len(symbols) / ds, "bits_per_symbol": 8 * len(blob) / max(len(symbols), 1)}
+    return out
+
+
+# ---------------------------------------------------------------------------------------
+# Where a frame's time goes
+
+
+def parallel_probe(n: int = 76800, work: int = 400) -> dict:
+    """How much a trivially parallel numba loop (no memory traffic) gains from all threads
+    over one, right now: on a shared machine a busy core shows as a speed-up below the
+    thread count, which is what any parallel timing here has to be read against."""
+    import math as _m
+
+    import numba
+    from numba import njit, prange
+
+    @njit(parallel=True, cache=False)
+    def spin(a, out):  # pragma: no cover - compiled
+        for i in prange(a.shape[0]):
+            s = 0.0
+            for j in range(work):
+                s += _m.sin(a[i] + j)
+            out[i] = s
+
+    a = np.linspace(0, 1, n)
+    o = np.empty_like(a)
+    spin(a, o)
+    threads = numba.get_num_threads()
+    try:
+        numba.set_num_threads(1)
+        one = median_seconds(lambda: spin(a, o), repeat=5)[0]
+    finally:
+        numba.set_num_threads(threads)
+    alls = median_seconds(lambda: spin(a, o), repeat=5)[0]
+    return {"threads": int(threads), "one_thread_ms": 1000 * one, "all_threads_ms": 1000 * alls, "speedup": one / alls,
+            "loadavg": [round(x, 2) for x in os.getloadavg()]}
+
+
+def profile_render(renderer, frame, *, repeat: int = 5, groups: dict | None = None) -> dict:
+    """Split the light field renderer's time on one frame by ablation (medians of `repeat`,
+    each after a warm-up; milliseconds): the full frame; primary visibility only (every light
+    off); each light alone; the frame at half width and height (a quarter of the pixels: how
+    much is per pixel); only the objects of each group of models in `groups` (name → model
+    names); the Python-side set-up before the kernel (`camera.rays()` and the view-order
+    sorts, timed directly); and, for the numba engine, the full frame on one thread
+    (parallel speed-up = one thread / all threads: read it against `parallel_probe`)."""
+    from lftools.render.reference import view_order
+
+    def ms(fr):
+        renderer.render(fr)
+        return 1000 * median_seconds(lambda: renderer.render(fr), repeat=repeat)[0]
+
+    dark = tuple(replace(l, on=False) for l in frame.lights)
+    out = {"full_ms": ms(frame), "no_lights_ms": ms(replace(frame, lights=dark))}
+    for li, l in enumerate(frame.lights):
+        if l.on:
+            only = tuple(x if k == li else replace(x, on=False) for k, x in enumerate(frame.lights))
+            out[f"light_{l.name}_ms"] = ms(replace(frame, lights=only))
+    w, h = frame.camera.resolution
+    out["quarter_pixels_ms"] = ms(replace(frame, camera=replace(frame.camera, resolution=(max(1, w // 2), max(1, h // 2)))))
+    for g, names in (groups or {}).items():
+        objs = tuple(o for o in frame.objects if o.model in names)
+        if objs:
+            out[f"only_{g}_ms"] = ms(replace(frame, objects=objs))
+    boxes = getattr(renderer, "boxes", None)
+    if boxes is not None and hasattr(renderer, "model_index"):
+        bx = {n: (boxes[i, :3], boxes[i, 3:]) for n, i in renderer.model_index.items()}
+    else:
+        bx = {n: (m.bmin, m.bmax) for n, m in renderer.models.items()}
+
+    def setup():
+        frame.camera.rays()
+        view_order(frame.objects, bx, frame.camera.position)
+        for l in frame.lights:
+            view_order(frame.objects, bx, l.position)
+
+    out["setup_ms"] = 1000 * median_seconds(setup, repeat=repeat, warmup=1)[0]
+    out["shadows_and_lights_ms"] = out["full_ms"] - out["no_lights_ms"]
+    try:
+        import numba
+
+        if type(renderer).__module__.endswith("render_fast"):
+            n = numba.get_num_threads()
+            numba.set_num_threads(1)
+            try:
+                out["one_thread_ms"] = ms(frame)
+            finally:
+                numba.set_num_threads(n)
+            out["threads"] = n
+            out["parallel_speedup"] = out["one_thread_ms"] / out["full_ms"]
+    except ImportError:  # pragma: no cover
+        pass
+    return out
+
+
+def container_point(path, name: str, fields_model: ModelFields):
+    """The row of one model of a compressed container written by the compress stage (its own
+    training set and codec), accounted like `vq_point`. Returns (row, decoded ModelFields) or
+    None when the container has no such model or stores it raw."""
+    from lftools.codec.container import decode_model, read_compressed
+    from lftools.codec.table import MB, model_row
+
+    cf = read_compressed(path)
+    cm = cf.models.get(name)
+    if cm is None or cm.raw:
+        return None
+    dec = decode_model(cm)
+    r = model_row(cm)
+    rays = _rays(fields_model)
+    st = cm.stats
+    row = {"codec": "vq", "source": "compress stage", "container": str(path), "model": name,
+           "block": next((k for k, v in _presets().items() if v == cm.codec.block), "x".join(map(str, cm.codec.block.shape))),
+           "block_shape": list(cm.codec.block.shape), "block_depth": cm.codec.block.depth, "dim": int(cm.dim),
+           "codewords_requested": int(cm.codec.codewords), "codewords": int(cm.codewords), "search": cm.codec.search,
+           "coder": cm.codec.coder, "train_size": int(cm.codec.params.get("train_size", 0)), "params": dict(cm.codec.params),
+           "bits_per_ray_fixed": r["total_mb"] * MB * 8 / rays, "bits_per_ray_coded": r["total_coded_mb"] * MB * 8 / rays,
+           "bits_per_index": r["bits_per_index"], "entropy_bits": r["entropy_bits"],
+           "coded_vectors": int(st.get("coded_vectors", 0)), "vectors": int(st.get("vectors", 0)),
+           **{k: _finite(st.get(k)) for k in ("psnr_field", "psnr_rgb", "psnr_diffuse", "psnr_depth")},
+           "train_s": float(st.get("train_s", 0.0)), "encode_s": float(st.get("encode_s", 0.0)),
+           "decode_s": float(st.get("decode_s", 0.0))}
+    return row, dec
+
+
+def _presets():
+    from lftools.codec.blocks import BLOCK_PRESETS
+
+    return BLOCK_PRESETS

@@ -1,0 +1,15 @@
+"""Light fields: slab geometry, the bake, and the fields container.
+
+`slabs` is the two-plane geometry (a ray ↔ (s, t, u, v), which slab a direction uses,
+octahedral normals); `bake` casts every slab's rays with open3d and quantises ambient,
+diffuse and depth to 8 bits (`bake_kernels`: its numba ray generation and hit shading);
+`container` holds the in-memory `Fields` and reads and writes the fields container
+(`formats/fields.md`).
+"""
+from lftools._exports import lazy_exports
+
+__getattr__, __all__ = lazy_exports(__name__, {
+    **dict.fromkeys(["Slab", "make_slabs", "model_box", "choose_slab", "oct_encode", "oct_decode"], "slabs"),
+    **dict.fromkeys(["bake_model", "bake_slab", "raycasting_scene"], "bake"),
+    **dict.fromkeys(["Fields", "ModelFields", "SlabFields", "read_fields", "write_fields"], "container"),
+})

@@ -1,0 +1,521 @@
+"""The image-based renderer of dynamic scenes (the paper's §3.3 and Figure 6, as array code).
+
+It reads only light fields (a `Fields`: ambient, diffuse, depth per slab, object bounds and
+slab geometry) and the frame's poses, lights and camera; it never reads a mesh.
+
+Per frame:
+
+1. Primary rays. For each object, in order of distance from the viewer (the paper's sorted
+   list), move the pixel rays into the model frame by the inverse pose, cull by the model's
+   bounding box, keep only pixels whose current nearest hit is farther than the box
+   (early termination), choose the slab per ray, compute (u, v, s, t), interpolate ambient
+   and depth with explicit coverage, reconstruct P and keep the nearest hit.
+2. Lights. For each light and each object hit, the line from the light to P in the model
+   frame gives (u2, v2, s2, t2) in the slab chosen for the light's direction; its ratio is
+   cos θ (or the normal from the view lookup gives it, for 'normal' models); P is
+   self-shadowed when the depth field along that line puts the first hit more than `bias`
+   before P. P is shadowed by another object when that object's depth field along the same
+   line (in its frame) puts a hit strictly between light and P; occluders are visited in
+   order of distance from the light and a shadowed pixel is not tested again.
+
+The paper's pseudocode reads ``d1 = DepthField(object, u1, v1, s2, t2)``, mixing view and
+light coordinates; here d1 is P's own signed distance along the light ray (DESIGN.md §5).
+
+Interpolation never blends a MISS sample into a hit (that would draw a halo): each method
+returns a coverage in [0, 1] from the weights of the samples that hit; the ray hits when the
+coverage reaches 1/2, and values are averaged over hit samples only.
+"""
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass
+
+import numpy as np
+
+from lftools.fields.container import Fields, ModelFields
+from lftools.render.result import RenderResult
+from lftools.scene.model import Frame
+from lftools.render.shading import light_scale
+from lftools.fields.slabs import Slab, choose_slab, oct_decode
+
+INTERPOLATORS = ("nearest", "bilinear-uv", "quadrilinear", "depth-corrected")
+DC_CONVERGED = 1e-3
+"""depth-corrected: a ray whose residual is below this × the agreement tolerance has converged."""
+
+
+@dataclass(frozen=True)
+class RenderOptions:
+    interp: str = "quadrilinear"
+    """Interpolation of the fields: nearest, bilinear-uv, quadrilinear or depth-corrected."""
+    shadow_bias_steps: float = 2.0
+    """Self-shadow bias in depth quantisation steps (the 8-bit depth step of the light's slab)."""
+    shadow_bias_cells: float = 1.0
+    """Self-shadow bias in uv cells, times tan of the incidence angle (slope of the surface
+    seen from the light: a sample one cell away sits that much deeper)."""
+    shadow_slope_max: float = 2.0
+    """Cap on tan θ in the slope-scaled bias: near the terminator the first hit seen from the
+    light is a grazing point whose slope would excuse points on the far side (light leaks)."""
+    occluder_bias_cells: float = 1.0
+    """A hit of another object closer than this many of its uv cells to P does not shadow P."""
+    consistency_cells: float = 1.5
+    """depth-corrected: a sample belongs to the view ray's surface point when its depth is
+    within this many uv cells (plus two depth steps) of the point's."""
+    dc_coverage: str = "quadrilinear"
+    """depth-corrected: decide hit/miss by 'quadrilinear' coverage or by 'agreement' of the
+    depth-corrected samples (sharper in theory, measured worse at curved silhouettes)."""
+    dc_iterations: int = 4
+    """depth-corrected: secant steps that move P along the view ray onto the surface."""
+    background: tuple = (0.0, 0.0, 0.0)
+    """Linear RGB of pixels that hit nothing."""
+
+
+@dataclass
+class _Lut:
+    """One slab prepared for lookups: flat arrays indexed by ((s*Nt + t)*Nu + u)*Nv + v."""
+
+    slab: Slab
+    chan: np.ndarray  # (R, C) float32: R, G, B in [0,1], then ratio (1) or octahedral (2) in [-1,1]
+    depth: np.ndarray  # (R,) float32 metres along the unit ray from its uv crossing; NaN = MISS
+    hit: np.ndarray  # (R,) bool
+    step: float  # depth quantisation step, metres
+    cell: float  # uv cell size, metres (the larger of the two axes)
+    pinhole: bool = False  # st is 1x1: a single perspective image
+    flat: bool = False  # every hit on the uv plane
+
+
+@dataclass
+class _Model:
+    name: str
+    kind: str
+    bmin: np.ndarray
+    bmax: np.ndarray
+    luts: dict  # slab name -> _Lut
+    slabs: dict  # slab name -> Slab
+
+
+def is_flat(sf, cell: float, options: RenderOptions) -> bool:
+    """Every hit of the slab lies on its uv plane, within the agreement tolerance (a wall,
+    a floor): lookups there need no depth correction and the surface cannot shadow itself."""
+    hits = sf.depth[sf.hit]
+    span = float(hits.max() - hits.min()) * sf.depth_scale if hits.size else 0.0
+    return span <= options.consistency_cells * cell + 2 * sf.depth_scale
+
+
+def is_pinhole(sf, cell: float, options: RenderOptions) -> bool:
+    """A 1x1 st slab needs depth correction unless it is flat (then the plain lookup is exact)."""
+    return tuple(sf.slab.st_res) == (1, 1) and not is_flat(sf, cell, options)
+
+
+def prepare_model(mf: ModelFields, options: RenderOptions) -> _Model:
+    luts, slabs = {}, {}
+    for name, sf in mf.slabs.items():
+        amb = sf.ambient.reshape(-1, 3).astype(np.float32) / 255.0
+        if mf.diffuse_kind == "ratio":
+            dif = sf.diffuse.reshape(-1, 1).astype(np.float32) / 255.0
+        else:
+            dif = sf.diffuse.reshape(-1, 2).astype(np.float32) / 127.5 - 1.0
+        depth = sf.depth_m().reshape(-1).astype(np.float32)
+        s = sf.slab
+        cell = float(max(2 * s.uv_half[0] / s.uv_res[0], 2 * s.uv_half[1] / s.uv_res[1]))
+        luts[name] = _Lut(s, np.concatenate([amb, dif], axis=1), depth, np.isfinite(depth), float(sf.depth_scale), cell,
+                          pinhole=is_pinhole(sf, cell, options), flat=is_flat(sf, cell, options))
+        slabs[name] = s
+    return _Model(mf.name, mf.diffuse_kind, np.asarray(mf.bounds_min, float), np.asarray(mf.bounds_max, float), luts, slabs)
+
+
+# ---------------------------------------------------------------------------------------
+# Lookups
+
+
+def _axis_corners(g: np.ndarray, n: int, mode: str):
+    """Integer sample indices and weights along one axis: (N, k) each, k = 1 or 2."""
+    if mode == "nearest":
+        i = np.clip(np.rint(g), 0, n - 1).astype(np.int64)
+        return i[:, None], np.ones((len(g), 1))
+    i0 = np.floor(g)
+    f = g - i0
+    i0 = i0.astype(np.int64)
+    i = np.stack([np.clip(i0, 0, n - 1), np.clip(i0 + 1, 0, n - 1)], axis=1)
+    f = np.where(i[:, 0] == i[:, 1], 0.0, f)  # clamped to one sample: all weight on it
+    w = np.stack([1 - f, f], axis=1)
+    return i, w
+
+
+def _combine(ia, wa, ib, wb, nb):
+    """Outer product of two axes' corners: flat index ia*nb + ib and weight wa*wb, (N, ka*kb)."""
+    idx = (ia[:, :, None] * nb + ib[:, None, :]).reshape(len(ia), -1)
+    w = (wa[:, :, None] * wb[:, None, :]).reshape(len(ia), -1)
+    return idx, w
+
+
+def _uv_corners(lut: _Lut, gu, gv, mode):
+    """uv corner indices and weights; corners outside the grid are flagged (they are MISS)."""
+    nu, nv = lut.slab.uv_res
+    iu, wu = _axis_corners(gu, nu, "nearest" if mode == "nearest" else "linear")
+    iv, wv = _axis_corners(gv, nv, "nearest" if mode == "nearest" else "linear")
+    idx, w = _combine(iu, wu, iv, wv, nv)
+    inside = ((gu >= -0.5) & (gu <= nu - 0.5) & (gv >= -0.5) & (gv <= nv - 0.5))
+    return idx, w, inside
+
+
+def _blend(lut: _Lut, idx, w, valid, want_chan: bool):
+    """Coverage-aware blend of samples idx (N, K) with weights w (N, K); valid (N, K) masks
+    samples allowed to count as hits. Returns hit (N,), depth (N,), chan (N, C) or None, coverage."""
+    h = lut.hit[idx] & valid
+    wh = np.where(h, w, 0.0)
+    cov = wh.sum(axis=1)
+    hit = cov >= 0.5 - 1e-9
+    norm = np.where(cov > 0, cov, 1.0)
+    dep = lut.depth[idx]
+    depth = np.where(h, dep, 0.0)
+    depth = (wh * depth).sum(axis=1) / norm
+    chan = None
+    if want_chan:
+        chan = np.einsum("nk,nkc->nc", wh, lut.chan[idx]) / norm[:, None]
+    return hit, depth, chan, cov
+
+
+def lookup(lut: _Lut, origins: np.ndarray, dirs: np.ndarray, *, mode: str = "quadrilinear", want_chan: bool = True,
+           options: RenderOptions | None = None):
+    """Interpolate a slab along lines (model frame). dirs must be unit, facing the slab.
+
+    Returns hit (N,) bool, t (N,) ray parameter of the surface point (metres from origin along
+    dirs), chan (N, C) float (ambient RGB then diffuse), coverage (N,).
+    """
+    options = options or RenderOptions()
+    s = lut.slab
+    u, v, ss, tt, lam = s.intersect(origins, dirs)
+    gu, gv, gs, gt = s.to_grid(u, v, ss, tt)
+    ns, nt = s.st_res
+    nuv = s.uv_res[0] * s.uv_res[1]
+    st_mode = "nearest" if mode in ("nearest", "bilinear-uv") else "linear"
+    i_s, w_s = _axis_corners(gs, ns, st_mode)
+    i_t, w_t = _axis_corners(gt, nt, st_mode)
+    st_idx, st_w = _combine(i_s, w_s, i_t, w_t, nt)  # (N, kst)
+    uv_idx, uv_w, inside = _uv_corners(lut, gu, gv, mode)  # (N, kuv)
+    idx = (st_idx[:, :, None] * nuv + uv_idx[:, None, :]).reshape(len(u), -1)
+    w = (st_w[:, :, None] * uv_w[:, None, :]).reshape(len(u), -1)
+    valid = np.broadcast_to(inside[:, None], idx.shape)
+    hit, depth, chan, cov = _blend(lut, idx, w, valid, want_chan or lut.pinhole)
+    if lut.pinhole:
+        # A 1x1 st slab is one perspective depth image: without reprojection through the
+        # depth every lookup off the uv plane reads another surface point, and coverage
+        # read at the ray's own uv crossing is not the silhouette.
+        hit, depth, chan, cov = _depth_corrected(lut, origins, dirs, lam, st_idx, st_w, depth, cov, chan, options,
+                                                 coverage="agreement")
+    elif mode == "depth-corrected":
+        hit, depth, chan, cov = _depth_corrected(lut, origins, dirs, lam, st_idx, st_w, depth, cov, chan, options,
+                                                 coverage=options.dc_coverage)
+    return hit, lam + depth, (chan if want_chan else None), cov
+
+
+def _depth_corrected(lut: _Lut, o, d, lam, st_idx, st_w, z0, cov0, chan0, options: RenderOptions, coverage: str):
+    """Lumigraph-style depth correction.
+
+    For each of the 4 neighbouring st samples k, find the uv where the ray from st sample k
+    through the view ray's surface point P crosses the uv plane, and interpolate that st
+    view bilinearly there (coverage-aware). Sample k *agrees* when its interpolated depth
+    along its own ray equals P's, within `consistency_cells` uv cells + 2 depth steps; a
+    sample that sees another surface is occluded there and is not blended. P starts at the
+    quadrilinear depth and moves along the view ray by secant steps (`dc_iterations`).
+    With coverage 'agreement' the ray hits when the agreeing st weight reaches 1/2, so silhouettes come from the
+    depth field itself rather than from coverage blended across the coarse st grid.
+    """
+    s = lut.slab
+    a = s.axis
+    b0, b1 = s.in_plane
+    c = np.asarray(s.center)
+    n = len(o)
+    nt = s.st_res[1]
+    nu, nv = s.uv_res
+    nuv = nu * nv
+    ss_all, ts_all = s.sample_coords("st")
+    kst = st_idx.shape[1]
+    sp = np.empty((n, kst, 3))
+    sp[..., a] = c[a] + s.sign * s.distance
+    sp[..., b0] = c[b0] + ss_all[st_idx // nt]
+    sp[..., b1] = c[b1] + ts_all[st_idx % nt]
+    tol = options.consistency_cells * lut.cell + 2 * lut.step
+    started = cov0 > 0
+
+    def evaluate(z, want):
+        """Per st neighbour: hit, error (its depth minus P's along its ray), values."""
+        p = o + (lam + z)[:, None] * d
+        ray = p[:, None, :] - sp
+        length = np.linalg.norm(ray, axis=-1)
+        dk = ray / length[..., None]
+        lam_k = (c[a] - sp[..., a]) / dk[..., a]
+        uk = sp[..., b0] + lam_k * dk[..., b0] - c[b0]
+        vk = sp[..., b1] + lam_k * dk[..., b1] - c[b1]
+        gu = (uk + s.uv_half[0]) / (2 * s.uv_half[0]) * nu - 0.5
+        gv = (vk + s.uv_half[1]) / (2 * s.uv_half[1]) * nv - 0.5
+        uv_idx, uv_w, inside = _uv_corners(lut, gu.reshape(-1), gv.reshape(-1), "linear")
+        flat = (st_idx.reshape(-1, 1) * nuv + uv_idx)
+        valid = np.broadcast_to(inside[:, None], flat.shape)
+        hk, dkk, ck, _ = _blend(lut, flat, uv_w, valid, want)
+        hk = hk.reshape(n, kst)
+        err = np.where(hk, dkk.reshape(n, kst) - (length - lam_k), 0.0)
+        return hk, err, ck
+
+    def residual(hk, err):
+        # Mean error over the neighbours that agree, else over all that see a surface.
+        agree = hk & (np.abs(err) <= tol) & (st_w > 0)
+        wm = np.where(agree.any(axis=1, keepdims=True), np.where(agree, st_w, 0.0), np.where(hk, st_w, 0.0))
+        norm = wm.sum(axis=1)
+        return np.where(norm > 0, (wm * err).sum(axis=1) / np.where(norm > 0, norm, 1), 0.0), norm > 0
+
+    # Secant iteration on f(z) = (depth seen by the neighbours) - (P's depth along their rays):
+    # the plain fixed-point step z += f converges slowly when the view ray and the st rays
+    # meet at a large angle (a 1x1 st slab seen from elsewhere).
+    z_prev = np.where(started, z0, 0.0)
+    hk, err, _ = evaluate(z_prev, False)
+    f_prev, ok = residual(hk, err)
+    z = z_prev + f_prev
+    for _ in range(options.dc_iterations):
+        hk, err, _ = evaluate(z, False)
+        f, ok = residual(hk, err)
+        ok &= np.abs(f) > DC_CONVERGED * tol  # converged rays stay put (the fast path stops)
+        denom = f - f_prev
+        step = np.where(np.abs(denom) > 1e-12, -f * (z - z_prev) / np.where(np.abs(denom) > 1e-12, denom, 1.0), f)
+        step = np.clip(step, -4 * tol, 4 * tol)  # a secant through a silhouette jump can shoot off
+        z_prev, f_prev = z, f
+        z = z + np.where(ok, step, 0.0)
+    hk, err, ck = evaluate(z, True)
+    agree = hk & (np.abs(err) <= tol)
+    wa = np.where(agree, st_w, 0.0)
+    cov = wa.sum(axis=1)
+    norm = np.where(cov > 0, cov, 1.0)
+    chan = np.einsum("nk,nkc->nc", wa, ck.reshape(n, kst, -1)) / norm[:, None]
+    z = z + (wa * err).sum(axis=1) / norm
+    if coverage == "quadrilinear":
+        # Coverage from the quadrilinear blend; corrected values where samples agree.
+        hit = cov0 >= 0.5 - 1e-9
+        fall = hit & (cov <= 0)
+        z = np.where(fall, z0, z)
+        chan = np.where(fall[:, None], chan0, chan)
+        return hit, z, chan, cov0
+    hit = started & (cov >= 0.5 - 1e-9)
+    return hit, z, chan, cov
+
+
+# ---------------------------------------------------------------------------------------
+# Geometry helpers
+
+
+def _box_hits(o: np.ndarray, d: np.ndarray, bmin, bmax, pad: float):
+    """Slab-method ray/box intersection. Returns t_enter, t_exit (N,), inf/-inf when missed."""
+    with np.errstate(divide="ignore", invalid="ignore"):
+        inv = 1.0 / d
+        t0 = (bmin - pad - o) * inv
+        t1 = (bmax + pad - o) * inv
+    tmin = np.nanmax(np.minimum(t0, t1), axis=1)
+    tmax = np.nanmin(np.maximum(t0, t1), axis=1)
+    return tmin, tmax
+
+
+def view_order(objects, boxes: dict, point) -> np.ndarray:
+    """Object indices by distance from `point` (world) to each posed bounding box, nearest
+    first: the paper's sorted lists (listObjectsFromView, listObjectsFromLight)."""
+    dist = []
+    for ob in objects:
+        bmin, bmax = boxes[ob.model]
+        p = ob.pose.inverse_apply(np.asarray(point, np.float64)[None])[0]
+        dist.append(float(np.linalg.norm(p - np.clip(p, bmin, bmax))))
+    return np.argsort(dist, kind="stable")
+
+
+class LightFieldRenderer:
+    """Render frames of a dynamic scene from light fields alone.
+
+    fields: the baked (or decoded) light fields; object_models: object name → model name
+    (from the scene); ambient: (3,) ambient colour.
+    """
+
+    def __init__(self, fields: Fields, object_models: dict, ambient, options: RenderOptions | None = None):
+        self.options = options or RenderOptions()
+        self._check(fields, object_models, self.options)
+        self.models = {name: prepare_model(fields.models[name], self.options) for name in set(object_models.values())}
+        self.object_models = dict(object_models)
+        self.ambient = np.asarray(ambient, np.float64)
+
+    @staticmethod
+    def _check(fields: Fields, object_models: dict, options: RenderOptions) -> None:
+        from lftools.errors import ConfigError
+        from lftools.fields.container import ContainerError
+
+        if options.interp not in INTERPOLATORS:
+            raise ConfigError(f"unknown interpolation {options.interp!r}; choose from {', '.join(INTERPOLATORS)}")
+        missing = sorted({m for m in object_models.values() if m not in fields.models})
+        if missing:
+            raise ContainerError(f"the container has no light fields for model(s) {', '.join(missing)}")
+
+    # -- public ----------------------------------------------------------------------------
+
+    def render(self, frame: Frame) -> RenderResult:
+        t0 = time.perf_counter()
+        w, h = frame.camera.resolution
+        o, d = frame.camera.rays()
+        o, d = o.reshape(-1, 3), d.reshape(-1, 3)
+        n = len(o)
+        objs = frame.objects
+        best_t = np.full(n, np.inf)
+        best_obj = np.full(n, -1, np.int16)
+        albedo = np.zeros((n, 3))
+        normal = np.zeros((n, 3))  # model-frame normals, for 'normal' models
+        # Visit objects nearest first (the paper's listObjectsFromView).
+        for i in view_order(objs, {n: (m.bmin, m.bmax) for n, m in self.models.items()}, frame.camera.position):
+            ob = objs[i]
+            m = self.models[ob.model]
+            om, dm = ob.pose.inverse_apply(o[:1]), ob.pose.inverse_apply_dir(d)
+            om = np.broadcast_to(om, dm.shape)
+            tmin, tmax = _box_hits(om, dm, m.bmin, m.bmax, pad=1e-6)
+            cand = np.flatnonzero((tmax >= np.maximum(tmin, 0)) & (np.maximum(tmin, 0) < best_t))
+            if cand.size == 0:
+                continue
+            hit, t, chan = self._view_lookup(m, om[cand], dm[cand])
+            better = hit & (t > 0) & (t < best_t[cand])
+            sel = cand[better]
+            best_t[sel] = t[better]
+            best_obj[sel] = i
+            albedo[sel] = chan[better, :3]
+            if m.kind == "normal":
+                normal[sel] = oct_decode(chan[better, 3:5])
+        rgb = np.zeros((n, 3))
+        lights = frame.lights
+        shadow = np.zeros((len(lights), n), bool)
+        cast = np.zeros((len(lights), n), bool)
+        hit_px = np.flatnonzero(best_obj >= 0)
+        rgb[hit_px] = self.ambient * albedo[hit_px]
+        p_world = o[hit_px] + best_t[hit_px, None] * d[hit_px]
+        for li, light in enumerate(lights):
+            if not light.on:
+                continue
+            scale = light_scale(light, p_world)
+            lit_px = hit_px[scale > 0]
+            if lit_px.size == 0:
+                continue
+            cos = np.zeros(n)
+            vis = np.ones(n, bool)
+            for i in np.unique(best_obj[lit_px]):
+                sel = lit_px[best_obj[lit_px] == i]
+                ob = objs[i]
+                m = self.models[ob.model]
+                pm = ob.pose.inverse_apply(o[sel] + best_t[sel, None] * d[sel])
+                lm = ob.pose.inverse_apply(light.position[None])[0]
+                c, v = self._light_lookup(m, lm, pm, normal[sel] if m.kind == "normal" else None)
+                cos[sel] = c
+                vis[sel] = v
+            facing = lit_px[(cos[lit_px] > 0) & vis[lit_px]]
+            # Shadows cast by the other objects, nearest to the light first, early termination.
+            self._occluders(frame, light, facing, o, d, best_t, best_obj, vis)
+            cast[li, facing] = ~vis[facing]
+            shadow[li, lit_px] = ~((cos[lit_px] > 0) & vis[lit_px])
+            term = cos[lit_px] * vis[lit_px] * scale[scale > 0]
+            rgb[lit_px] += term[:, None] * light.color[None, :] * albedo[lit_px]
+        bg = best_obj < 0
+        rgb[bg] = self.options.background
+        dt = time.perf_counter() - t0
+        return RenderResult(rgb=rgb.reshape(h, w, 3).astype(np.float32), object_id=best_obj.reshape(h, w),
+                            shadow=shadow.reshape(len(lights), h, w), seconds=dt,
+                            extra={"t": np.where(bg, np.inf, best_t).reshape(h, w),
+                                   "cast_shadow": cast.reshape(len(lights), h, w)})
+
+    # -- internals ---------------------------------------------------------------------------
+
+    def _view_lookup(self, m: _Model, o: np.ndarray, d: np.ndarray):
+        """Nearest surface along model-frame rays (unit d). Returns hit, t, chan (N, C)."""
+        n = len(o)
+        idx, names = choose_slab(d, m.slabs)
+        hit = np.zeros(n, bool)
+        t = np.full(n, np.inf)
+        chan = np.zeros((n, 5 if m.kind == "normal" else 4))
+        for k, name in enumerate(names):
+            sel = np.flatnonzero(idx == k)
+            if sel.size == 0:
+                continue
+            h_, t_, c_, _ = lookup(m.luts[name], o[sel], d[sel], mode=self.options.interp, options=self.options)
+            hit[sel], t[sel], chan[sel] = h_, t_, c_
+        return hit, t, chan
+
+    def _light_lookup(self, m: _Model, lm: np.ndarray, pm: np.ndarray, normals: np.ndarray | None):
+        """cos θ and self-visibility of model-frame points pm from a light at lm."""
+        wv = pm - lm[None]
+        dist = np.linalg.norm(wv, axis=1)
+        wd = wv / np.maximum(dist, 1e-12)[:, None]
+        idx, names = choose_slab(wd, m.slabs)
+        cos = np.zeros(len(pm))
+        vis = np.ones(len(pm), bool)
+        for k, name in enumerate(names):
+            sel = np.flatnonzero(idx == k)
+            if sel.size == 0:
+                continue
+            lut = m.luts[name]
+            if normals is not None and lut.flat:
+                # A flat surface cannot shadow itself: cos θ from its stored normal, no lookup.
+                cos[sel] = np.clip(-(normals[sel] * wd[sel]).sum(axis=1), 0, None)
+                continue
+            org = np.broadcast_to(lm, (sel.size, 3))
+            # The ratio channel is cos θ for a light anywhere on this line (no falloff baked).
+            hit, t_surf, chan, _ = lookup(lut, org, wd[sel], mode=self.options.interp, want_chan=normals is None,
+                                          options=self.options)
+            if normals is None:
+                cos[sel] = np.where(hit, chan[:, 3], 0.0)
+            else:
+                cos[sel] = np.clip(-(normals[sel] * wd[sel]).sum(axis=1), 0, None)
+            # d1 = P's own distance from the light along the line; t_surf the first hit's.
+            # The bias grows with the slope of the surface seen from the light: a neighbouring
+            # sample one uv cell away sits cell·tan(θ) deeper (or shallower).
+            c = np.clip(cos[sel], 1e-3, 1.0)
+            tan = np.minimum(np.sqrt(1 - c * c) / c, self.options.shadow_slope_max)
+            bias = self.options.shadow_bias_steps * lut.step + self.options.shadow_bias_cells * lut.cell * tan
+            vis[sel] = ~(hit & (t_surf < dist[sel] - bias))
+        return cos, vis
+
+    def _occluders(self, frame: Frame, light, px, o, d, best_t, best_obj, vis):
+        """Clear vis[px] where another object's depth field has a hit between light and P."""
+        if px.size == 0:
+            return
+        objs = frame.objects
+        pw = o[px] + best_t[px, None] * d[px]
+        lw = light.position
+        for j in view_order(objs, {n: (m.bmin, m.bmax) for n, m in self.models.items()}, lw):
+            ob = objs[j]
+            m = self.models[ob.model]
+            todo = np.flatnonzero(vis[px] & (best_obj[px] != j))
+            if todo.size == 0:
+                break
+            lm = ob.pose.inverse_apply(lw[None])[0]
+            pm = ob.pose.inverse_apply(pw[todo])
+            seg = pm - lm[None]
+            dist = np.linalg.norm(seg, axis=1)
+            wd = seg / np.maximum(dist, 1e-12)[:, None]
+            tmin, tmax = _box_hits(np.broadcast_to(lm, seg.shape), wd, m.bmin, m.bmax, pad=1e-6)
+            cand = np.flatnonzero((tmax >= np.maximum(tmin, 0)) & (tmin < dist))
+            if cand.size == 0:
+                continue
+            idx, names = choose_slab(wd[cand], m.slabs)
+            for k, name in enumerate(names):
+                sel = cand[idx == k]
+                if sel.size == 0:
+                    continue
+                lut = m.luts[name]
+                hit, t_surf, _, _ = lookup(lut, np.broadcast_to(lm, (sel.size, 3)), wd[sel], mode=self.options.interp,
+                                           want_chan=False, options=self.options)
+                gap = self.options.occluder_bias_cells * lut.cell
+                blocked = hit & (t_surf > 0) & (t_surf < dist[sel] - gap)
+                vis[px[todo[sel[blocked]]]] = False
+
+
+def make_renderer(fields: Fields, object_models: dict, ambient, options: RenderOptions | None = None, *,
+                  engine: str = "numba"):
+    """The light field renderer by engine name: 'numba' (fast, lftools.render.numba_engine) or
+    'numpy' (this module, the reference the fast one is tested against)."""
+    from lftools.registry import RENDERERS
+
+    try:
+        cls = RENDERERS[engine]()
+    except KeyError:
+        from lftools.errors import ConfigError
+
+        raise ConfigError(f"unknown render engine {engine!r} (known: {', '.join(RENDERERS)})") from None
+    return cls(fields, object_models, ambient, options)

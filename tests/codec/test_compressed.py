@@ -1,0 +1,220 @@
+"""The compressed container: write → read → decode gives the quantised fields (raw models
+exactly), with the metadata of the fields container; coverage survives; sizes are the bytes
+stored; wrong format, version or a truncated file are one-line ContainerErrors.
+
+Fields are baked here from procedural meshes (a sphere, a plane) at tiny resolutions with
+lftools.fields.bake; k-means seeds are fixed by Codec.seed, so the results depend on nothing else.
+"""
+import h5py
+import numpy as np
+import pytest
+
+from lftools.fields.bake import bake_model
+from lftools.codec.blocks import BlockSpec
+from lftools.codec.container import (COMPRESSED_FORMAT, Codec, compress_fields, compress_model, decode_compressed,
+                                decode_model, read_compressed, write_compressed)
+from lftools.fields.container import ContainerError, Fields, read_fields, write_fields
+from lftools.scene.meshes import load_mesh
+from lftools.scene.model import BakeSettings, Model
+
+
+def baked(name="Ball", kind="sphere", slabs=("+x", "-z"), uv=(8, 8), st=(4, 4), diffuse="ratio", depth_bits=8):
+    proc = {"kind": "sphere", "radius": 0.1} if kind == "sphere" else {"kind": "plane", "size": [1.0, 0.5]}
+    m = Model(name=name, procedural=proc, bake=BakeSettings(slabs=slabs, uv=uv, st=st, diffuse=diffuse, depth_bits=depth_bits))
+    return bake_model(m, load_mesh(m))
+
+
+@pytest.fixture(scope="module")
+def scene_fields():
+    models = {"Ball": baked(), "Flat": baked("Flat", kind="plane", slabs=("+z",), uv=(16, 8), st=(1, 1)),
+              "Raw": baked("Raw", slabs=("+y",), uv=(4, 4), st=(2, 2))}
+    return Fields(models=models, scene_name="tiny", attrs={"ambient": np.array([0.1, 0.2, 0.3]), "scene_file": "x.toml"})
+
+
+CODECS = {"Ball": Codec("80", 64), "Flat": Codec("20", 16), "Raw": Codec("80", 0)}
+
+
+@pytest.fixture(scope="module")
+def container(tmp_path_factory, scene_fields):
+    cf = compress_fields(scene_fields, CODECS)
+    path = tmp_path_factory.mktemp("c") / "compressed.h5"
+    write_compressed(path, cf)
+    return path, cf
+
+
+def assert_same_structure(a: Fields, b: Fields):
+    assert set(a.models) == set(b.models) and a.scene_name == b.scene_name
+    for n, ma in a.models.items():
+        mb = b.models[n]
+        for k in ("bounds_min", "bounds_max", "center", "half"):
+            np.testing.assert_array_equal(getattr(ma, k), getattr(mb, k))
+        assert ma.diffuse_kind == mb.diffuse_kind and ma.bake == mb.bake and list(ma.slabs) == list(mb.slabs)
+        for s, sa in ma.slabs.items():
+            sb = mb.slabs[s]
+            assert sa.slab == sb.slab
+            assert (sa.depth_offset, sa.depth_scale, sa.depth_bits) == (sb.depth_offset, sb.depth_scale, sb.depth_bits)
+            for key in ("ambient", "diffuse", "depth"):
+                x, y = getattr(sa, key), getattr(sb, key)
+                assert x.shape == y.shape and x.dtype == y.dtype, (n, s, key)
+
+
+def test_round_trip_gives_the_quantised_fields(container, scene_fields, tmp_path):
+    path, cf = container
+    fields_path = tmp_path / "fields.h5"
+    write_fields(fields_path, scene_fields)
+    ref = read_fields(fields_path)
+    dec = decode_compressed(path)
+    assert_same_structure(dec, ref)
+    assert dec.attrs["format"] == COMPRESSED_FORMAT
+    np.testing.assert_array_equal(dec.attrs["ambient"], ref.attrs["ambient"])
+    assert dec.attrs["scene_file"] == "x.toml"
+    for n, cm in cf.models.items():
+        mem = decode_model(cm)  # what compress measured
+        for s, sf in dec.models[n].slabs.items():
+            for key in ("ambient", "diffuse", "depth"):
+                np.testing.assert_array_equal(getattr(sf, key), getattr(mem.slabs[s], key))
+    for s, sf in dec.models["Raw"].slabs.items():  # raw: exact
+        for key in ("ambient", "diffuse", "depth"):
+            np.testing.assert_array_equal(getattr(sf, key), getattr(ref.models["Raw"].slabs[s], key))
+
+
+def test_coverage_survives_quantisation(container, scene_fields):
+    _, cf = container
+    for n, cm in cf.models.items():
+        dec = decode_model(cm)
+        for s, sf in scene_fields.models[n].slabs.items():
+            np.testing.assert_array_equal(dec.slabs[s].hit, sf.hit)
+            assert (dec.slabs[s].ambient[~sf.hit] == 0).all()
+
+
+def test_decoded_blocks_are_the_chosen_codewords(scene_fields):
+    from lftools.codec.blocks import slab_to_blocks
+    from lftools.codec.entropy import get_coder, unpack_counts
+
+    cm = compress_model(scene_fields.models["Ball"], Codec("80", 32))
+    counts = unpack_counts(cm.counts_blob, cm.codewords)
+    for s, cs in cm.slabs.items():
+        idx = get_coder("ans").decode(cs.index, cs.coded, counts)
+        b = slab_to_blocks(decode_model(cm).slabs[s], "80", fill=False)
+        # Re-blocking the decoded slab gives back the stored codewords (MISS colour is 0 in both).
+        np.testing.assert_array_equal(b.vectors[~b.empty], cm.codebook[idx])
+
+
+def test_enough_codewords_is_lossless_up_to_the_depth_map(scene_fields):
+    mf = scene_fields.models["Ball"]
+    cm = compress_model(mf, Codec("80", 100000))
+    dec = decode_model(cm)
+    for s, sf in mf.slabs.items():
+        np.testing.assert_array_equal(dec.slabs[s].ambient, sf.ambient)
+        np.testing.assert_array_equal(dec.slabs[s].diffuse, sf.diffuse)
+        assert np.abs(dec.slabs[s].depth.astype(int) - sf.depth.astype(int)).max() <= 1
+    assert cm.stats["psnr_rgb"] == float("inf")
+
+
+def test_stored_sizes_are_the_bytes_in_the_file(container):
+    from lftools.codec.table import container_table
+
+    path, _ = container
+    cf = read_compressed(path)
+    rows = {r["object"]: r for r in container_table(cf)}
+    with h5py.File(path, "r") as f:
+        for n, g in f["models"].items():
+            stored = 0
+            def add(_, obj):
+                nonlocal stored
+                if isinstance(obj, h5py.Dataset):
+                    stored += obj.size * obj.dtype.itemsize
+            g.visititems(add)
+            assert stored == round(rows[n]["total_coded_mb"] * 1e6), n
+
+
+def test_side_depth_preset_and_normals_and_16_bit_depth():
+    mf = baked("Flat", kind="plane", slabs=("+z",), uv=(16, 8), st=(1, 1))
+    cm = compress_model(mf, Codec("16", 8))
+    dec = decode_model(cm)
+    for s, sf in mf.slabs.items():
+        np.testing.assert_array_equal(dec.slabs[s].depth, sf.depth)  # depth beside the vector: lossless
+    mf = baked(diffuse="normal", depth_bits=12)
+    cm = compress_model(mf, Codec("20", 16))
+    dec = decode_model(cm)
+    for s, sf in mf.slabs.items():
+        d = dec.slabs[s]
+        assert d.diffuse.shape == sf.diffuse.shape and d.depth.dtype == np.uint16
+        np.testing.assert_array_equal(d.hit, sf.hit)
+
+
+def test_block_is_clamped_to_a_one_by_one_st_grid(container):
+    _, cf = container
+    assert cf.models["Flat"].codec.block == BlockSpec((2, 2, 1, 1))
+    cm = compress_model(baked("Flat", kind="plane", slabs=("+z",), uv=(16, 8), st=(1, 1)), Codec("80", 8))
+    assert cm.codec.block.shape == (2, 2, 1, 1) and cm.dim == 20
+
+
+def test_seeded_compression_is_deterministic(scene_fields):
+    a = compress_model(scene_fields.models["Ball"], Codec("80", 32, seed=5))
+    b = compress_model(scene_fields.models["Ball"], Codec("80", 32, seed=5))
+    assert a.codebook_blob == b.codebook_blob and [c.index for c in a.slabs.values()] == [c.index for c in b.slabs.values()]
+
+
+def test_full_search_codec(scene_fields):
+    a = compress_model(scene_fields.models["Ball"], Codec("80", 32, search="full"))
+    b = compress_model(scene_fields.models["Ball"], Codec("80", 32, search="tree"))
+    assert a.stats["psnr_field"] >= b.stats["psnr_field"] - 0.5
+
+
+def test_wrong_kind_version_and_truncation_are_one_line_errors(container, scene_fields, tmp_path):
+    path, _ = container
+    fields_path = tmp_path / "fields.h5"
+    write_fields(fields_path, scene_fields)
+    with pytest.raises(ContainerError, match="not an lftools-compressed container"):
+        read_compressed(fields_path)
+    bumped = tmp_path / "v2.h5"
+    bumped.write_bytes(path.read_bytes())
+    with h5py.File(bumped, "r+") as f:
+        f.attrs["version"] = 2
+    with pytest.raises(ContainerError, match="version 2 is not supported"):
+        decode_compressed(bumped)
+    data = path.read_bytes()
+    for cut in (len(data) // 2, len(data) - 100, 64):
+        bad = tmp_path / f"cut{cut}.h5"
+        bad.write_bytes(data[:cut])
+        with pytest.raises(ContainerError) as e:
+            decode_compressed(bad)
+        assert "\n" not in str(e.value)
+    with pytest.raises(ContainerError, match="no such file"):
+        read_compressed(tmp_path / "absent.h5")
+
+
+def test_a_damaged_stream_is_detected(container, tmp_path):
+    path, _ = container
+    bad = tmp_path / "flip.h5"
+    bad.write_bytes(path.read_bytes())
+    with h5py.File(bad, "r+") as f:
+        ds = f["models/Ball/slabs/+x/index"]
+        a = ds[()]
+        a[len(a) // 2] ^= 0xFF
+        ds[...] = a
+    with pytest.raises(ContainerError, match="checksum"):
+        read_compressed(bad)
+
+
+def test_frozen_version_1_file_still_opens_and_decodes_the_same():
+    """tests/data/compressed_v1.h5: a 2-model file (sphere, 4×4 uv, 2×2 st; K = 8 and raw)
+    written by this version; the digest of its decoded arrays was recorded when it was made."""
+    import hashlib
+    from pathlib import Path
+
+    path = Path(__file__).resolve().parents[1] / "data" / "compressed_v1.h5"
+    f = decode_compressed(path)
+    assert f.scene_name == "golden" and f.attrs["scene_file"] == "golden.toml"
+    assert {n: list(m.slabs) for n, m in f.models.items()} == {"Ball": ["+x", "-z"], "Raw": ["+y"]}
+    h = hashlib.sha256()
+    for n in sorted(f.models):
+        for s in sorted(f.models[n].slabs):
+            sf = f.models[n].slabs[s]
+            assert sf.depth.shape == (2, 2, 4, 4) and sf.ambient.dtype == np.uint8
+            for k in ("ambient", "diffuse", "depth"):
+                h.update(getattr(sf, k).tobytes())
+    assert h.hexdigest() == "501cdeb5fc5c02b85c169704ec1dd9a04afb349d4f2c42014983c9685d8b6dbe"
+    cf = read_compressed(path)
+    assert cf.models["Ball"].codewords <= 8 and cf.models["Raw"].raw

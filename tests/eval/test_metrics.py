@@ -1,0 +1,57 @@
+"""Metrics against analytic values."""
+from __future__ import annotations
+
+import json
+import math
+
+import numpy as np
+import pytest
+
+from lftools.render.frames import to_srgb8
+from lftools.eval.metrics import PSNR_CAP_DB, coverage_diff, mask_iou, psnr_srgb8
+
+
+def test_psnr_analytic():
+    a = np.full((4, 5, 3), 0.5)  # sRGB 188
+    b = a.copy()
+    b[0, 0, 0] = 0.6  # sRGB 203: one value of 60 off by 15 → MSE = 225 / 60
+    assert to_srgb8(0.6) == 203
+    assert psnr_srgb8(a, b) == pytest.approx(10 * math.log10(255 ** 2 / (225 / 60)))
+    assert psnr_srgb8(a, b) == psnr_srgb8(b, a)
+    # Black vs white everywhere: MSE = 255², PSNR 0 dB.
+    assert psnr_srgb8(np.zeros((2, 2, 3)), np.ones((2, 2, 3))) == pytest.approx(0.0)
+
+
+def test_psnr_identical_is_finite_cap():
+    a = np.random.default_rng(1).random((6, 6, 3))  # values depend on the seed; the answer does not
+    assert psnr_srgb8(a, a) == PSNR_CAP_DB
+    json.dumps({"psnr": psnr_srgb8(a, a)}, allow_nan=False)  # JSON-safe
+    # Differences that do not cross an 8-bit step vanish in the encoding (0.5 → 187.52 → 188).
+    half = np.full((3, 3, 3), 0.5)
+    assert psnr_srgb8(half, half + 1e-6) == PSNR_CAP_DB
+
+
+def test_psnr_mask():
+    a, b = np.zeros((2, 2, 3)), np.zeros((2, 2, 3))
+    b[0, 0] = 1.0
+    m = np.array([[False, True], [True, True]])
+    assert psnr_srgb8(a, b, mask=m) == PSNR_CAP_DB
+    assert psnr_srgb8(a, b, mask=~m) == pytest.approx(0.0)
+    assert psnr_srgb8(a, b, mask=np.zeros((2, 2), bool)) == PSNR_CAP_DB
+
+
+def test_mask_iou():
+    a = np.zeros((4, 4), bool); a[:2] = True  # 8 px
+    b = np.zeros((4, 4), bool); b[1:3] = True  # 8 px, 4 shared
+    assert mask_iou(a, b) == pytest.approx(4 / 12)
+    assert mask_iou(a, a) == 1.0 and mask_iou(a, ~a) == 0.0
+    assert mask_iou(np.zeros((3, 3), bool), np.zeros((3, 3), bool)) == 1.0
+    with pytest.raises(ValueError):
+        mask_iou(a, b[:3])
+
+
+def test_coverage_diff():
+    a = np.array([[-1, 0, 1], [2, 2, -1]], np.int16)
+    b = np.array([[-1, 1, 1], [-1, 2, 0]], np.int16)  # object change, hit→miss, miss→hit
+    assert coverage_diff(a, b) == 3 and coverage_diff(a, a) == 0
+    assert isinstance(coverage_diff(a, b), int)
