@@ -1,67 +1,62 @@
 """Names → implementations, so that a config names a method and a benchmark sweeps over them.
 
-Quantizers are factories ``f(n_codewords, *, weights, random_state, **params)`` returning an
-unfitted scikit-learn-style estimator (fit / transform(X, search=...) / inverse_transform,
-``codebook_``); entropy coders are classes with ``encode(symbols, counts) -> bytes`` and
-``decode(data, n, counts)`` (lftools.codec.entropy).
+A leaf: it imports no implementation. Each entry is a dotted path ``module:attribute``,
+imported on first use, so the registry cannot close an import cycle (an engine module may
+import the reference renderer that asks the registry for engines).
+
+Quantizers are estimator classes built as ``cls(n_codewords, weights=..., random_state=...,
+**preset, **params)``: unfitted, scikit-learn-style (fit / transform(X, search=...) /
+inverse_transform, ``codebook_``). Renderers are classes ``cls(fields, object_models,
+ambient, options)`` with ``render(frame) -> RenderResult``.
 """
 from __future__ import annotations
 
-from lftools.codec.entropy import CODERS
+from importlib import import_module
 
-QUANTIZERS = {}
+QUANTIZERS: dict[str, tuple[str, dict]] = {
+    "tree": ("lftools.codec.vq:TreeVQ", {"strategy": "mary"}),
+    "tree-greedy": ("lftools.codec.vq:TreeVQ", {"strategy": "greedy"}),
+}
+"""Quantizer name → (class path, preset parameters): 'tree' is the m-ary tree of k-means
+splits (128 × ~128 leaves, beam 2); 'tree-greedy' a binary tree grown by the largest
+distortion decrease."""
 
-
-def register_quantizer(name: str):
-    """Decorator: register a quantizer factory under `name`."""
-    def deco(f):
-        QUANTIZERS[name] = f
-        return f
-    return deco
-
-
-@register_quantizer("tree")
-def _tree(n_codewords, *, weights=None, random_state=0, **params):
-    """m-ary tree of k-means splits (TreeVQ strategy='mary'; 128 x ~128 leaves, beam 2)."""
-    from lftools.codec.vq import TreeVQ
-
-    return TreeVQ(n_codewords, strategy="mary", weights=weights, random_state=random_state, **params)
+RENDERERS: dict[str, str] = {
+    "numba": "lftools.render.numba_engine:FastRenderer",
+    "numpy": "lftools.render.reference:LightFieldRenderer",
+}
+"""Light field render engines: 'numba' (fast) and 'numpy' (the reference it is tested against)."""
 
 
-@register_quantizer("tree-greedy")
-def _tree_greedy(n_codewords, *, weights=None, random_state=0, **params):
-    """Binary tree grown by the largest distortion decrease (TreeVQ strategy='greedy')."""
-    from lftools.codec.vq import TreeVQ
-
-    return TreeVQ(n_codewords, strategy="greedy", weights=weights, random_state=random_state, **params)
+def register_quantizer(name: str, path: str, **preset) -> None:
+    """Make `name` build the estimator class at `path` ('module:Class') with `preset`."""
+    QUANTIZERS[name] = (path, preset)
 
 
-def make_quantizer(name: str, n_codewords: int, **kw):
+def register_renderer(name: str, path: str) -> None:
+    """Make `name` an engine: the renderer class at `path` ('module:Class')."""
+    RENDERERS[name] = path
+
+
+def resolve(path: str):
+    """The object at a dotted 'module:attribute' path."""
+    module, _, attr = path.partition(":")
+    return getattr(import_module(module), attr)
+
+
+def _lookup(table: dict, kind: str, name: str):
     try:
-        factory = QUANTIZERS[name]
+        return table[name]
     except KeyError:
-        raise ValueError(f"unknown quantizer {name!r} (known: {', '.join(QUANTIZERS)})") from None
-    return factory(n_codewords, **kw)
+        raise ValueError(f"unknown {kind} {name!r} (known: {', '.join(table)})") from None
 
 
-def make_coder(name: str):
-    try:
-        return CODERS[name]()
-    except KeyError:
-        raise ValueError(f"unknown entropy coder {name!r} (known: {', '.join(CODERS)})") from None
+def make_quantizer(name: str, n_codewords: int, *, weights=None, random_state=0, **params):
+    """An unfitted quantizer by registry name."""
+    path, preset = _lookup(QUANTIZERS, "quantizer", name)
+    return resolve(path)(n_codewords, weights=weights, random_state=random_state, **{**preset, **params})
 
 
-def _numba_renderer():
-    from lftools.render.numba_engine import FastRenderer
-
-    return FastRenderer
-
-
-def _numpy_renderer():
-    from lftools.render.reference import LightFieldRenderer
-
-    return LightFieldRenderer
-
-
-RENDERERS = {"numba": _numba_renderer, "numpy": _numpy_renderer}
-"""Light field render engines: name → a function returning the class (imported lazily)."""
+def renderer_class(name: str):
+    """The light field renderer class by engine name."""
+    return resolve(_lookup(RENDERERS, "render engine", name))

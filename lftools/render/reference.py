@@ -510,12 +510,11 @@ def make_renderer(fields: Fields, object_models: dict, ambient, options: RenderO
                   engine: str = "numba"):
     """The light field renderer by engine name: 'numba' (fast, lftools.render.numba_engine) or
     'numpy' (this module, the reference the fast one is tested against)."""
-    from lftools.registry import RENDERERS
+    from lftools.errors import ConfigError
+    from lftools.registry import renderer_class
 
     try:
-        cls = RENDERERS[engine]()
-    except KeyError:
-        from lftools.errors import ConfigError
-
-        raise ConfigError(f"unknown render engine {engine!r} (known: {', '.join(RENDERERS)})") from None
+        cls = renderer_class(engine)
+    except ValueError as e:
+        raise ConfigError(str(e)) from None
     return cls(fields, object_models, ambient, options)

@@ -27,7 +27,8 @@ from lftools.errors import SceneError
 SCENE_FORMAT = "lftools-scene"
 SCENE_VERSION = 1
 SLAB_NAMES = ("+x", "-x", "+y", "-y", "+z", "-z")
-SCHEMA_PATH = Path(__file__).resolve().parents[2] / "formats" / "scene.schema.json"
+SCHEMA_PATH = Path(__file__).with_name("scene.schema.json")
+"""The scene schema, shipped as package data (in the checkout a link to formats/scene.schema.json)."""
 
 
 
