@@ -3,7 +3,7 @@
 ``lftools scene benchmark -o out/scenes/benchmark`` writes ``meshes/<model>.ply`` (binary
 PLY with vertex normals and linear vertex colours) and ``scene.toml`` (formats/scene.md),
 then ``scene.config.json`` beside them for provenance. The scene itself is built in memory
-by lftools/benchmark.py; this stage only writes it.
+by lftools/scene/builtin.py; this stage only writes it.
 """
 from __future__ import annotations
 

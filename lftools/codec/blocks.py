@@ -1,4 +1,4 @@
-"""Block vectors: the 8-bit rays of a slab grouped into vectors for VQ (DESIGN.md §6).
+"""Block vectors: the 8-bit rays of a slab grouped into vectors for VQ (docs/design.md §6).
 
 A *ray* of a slab has C channels, in this order: R, G, B (ambient), the diffuse channel(s)
 (1 for kind 'ratio', 2 for 'normal': o_u, o_v), and the depth (in *vector space*, below).

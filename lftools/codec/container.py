@@ -1,6 +1,6 @@
 """Compression of per-model fields and the compressed container (formats/compressed.md).
 
-Per model (DESIGN.md §6): every slab's rays → block vectors (lftools.codec.blocks); all-MISS blocks
+Per model (docs/design.md §6): every slab's rays → block vectors (lftools.codec.blocks); all-MISS blocks
 are skipped (a skip map per slab); the other blocks of all slabs train one tree-structured
 VQ (lftools.codec.vq) and are encoded against its rounded codebook; coverage is then enforced
 exactly (blocks.enforce_coverage); the index stream of each slab is entropy-coded with one

@@ -1,5 +1,5 @@
 """The paper's Table 1 accounting, for the paper's own configurations and for a compressed
-container (DESIGN.md §6).
+container (docs/design.md §6).
 
 Fixed-length accounting (the paper's): raw = rays × 5 B (R, G, B, ratio, depth: 8 bits each;
 bytes_per_ray of the model when it differs, e.g. 6 with a 2-byte normal); codebook = K × dim

@@ -1,4 +1,4 @@
-"""Tree-structured vector quantisation of uint8 block vectors (DESIGN.md §6).
+"""Tree-structured vector quantisation of uint8 block vectors (docs/design.md §6).
 
 `TreeVQ` follows scikit-learn's estimator contract: ``__init__`` stores hyperparameters,
 ``fit(X)`` learns ``codebook_`` (K × dim uint8, the codebook that is stored) and the tree,

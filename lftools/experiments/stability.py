@@ -39,7 +39,7 @@ import numpy as np
 RESOLUTION = (64, 48)
 """(width, height) of every sweep frame, pixels."""
 PSNR_LIMIT_DB = 27.0
-"""The PSNR below which a frame counts as failed (DESIGN.md §5 measures 27 dB for a whole
+"""The PSNR below which a frame counts as failed (docs/design.md §5 measures 27 dB for a whole
 frame dragged down by staircase silhouettes: the level of a visibly wrong image)."""
 IOU_LIMIT = 0.8
 """The shadow IoU below which a shadow counts as failed (a fifth of the shadow wrong)."""

@@ -1,4 +1,4 @@
-"""Bake a model's sub-light-fields with open3d ray casting (DESIGN.md §2–4).
+"""Bake a model's sub-light-fields with open3d ray casting (docs/design.md §2–4).
 
 Each model is baked alone in its own model frame (no other object, as the paper requires).
 Per ray: the albedo at the first hit (ambient field), the diffuse response to a unit white

@@ -1,4 +1,4 @@
-"""Two-plane light slabs around a model (DESIGN.md §2).
+"""Two-plane light slabs around a model (docs/design.md §2).
 
 Conventions (also in formats/fields.md):
 

@@ -13,7 +13,7 @@ lights and poses) and chooses, for every model, with the reason for each choice:
   for every slab whose axis is within a factor 1 + `slab_margin` of the dominant one: a ray
   that sits on the 45° edge between two slabs keeps both, so that rays between the sampled
   ones and the surface points between the box samples stay covered. Shadows count as much as
-  the view: an overhead light reads the slab that faces up (DESIGN.md §2). A flat model
+  the view: an overhead light reads the slab that faces up (docs/design.md §2). A flat model
   keeps only the side(s) of its plane that a camera or light is ever on.
 - **uv**: samples along each uv axis = `uv_samples_per_pixel` × the axis's length in
   metres × the model's largest scale on screen (pixels per metre, f / z at the nearest point
@@ -29,7 +29,7 @@ lights and poses) and chooses, for every model, with the reason for each choice:
   resolution per model); the st plane goes to `st_distance` × the largest half extent
   (a uv point uses the st samples within D of it: D / (uv_half + D) of the plane).
 - **diffuse**: 'normal' (2 bytes) where st is 1×1 and a light reaches the model (one st
-  sample records the ratio for one light direction only, DESIGN.md §3), and where cos θ read
+  sample records the ratio for one light direction only, docs/design.md §3), and where cos θ read
   along a light ray in the light's slab errs by more than `ratio_cos_error`: w² / 8 for the
   direction step of a cell w wide in tan, plus the parallax z × w / 2 over the model's
   smallest radius (the normal turns by that much); 'ratio' (1 byte) otherwise.
@@ -456,7 +456,7 @@ def plan_model(name: str, bmin, bmax, cam: dict, lights: dict, options: PlanOpti
         reasons["diffuse"] = "no light ever reaches the model: the 1-byte ratio (never read)"
     elif st == [1, 1]:
         diffuse = "normal"
-        reasons["diffuse"] = ("st 1x1 records the ratio for one light direction only (DESIGN.md §3) and lights "
+        reasons["diffuse"] = ("st 1x1 records the ratio for one light direction only (docs/design.md §3) and lights "
                               f"{'move relative to the model' if moving else 'reach it from elsewhere than the pinhole'}: "
                               "stored normals (2 bytes)")
     else:

@@ -19,7 +19,7 @@ Per frame:
    order of distance from the light and a shadowed pixel is not tested again.
 
 The paper's pseudocode reads ``d1 = DepthField(object, u1, v1, s2, t2)``, mixing view and
-light coordinates; here d1 is P's own signed distance along the light ray (DESIGN.md §5).
+light coordinates; here d1 is P's own signed distance along the light ray (docs/design.md §5).
 
 Interpolation never blends a MISS sample into a hit (that would draw a halo): each method
 returns a coverage in [0, 1] from the weights of the samples that hit; the ray hits when the

@@ -1,4 +1,4 @@
-"""Geometric ground truth: render a frame straight from the posed meshes (DESIGN.md §4).
+"""Geometric ground truth: render a frame straight from the posed meshes (docs/design.md §4).
 
 Primary rays from the camera, first hit by open3d ray casting over every posed object at once,
 then one shadow ray per light. Normals and albedo come from `meshes.surface_at` (the same
@@ -22,7 +22,7 @@ Conventions and choices (each one is what a test in tests/test_truth.py checks):
   a closed mesh does physically (the line from the light enters the mesh before it reaches
   P) and what the light field's self-shadow test sees; it never leaks light through a
   surface. There n·ω is small, so the radiance it removes is small too.
-- `RenderResult.shadow` (lftools/result.py): inside the light's cone but unlit (facing away
+- `RenderResult.shadow` (lftools/render/result.py): inside the light's cone but unlit (facing away
   or occluded). ``extra["cast_shadow"]``: P would receive light l (on, inside the cone,
   n·ω > 0), is not hidden from it by its own object (neither the triangle test above nor a
   hit of its own object on the shadow ray), and another object blocks it. The

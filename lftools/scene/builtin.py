@@ -10,7 +10,7 @@ The figure
     foot_{l,r}. ``_l`` is the girl's left, on world +x at rest (she faces +z at rest).
     Each model's mesh sits in its own model frame with its proximal joint at the origin,
     so that a pose rotation turns the part about its joint. Limbs are modelled along model
-    +x (joint at x = 0, the distal end at +x): with the slab conventions of lftools/slabs.py
+    +x (joint at x = 0, the distal end at +x): with the slab conventions of lftools/fields/slabs.py
     the in-plane u axis of the four side slabs (±y, ±z) is then x, so the paper's 64×32 uv
     has its 64 samples along the limb. The slab at the joint end (-x) is omitted (hidden by
     the parent part). Trunk and head are modelled y up.
@@ -24,7 +24,7 @@ The room (6 m × 6 m × 3 m, floor at y = 0, centred on x = z = 0)
     (one model ``ceiling_floor``, 6 × 6 m), two columns, each a lower column (shaft,
     ``lower_column``) and an upper column (capital, ``upper_column``).
     Flat models are one slab facing into the room with st 1×1 and ``diffuse = "normal"``
-    (DESIGN.md §3: a 1×1 st grid records the ratio for one light direction only).
+    (docs/design.md §3: a 1×1 st grid records the ratio for one light direction only).
 
 Mapping to the paper's Table 1 rows (bake settings default to the table)
     Head, Upper body, Lower body, Upper arm, Forearm & hand, Thigh, Crus, Foot: one model
@@ -109,7 +109,7 @@ CODEC = {
     "lower_column": ([2, 2, 1, 1], 0), "upper_column": ([2, 2, 1, 1], 8192), "ceiling_floor": ([2, 2, 1, 1], 16384),
 }
 TEXTURE = {
-    # solid textures (lftools/meshes.py), evaluated in model coordinates
+    # solid textures (lftools/scene/meshes.py), evaluated in model coordinates
     "wall": {"kind": "stripes", "scale": 0.25, "axis": 0, "colors": [[1.0, 1.0, 1.0], [0.78, 0.82, 0.92]]},
     "ceiling_floor": {"kind": "checker", "scale": 0.5, "colors": [[1.0, 1.0, 1.0], [0.32, 0.28, 0.26]]},
     "upper_column": {"kind": "checker", "scale": 0.1, "colors": [[1.0, 1.0, 1.0], [0.55, 0.5, 0.45]]},

@@ -1,7 +1,7 @@
 """Meshes and surface attributes: the one place where albedo and normals at a hit are computed.
 
 Bake and ground truth both call `surface_at`, so they agree on shading normals and albedo
-by construction (DESIGN.md §4: interpolated vertex normals when the mesh has them, else
+by construction (docs/design.md §4: interpolated vertex normals when the mesh has them, else
 face normals; albedo = vertex colour or texture image or model colour, times the
 procedural solid texture).
 """

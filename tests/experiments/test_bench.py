@@ -1,4 +1,4 @@
-"""The bench stage (pipelines/bench.py over lftools/bench.py) on a tiny scene: every section
+"""The bench stage (pipelines/bench.py over lftools/experiments/bench.py) on a tiny scene: every section
 runs, results.json holds finite numbers where numbers are promised, and the charts are
 written. No timing is asserted (the machine is shared); only that times are positive.
 

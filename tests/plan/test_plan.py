@@ -1,4 +1,4 @@
-"""The planner's choices respond to the scene (lftools/plan.py, formats/plan.md).
+"""The planner's choices respond to the scene (lftools/plan/planner.py, formats/plan.md).
 
 Tiny scenes built here; nothing is baked: the planner reads poses, cameras, lights and the
 models' bounds only. Bounds are those of the procedural shapes (a sphere of radius r spans
@@ -80,7 +80,7 @@ def test_a_flat_wall_gets_st_1x1_stored_normals_and_one_slab():
     assert p["bake"]["diffuse"] == "normal"
     assert p["bake"]["slabs"] == ["+z"]
     assert p["measures"]["lights_move"] is True
-    assert "flat" in p["reasons"]["st"] and "DESIGN.md §3" in p["reasons"]["diffuse"]
+    assert "flat" in p["reasons"]["st"] and "docs/design.md §3" in p["reasons"]["diffuse"]
 
 
 def test_a_deep_object_gets_more_st_than_a_shallow_one_of_the_same_size_on_screen():

@@ -49,7 +49,7 @@ GRAZING_TOL = 1e-2
 """The same on every pixel both hit, grazing ones included (measured 4e-3)."""
 TERMINATOR_COS = np.sin(np.pi / SPHERE_RES / 2)
 """Shading and geometric normals differ by up to Δ/2, so a pixel may be darkened by its own
-triangle facing away from the light (see lftools/truth.py) only where the true cos θ is
+triangle facing away from the light (see lftools/render/truth.py) only where the true cos θ is
 below sin(Δ/2) = 0.016; its error there is at most c·A·0.016."""
 
 
@@ -153,7 +153,7 @@ def test_box_shadow_outline_on_plane():
 
 def test_self_cast_shadow_is_not_a_cast_shadow():
     """One model made of a floor and a cube above it shadows itself (self_shadow); a second,
-    separate cube shadows that floor too (shadow, the cast shadow of lftools/result.py)."""
+    separate cube shadows that floor too (shadow, the cast shadow of lftools/render/result.py)."""
     from lftools.scene.meshes import MeshData
 
     floor_m = Model("f", procedural={"kind": "plane", "size": [6, 6], "resolution": 1})
@@ -201,7 +201,7 @@ def test_light_behind_a_surface_does_not_leak():
     np.testing.assert_allclose(res.rgb[floor], np.broadcast_to(scene.ambient * 0.8, res.rgb[floor].shape), atol=1e-6)
     assert not res.extra["cast_shadow"].any()  # n·ω < 0: it would not receive light anyway
     # Seen from below, the one-sided normal (+y) faces the light above, the triangle does not:
-    # dark, and a self shadow, not a cast one (see lftools/truth.py).
+    # dark, and a self shadow, not a cast one (see lftools/render/truth.py).
     cam_below = Camera(position=np.array([0.0, -3.0, 3.0]), target=np.zeros(3), resolution=(64, 48))
     scene, frame, meshes = make(models, [("floor", "floor", Pose(PLANE_UP, np.zeros(3)))], [point("over", (0, 1, 0))], cam_below)
     res = render_truth(scene, frame, meshes)

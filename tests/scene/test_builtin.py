@@ -1,4 +1,4 @@
-"""The benchmark scene (lftools/benchmark.py, stage `scene`): the paper's room with a girl.
+"""The benchmark scene (lftools/scene/builtin.py, stage `scene`): the paper's room with a girl.
 
 Generated once into a temporary folder (about a second), then read back with read_scene and
 the mesh loader, as `make bake` does.

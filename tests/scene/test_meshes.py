@@ -1,4 +1,4 @@
-"""Mesh loading (lftools/meshes.py): texture images from OBJ and glTF, the right way up.
+"""Mesh loading (lftools/scene/meshes.py): texture images from OBJ and glTF, the right way up.
 
 A 4×4 image, top half red and bottom half blue, on a unit quad in z = 0 whose texture
 coordinates put the image's top at the quad's top (y = 1) in each format's own convention

@@ -43,7 +43,7 @@ BAD = Path(__file__).resolve().parents[1] / "data" / "bad"
 MANIFEST = json.loads((BAD / "MANIFEST.json").read_text())
 ERRORS = {"scene": SceneError, "mesh": MeshError, "fields": ContainerError, "compressed": ContainerError}
 
-# Real defects in the compression engineer's lftools/compressed.py, documented, not hidden.
+# Real defects in the compression engineer's lftools/codec/container.py, documented, not hidden.
 KNOWN = {
     "compressed_raw_object_dtype.h5": "read_compressed reads a raw-stored model's datasets without a dtype check: an "
                                       "object (vlen string) dataset of the right shape is accepted and reaches the "

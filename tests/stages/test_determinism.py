@@ -146,7 +146,7 @@ def test_compress_twice_gives_the_same_container_up_to_its_timings(compressed_tw
         assert a[k] == b[k], k
 
 
-@pytest.mark.xfail(strict=True, reason="lftools/compressed.py stores each model's train/encode/decode wall-clock seconds "
+@pytest.mark.xfail(strict=True, reason="lftools/codec/container.py stores each model's train/encode/decode wall-clock seconds "
                    "in the container (models/<m>@stats), so two identical compressions differ in bytes; they belong in "
                    "compressed.config.json (which already carries stats)")
 def test_compress_twice_gives_byte_identical_containers(compressed_twice):
