@@ -283,13 +283,27 @@ def _explain(err) -> tuple[list, str]:
     return [], err.message
 
 
-def _non_finite(node, path=()):
-    """Path of the first NaN or infinite number in a parsed document (TOML and JSON allow them)."""
-    if isinstance(node, float) and not math.isfinite(node):
-        return list(path), node
+FLOAT32_LIMIT = 1e18
+"""Largest magnitude a scene number may have: the renderers compute in float32, where squares
+and sums of three squares of |x| ≤ 1e18 stay finite (float32 max ≈ 3.4e38)."""
+FLOAT32_TINY = 1e-18
+"""Smallest non-zero magnitude: its square stays a normal float32 (≥ 1.2e-38), not 0."""
+
+
+def _unrepresentable(node, path=()):
+    """(path, value, why) of the first number the renderers' float32 cannot carry: NaN or
+    infinite (TOML and JSON allow them), or beyond FLOAT32_LIMIT / below FLOAT32_TINY."""
+    if isinstance(node, (int, float)) and not isinstance(node, bool):
+        if isinstance(node, float) and not math.isfinite(node):
+            return list(path), node, "must be a finite number"
+        if abs(node) > FLOAT32_LIMIT:
+            return list(path), node, f"must be within ±{FLOAT32_LIMIT:g} (the renderers compute in float32)"
+        if node != 0 and abs(node) < FLOAT32_TINY:
+            return list(path), node, f"must be 0 or at least {FLOAT32_TINY:g} in magnitude (the renderers compute in float32)"
+        return None
     items = node.items() if isinstance(node, dict) else enumerate(node) if isinstance(node, list) else ()
     for k, v in items:
-        found = _non_finite(v, path + (k,))
+        found = _unrepresentable(v, path + (k,))
         if found is not None:
             return found
     return None
@@ -328,9 +342,9 @@ def scene_from_dict(raw: dict, *, name: str = "<scene>", base: Path | None = Non
     if raw.get("format") == SCENE_FORMAT and isinstance(raw.get("version"), int) and raw["version"] > SCENE_VERSION:
         raise SceneError(f"{name}: version: file is version {raw['version']}, this lftools reads version {SCENE_VERSION}")
     # Before the schema: jsonschema's range checks pass NaN (every comparison with NaN is false).
-    bad = _non_finite(raw)
+    bad = _unrepresentable(raw)
     if bad is not None:
-        raise SceneError(f"{name}: {_field_path(bad[0])}: must be a finite number, got {bad[1]}")
+        raise SceneError(f"{name}: {_field_path(bad[0])}: {bad[2]}, got {bad[1]}")
     validator = jsonschema.Draft202012Validator(_schema())
     errors = sorted(validator.iter_errors(raw), key=lambda e: (list(map(str, e.absolute_path)), e.validator))
     if errors:
