@@ -1,7 +1,7 @@
 """Image comparison metrics for verification: PSNR on 8-bit sRGB, mask IoU, coverage.
 
 PSNR is measured on what a person sees: both linear images are encoded to 8-bit sRGB
-(`imageio.to_srgb8`) and compared with peak 255. The result is a finite float, capped at
+(`lftools.render.frames.to_srgb8`) and compared with peak 255. The result is a finite float, capped at
 `PSNR_CAP_DB`, so that identical images give a number a JSON report can hold (JSON has no
 Infinity).
 """
@@ -19,24 +19,40 @@ in one channel of one pixel of a 320×240 frame is 101.8 dB, so 100 dB means 'id
 within a few single-level differences'. The cap keeps every figure finite for JSON."""
 
 
+def psnr_from_mse(mse: float, *, peak: float = 255.0) -> float:
+    """PSNR in dB of a mean squared error: min(10 log10(peak² / mse), PSNR_CAP_DB); the cap
+    for mse = 0. Every PSNR of 8-bit images in lftools goes through here (whole frames, masks,
+    and errors pooled over frames: pass the pooled sum over the pooled sample count)."""
+    if mse <= 0.0:
+        return PSNR_CAP_DB
+    return min(10.0 * math.log10(peak ** 2 / mse), PSNR_CAP_DB)
+
+
+def squared_error_srgb8(a_linear: np.ndarray, b_linear: np.ndarray) -> np.ndarray:
+    """(H, W) float64: per pixel, the sum over the 3 channels of the squared difference of
+    the two (H, W, 3) linear images encoded to 8-bit sRGB.
+
+    Every value is an integer (at most 3 × 255²), so sums of it over any set of pixels are
+    exact in float64 (below 2^53) whatever the order: a PSNR pooled from these sums equals
+    the one computed in a single pass."""
+    a, b = to_srgb8(a_linear).astype(np.float64), to_srgb8(b_linear).astype(np.float64)
+    if a.shape != b.shape:
+        raise ValueError(f"images differ in shape: {a.shape} vs {b.shape}")
+    return ((a - b) ** 2).sum(axis=-1)
+
+
 def psnr_srgb8(a_linear: np.ndarray, b_linear: np.ndarray, *, mask: np.ndarray | None = None) -> float:
     """PSNR in dB between two (H, W, 3) linear RGB images, on 8-bit sRGB with peak 255.
 
     mask: optional (H, W) bool; only those pixels count (an empty mask gives the cap).
-    Returns min(10 log10(255² / MSE), PSNR_CAP_DB).
+    Returns min(10 log10(255² / MSE), PSNR_CAP_DB) (`psnr_from_mse`).
     """
-    a, b = to_srgb8(a_linear).astype(np.float64), to_srgb8(b_linear).astype(np.float64)
-    if a.shape != b.shape:
-        raise ValueError(f"images differ in shape: {a.shape} vs {b.shape}")
-    d2 = (a - b) ** 2
+    se = squared_error_srgb8(a_linear, b_linear)
     if mask is not None:
-        d2 = d2[np.asarray(mask, bool)]
-    if d2.size == 0:
+        se = se[np.asarray(mask, bool)]
+    if se.size == 0:
         return PSNR_CAP_DB
-    mse = float(d2.mean())
-    if mse == 0.0:
-        return PSNR_CAP_DB
-    return min(10.0 * math.log10(255.0 ** 2 / mse), PSNR_CAP_DB)
+    return psnr_from_mse(float(se.sum()) / (3 * se.size))
 
 
 def mask_iou(a: np.ndarray, b: np.ndarray) -> float:

@@ -1,16 +1,17 @@
 """Where the method fails: one parameter at a time walks a tiny scene into trouble.
 
-Each sweep bakes small procedural scenes in memory (`lftools.fields.bake`), renders every point with
+Each sweep bakes small procedural scenes (`lftools.scene.tiny`) in memory, renders every point with
 the ground truth (`lftools.render.truth`) and from light fields alone (`lftools.render.reference`, or the numba
-engine), and measures what a user would see:
+engine), and measures what a user would see (`lftools.eval.compare.compare_frame`, which
+defines each figure):
 
-- ``psnr``: PSNR on 8-bit sRGB over the whole frame (`metrics.psnr_srgb8`);
+- ``psnr``: PSNR on 8-bit sRGB over the whole frame;
 - ``psnr_object``: the same over the pixels where either renderer hits an object (the figure
   that does not improve just because more background is in view);
 - ``coverage_error``: pixels whose object differs (hit/miss or which object), as a fraction
-  of those object pixels (`metrics.coverage_diff`);
+  of the pixels that either renderer hits;
 - ``shadow_iou``: IoU of the two renderers' shadow masks of light 0 (`RenderResult.shadow`:
-  unlit inside the light's cone; `metrics.mask_iou`);
+  unlit inside the light's cone) on the pixels where both hit the same object;
 - ``acne``: fraction of the pixels that the truth lights (both renderers on the same object)
   which the light field puts in shadow; ``detached``: fraction of the truth's shadow pixels
   (same object) which the light field lights.
@@ -29,12 +30,13 @@ No function here reads or writes a file.
 """
 from __future__ import annotations
 
-import copy
 import math
 import time
 from dataclasses import dataclass, field
 
 import numpy as np
+
+from lftools.scene import tiny
 
 RESOLUTION = (64, 48)
 """(width, height) of every sweep frame, pixels."""
@@ -52,9 +54,6 @@ DETACHED_LIMIT = 0.05
 MIN_SHADOW_PIXELS = 20
 """Shadow IoU and detached are reported (not None) only where the truth has at least this
 many shadow pixels: the IoU of two masks of a handful of pixels says nothing."""
-FOV_DEG = 40.0
-"""Vertical field of view of every sweep camera, degrees."""
-AMBIENT = [0.15, 0.15, 0.15]
 
 SWEEPS = ("closing_in", "slab_seam", "one_slab_oblique", "light_grazing", "light_near_surface", "light_inside_slab",
           "light_between", "depth_bits", "interpenetrating", "partly_outside", "silhouettes")
@@ -85,83 +84,6 @@ class Sweep:
 
 
 # ---------------------------------------------------------------------------------------
-# Scene documents (formats/scene.md)
-
-STRIPES = {"kind": "stripes", "scale": 0.5, "axis": 1, "colors": [[0.9, 0.8, 0.2], [0.2, 0.5, 0.9]]}
-CHECKER = {"kind": "checker", "scale": 0.25, "colors": [[0.95, 0.95, 0.9], [0.35, 0.3, 0.6]]}
-FLOOR_STRIPES = {"kind": "stripes", "scale": 0.6, "axis": 0, "colors": [[0.95, 0.9, 0.8], [0.45, 0.5, 0.6]]}
-CUBE_STRIPES = {"kind": "stripes", "scale": 0.5, "axis": 0, "colors": [[0.95, 0.6, 0.3], [0.3, 0.6, 0.9]]}
-"""Textures are smooth (band-limited) with a period of 8 or more uv cells, so that the uv grid
-resolves them and a sweep sees its own parameter, not texture aliasing; `CHECKER` (sharp
-edges, 4 uv cells at uv 32 on the 1 m ball) is the contrast case of the closing-in sweep."""
-
-
-def ball_model(radius=0.5, *, uv=32, st=8, texture="stripes", color=(1, 1, 1), depth_bits=8, slabs=None, resolution=48) -> dict:
-    m = {"procedural": {"kind": "sphere", "radius": radius, "resolution": resolution}, "color": list(color),
-         "bake": {"uv": [uv, uv], "st": [st, st], "depth_bits": depth_bits}}
-    if texture == "stripes":
-        texture = STRIPES
-    if texture is not None:
-        m["texture"] = copy.deepcopy(texture)
-    if slabs is not None:
-        m["bake"]["slabs"] = list(slabs)
-    return m
-
-
-def box_model(size=(0.4, 0.4, 0.4), *, uv=32, st=8, color=(0.7, 0.35, 0.3), depth_bits=8, texture=None) -> dict:
-    m = {"procedural": {"kind": "box", "size": list(size)}, "color": list(color),
-         "bake": {"uv": [uv, uv], "st": [st, st], "depth_bits": depth_bits}}
-    if texture is not None:
-        m["texture"] = copy.deepcopy(texture)
-    return m
-
-
-def floor_model(size=3.0, *, uv=64, depth_bits=8) -> dict:
-    """A square plane in model z = 0 facing +z, one slab, st 1×1, normal channel (as the
-    benchmark's walls and floor); posed with rotation [-90, 0, 0] it lies in y = 0 facing +y."""
-    return {"procedural": {"kind": "plane", "size": [size, size], "resolution": 3}, "color": [0.8, 0.8, 0.8],
-            "texture": copy.deepcopy(FLOOR_STRIPES),
-            "bake": {"slabs": ["+z"], "uv": [uv, uv], "st": [1, 1], "diffuse": "normal", "depth_bits": depth_bits}}
-
-
-FLOOR_POSE = {"rotation": [-90, 0, 0]}
-
-
-def camera(position, target=(0.0, 0.0, 0.0), *, resolution=RESOLUTION) -> dict:
-    """The scene's camera (the frames' cameras take only pose and fov: `frame_camera`)."""
-    return {**frame_camera(position, target), "resolution": list(resolution)}
-
-
-def frame_camera(position, target=(0.0, 0.0, 0.0)) -> dict:
-    return {"position": [float(x) for x in position], "target": [float(x) for x in target], "fov_deg": FOV_DEG}
-
-
-def scene_doc(models, objects, lights, cam, frames=None) -> dict:
-    doc = {"format": "lftools-scene", "version": 1, "name": "stability", "ambient": list(AMBIENT), "camera": cam,
-           "models": models, "objects": objects, "lights": lights}
-    if frames:
-        doc["frames"] = frames
-    return doc
-
-
-def point_light(position, color=(1.0, 1.0, 1.0)) -> dict:
-    return {"type": "point", "position": [float(x) for x in position], "color": list(color)}
-
-
-def bake_doc(doc: dict):
-    """Scene document → (scene, fields, meshes), every model baked in memory."""
-    from lftools.fields.bake import bake_model
-    from lftools.fields.container import Fields
-    from lftools.scene.meshes import load_mesh
-    from lftools.scene.model import scene_from_dict
-
-    scene = scene_from_dict(doc)
-    meshes = {n: load_mesh(m) for n, m in scene.models.items()}
-    fields = Fields({n: bake_model(m, meshes[n]) for n, m in scene.models.items()}, scene_name="stability")
-    return scene, fields, meshes
-
-
-# ---------------------------------------------------------------------------------------
 # Measuring one point
 
 
@@ -179,23 +101,19 @@ class Pair:
 
 
 def compare(gt, lf, light: int = 0) -> dict:
-    """The figures of the module docstring for one frame rendered both ways."""
-    from lftools.eval.metrics import coverage_diff, mask_iou, psnr_srgb8
+    """The figures of the module docstring for one frame rendered both ways (ground truth
+    `gt`, light field `lf`: RenderResults), measured by `lftools.eval.compare.compare_frame`;
+    the shadow figures are those of light `light`."""
+    from lftools.eval.compare import compare_frame
 
-    hit_gt, hit_lf = gt.object_id >= 0, lf.object_id >= 0
-    union = hit_gt | hit_lf
-    out = {"psnr": psnr_srgb8(gt.rgb, lf.rgb), "psnr_object": psnr_srgb8(gt.rgb, lf.rgb, mask=union),
-           "coverage_error": coverage_diff(gt.object_id, lf.object_id) / max(1, int(union.sum())),
-           "object_pixels": int(hit_gt.sum())}
-    if gt.shadow.shape[0] > light:
-        sg, sl = gt.shadow[light], lf.shadow[light]
-        same = hit_gt & (gt.object_id == lf.object_id)
-        lit = same & ~sg
-        shad = same & sg
-        enough = int(shad.sum()) >= MIN_SHADOW_PIXELS
-        out.update(shadow_iou=mask_iou(sg & same, sl & same) if enough else None, shadow_pixels=int(shad.sum()),
-                   acne=int((lit & sl).sum()) / max(1, int(lit.sum())),
-                   detached=int((shad & ~sl).sum()) / int(shad.sum()) if enough else None)
+    c = compare_frame(gt, lf)
+    out = {"psnr": c.psnr_db, "psnr_object": c.psnr_objects_db, "coverage_error": c.coverage_error,
+           "object_pixels": c.truth_hit_px}
+    if len(c.shadows) > light:
+        s = c.shadows[light]
+        enough = s.same_shadow_px >= MIN_SHADOW_PIXELS
+        out.update(shadow_iou=s.iou_same_object if enough else None, shadow_pixels=s.same_shadow_px, acne=s.acne,
+                   detached=s.detached if enough else None)
     return out
 
 
@@ -320,7 +238,7 @@ def _unit(v) -> np.ndarray:
     return v / np.linalg.norm(v)
 
 
-def sweep_closing_in(*, distances=None, uv: int = 32, st: int = 8, texture="stripes", interps=("quadrilinear", "depth-corrected"),
+def sweep_closing_in(*, distances=None, uv: int = 32, st: int = 8, texture=tiny.STRIPES, interps=("quadrilinear", "depth-corrected"),
                      resolution=RESOLUTION, engine: str = "numpy") -> Sweep:
     """The camera closes in on a striped ball (radius 0.5 m, uv 32², st 8²) along a fixed line.
 
@@ -332,12 +250,12 @@ def sweep_closing_in(*, distances=None, uv: int = 32, st: int = 8, texture="stri
     t0 = time.perf_counter()
     distances = list(np.geomspace(12.0, 0.75, 14) if distances is None else distances)
     axis = _unit([0.0, 0.25, 1.0])
-    frames = [{"camera": frame_camera(axis * d)} for d in distances]
+    frames = [{"camera": tiny.frame_camera(axis * d)} for d in distances]
     # A headlight far behind the camera on its line: every visible point is lit, no
     # terminator or shadow is in view, so the sweep sees sampling alone.
-    doc = scene_doc({"ball": ball_model(uv=uv, st=st, texture=texture)}, {"ball": {"model": "ball"}},
-                    {"key": point_light(axis * 30.0)}, camera(axis * distances[0], resolution=resolution), frames)
-    scene, fields, meshes = bake_doc(doc)
+    doc = tiny.scene_doc({"ball": tiny.ball(uv=uv, st=st, texture=texture)}, {"ball": {"model": "ball"}},
+                         {"key": tiny.point_light(axis * 30.0)}, tiny.camera(axis * distances[0], resolution=resolution), frames)
+    scene, fields, meshes = tiny.bake_doc(doc)
     from lftools.render.reference import RenderOptions
 
     sf = fields.models["ball"].slabs["+z"]
@@ -347,7 +265,7 @@ def sweep_closing_in(*, distances=None, uv: int = 32, st: int = 8, texture="stri
     for interp in interps:
         pair = Pair(scene, fields, meshes, options=RenderOptions(interp=interp), engine=engine)
         for i, d in enumerate(distances):
-            footprint = 2 * d * math.tan(math.radians(FOV_DEG) / 2) / h
+            footprint = 2 * d * math.tan(math.radians(tiny.FOV_DEG) / 2) / h
             sw.points.append(measure(pair, i, interp=interp, distance_m=float(d), uv_samples_per_pixel=footprint / spacing,
                                      inside_slab_volume=bool(d < st_dist)))
     per = {}
@@ -383,16 +301,16 @@ def sweep_slab_seam(*, azimuths=None, resolution=RESOLUTION, engine: str = "nump
 
     def cam_at(a):
         a = math.radians(a)
-        return camera(3.0 * np.array([math.sin(a) * math.cos(el), math.sin(el), math.cos(a) * math.cos(el)]), resolution=resolution)
+        return tiny.camera(3.0 * np.array([math.sin(a) * math.cos(el), math.sin(el), math.cos(a) * math.cos(el)]), resolution=resolution)
 
     # The light follows the camera (10× farther out on its line): no terminator in view.
-    frames = [{"camera": frame_camera(cam_at(a)["position"]),
+    frames = [{"camera": tiny.frame_camera(cam_at(a)["position"]),
                "lights": {"key": {"position": [10 * x for x in cam_at(a)["position"]]}}} for a in azimuths]
-    for obj, model in (("ball", ball_model(uv=32, st=8)),
-                       ("cube", box_model((1.0, 1.0, 1.0), uv=32, st=8, color=(1, 1, 1), texture=CUBE_STRIPES))):
-        doc = scene_doc({obj: model}, {obj: {"model": obj}}, {"key": point_light([0, 0, 30.0])}, cam_at(azimuths[0]), frames)
+    for obj, model in (("ball", tiny.ball(uv=32, st=8)),
+                       ("cube", tiny.box((1.0, 1.0, 1.0), uv=32, st=8, color=(1, 1, 1), texture=tiny.CUBE_STRIPES))):
+        doc = tiny.scene_doc({obj: model}, {obj: {"model": obj}}, {"key": tiny.point_light([0, 0, 30.0])}, cam_at(azimuths[0]), frames)
         try:
-            pair = Pair(*bake_doc(doc), engine=engine)
+            pair = Pair(*tiny.bake_doc(doc), engine=engine)
         except Exception as e:
             sw.points += [measure_failed(e, object=obj, azimuth_deg=a) for a in azimuths]
             continue
@@ -431,13 +349,13 @@ def sweep_one_slab_oblique(*, angles=None, resolution=RESOLUTION, engine: str = 
 
     def cam_at(a):
         a = math.radians(a)
-        return camera([0.0, 3.0 * math.cos(a), 3.0 * math.sin(a) + 1e-3], target=(0.0, 0.0, 0.0), resolution=resolution)
+        return tiny.camera([0.0, 3.0 * math.cos(a), 3.0 * math.sin(a) + 1e-3], target=(0.0, 0.0, 0.0), resolution=resolution)
 
     # The camera's up is +y: keep it off the straight-down view by a millimetre in z.
-    frames = [{"camera": frame_camera(cam_at(a)["position"])} for a in angles]
-    doc = scene_doc({"floor": floor_model()}, {"floor": {"model": "floor", **FLOOR_POSE}},
-                    {"key": point_light([0.8, 2.5, 0.6])}, cam_at(angles[0]), frames)
-    pair = Pair(*bake_doc(doc), engine=engine)
+    frames = [{"camera": tiny.frame_camera(cam_at(a)["position"])} for a in angles]
+    doc = tiny.scene_doc({"floor": tiny.floor()}, {"floor": {"model": "floor", **tiny.FLOOR_POSE}},
+                         {"key": tiny.point_light([0.8, 2.5, 0.6])}, cam_at(angles[0]), frames)
+    pair = Pair(*tiny.bake_doc(doc), engine=engine)
     for i, a in enumerate(angles):
         sw.points.append(measure(pair, i, off_axis_deg=a))
     sw.threshold = _threshold(sw, "off_axis_deg", "psnr", PSNR_LIMIT_DB, what="past", fmt="{:.0f}")
@@ -448,10 +366,10 @@ def sweep_one_slab_oblique(*, angles=None, resolution=RESOLUTION, engine: str = 
 
 
 def _floor_and_block(block_at=(0.0, 0.2, 0.0), *, depth_bits=8, ball_at=None) -> tuple[dict, dict]:
-    models = {"floor": floor_model(depth_bits=depth_bits), "block": box_model(depth_bits=depth_bits)}
-    objects = {"floor": {"model": "floor", **FLOOR_POSE}, "block": {"model": "block", "translation": list(block_at)}}
+    models = {"floor": tiny.floor(depth_bits=depth_bits), "block": tiny.box(depth_bits=depth_bits)}
+    objects = {"floor": {"model": "floor", **tiny.FLOOR_POSE}, "block": {"model": "block", "translation": list(block_at)}}
     if ball_at is not None:
-        models["ball"] = ball_model(0.3, uv=24, st=8, depth_bits=depth_bits)
+        models["ball"] = tiny.ball(0.3, uv=24, st=8, depth_bits=depth_bits)
         objects["ball"] = {"model": "ball", "translation": list(ball_at)}
     return models, objects
 
@@ -462,8 +380,8 @@ FLOOR_VIEW = ([0.0, 2.6, 2.6], (0.0, 0.0, 0.0))
 
 def _light_sweep(sw: Sweep, models, objects, positions, params: list[dict], resolution, engine: str) -> Pair:
     frames = [{"lights": {"key": {"position": [float(x) for x in p]}}} for p in positions]
-    doc = scene_doc(models, objects, {"key": point_light(positions[0])}, camera(*FLOOR_VIEW, resolution=resolution), frames)
-    pair = Pair(*bake_doc(doc), engine=engine)
+    doc = tiny.scene_doc(models, objects, {"key": tiny.point_light(positions[0])}, tiny.camera(*FLOOR_VIEW, resolution=resolution), frames)
+    pair = Pair(*tiny.bake_doc(doc), engine=engine)
     for i, prm in enumerate(params):
         sw.points.append(measure(pair, i, **prm))
     return pair
@@ -535,15 +453,15 @@ def sweep_light_between(*, gaps=None, resolution=RESOLUTION, engine: str = "nump
                notes="two balls r=0.3 m (uv 24², st 8²) on the floor, light at their mid-height in the middle of the gap")
     t0 = time.perf_counter()
     gaps = [float(g) for g in (np.geomspace(2.0, 0.02, 10) if gaps is None else gaps)]
-    models = {"floor": floor_model(), "ball": ball_model(0.3, uv=24, st=8)}
-    doc_objects = {"floor": {"model": "floor", **FLOOR_POSE}}
+    models = {"floor": tiny.floor(), "ball": tiny.ball(0.3, uv=24, st=8)}
+    doc_objects = {"floor": {"model": "floor", **tiny.FLOOR_POSE}}
     for g in gaps:
         x = 0.3 + g / 2
         objects = {**doc_objects, "left": {"model": "ball", "translation": [-x, 0.3, 0.0]},
                    "right": {"model": "ball", "translation": [x, 0.3, 0.0]}}
-        doc = scene_doc(models, objects, {"key": point_light([0.0, 0.3, 0.0])}, camera(*FLOOR_VIEW, resolution=resolution))
+        doc = tiny.scene_doc(models, objects, {"key": tiny.point_light([0.0, 0.3, 0.0])}, tiny.camera(*FLOOR_VIEW, resolution=resolution))
         if g == gaps[0]:
-            scene, fields, meshes = bake_doc(doc)  # the same models for every gap: bake once
+            scene, fields, meshes = tiny.bake_doc(doc)  # the same models for every gap: bake once
         from lftools.scene.model import scene_from_dict
 
         pair = Pair(scene_from_dict(doc), fields, meshes, engine=engine)
@@ -573,9 +491,9 @@ def sweep_depth_bits(*, bits=range(4, 13), biases=(0.0, 0.5, 1.0, 2.0, 4.0, 8.0)
     d_steps, d_cells = dflt_opts.shadow_bias_steps, dflt_opts.shadow_bias_cells
     for b in bits:
         models, objects = _floor_and_block(block_at=(-0.5, 0.2, -0.2), depth_bits=int(b), ball_at=(0.5, 0.3, 0.3))
-        doc = scene_doc(models, objects, {"key": point_light(lpos)}, camera(*FLOOR_VIEW, resolution=resolution))
+        doc = tiny.scene_doc(models, objects, {"key": tiny.point_light(lpos)}, tiny.camera(*FLOOR_VIEW, resolution=resolution))
         try:
-            scene, fields, meshes = bake_doc(doc)
+            scene, fields, meshes = tiny.bake_doc(doc)
         except Exception as err:
             sw.points += [measure_failed(err, depth_bits=int(b), bias_steps=float(s), bias_cells=float(c))
                           for c in cells for s in biases]
@@ -624,17 +542,17 @@ def sweep_interpenetrating(*, overlaps=None, resolution=RESOLUTION, engine: str 
     t0 = time.perf_counter()
     overlaps = [float(o) for o in (np.r_[-0.2, 0.0, 0.1, 0.25, 0.4, 0.55, 0.7, 0.85, 1.0] if overlaps is None else overlaps)]
     r = 0.4
-    models = {"a": ball_model(r, uv=24, st=8, texture=None, color=(0.9, 0.5, 0.2)),
-              "b": ball_model(r, uv=24, st=8, texture=None, color=(0.2, 0.45, 0.9))}
+    models = {"a": tiny.ball(r, uv=24, st=8, texture=None, color=(0.9, 0.5, 0.2)),
+              "b": tiny.ball(r, uv=24, st=8, texture=None, color=(0.2, 0.45, 0.9))}
 
     def objs(o):
         x = (1.0 - o) * 2 * r / 2
         return {"a": {"translation": [-x, 0.0, 0.0]}, "b": {"translation": [x, 0.0, 0.1 * (1 - o)]}}
 
     frames = [{"objects": objs(o)} for o in overlaps]
-    doc = scene_doc(models, {"a": {"model": "a"}, "b": {"model": "b"}}, {"key": point_light([1.2, 2.5, 2.0])},
-                    camera([0.3, 0.9, 2.8], resolution=resolution), frames)
-    pair = Pair(*bake_doc(doc), engine=engine)
+    doc = tiny.scene_doc(models, {"a": {"model": "a"}, "b": {"model": "b"}}, {"key": tiny.point_light([1.2, 2.5, 2.0])},
+                         tiny.camera([0.3, 0.9, 2.8], resolution=resolution), frames)
+    pair = Pair(*tiny.bake_doc(doc), engine=engine)
     for i, o in enumerate(overlaps):
         sw.points.append(measure(pair, i, overlap=o))
     sw.threshold = _threshold(sw, "overlap", "psnr", PSNR_LIMIT_DB, what="past", fmt="{:.2f}")
@@ -648,12 +566,12 @@ def sweep_partly_outside(*, offsets=None, resolution=RESOLUTION, engine: str = "
     sw = Sweep("partly_outside", "An object partly outside the view", "visible_fraction", "",
                notes="striped ball r=0.5 m (uv 32², st 8²) 3 m from the camera, moved along x past the frame's edge")
     t0 = time.perf_counter()
-    half_w = 3.0 * math.tan(math.radians(FOV_DEG) / 2) * resolution[0] / resolution[1]
+    half_w = 3.0 * math.tan(math.radians(tiny.FOV_DEG) / 2) * resolution[0] / resolution[1]
     offsets = [float(x) for x in (np.linspace(0.0, half_w + 0.4, 10) if offsets is None else offsets)]
     frames = [{"objects": {"ball": {"translation": [x, 0.0, 0.0]}}} for x in offsets]
-    doc = scene_doc({"ball": ball_model()}, {"ball": {"model": "ball"}}, {"key": point_light([2.0, 3.0, 2.5])},
-                    camera([0.0, 0.0, 3.0], resolution=resolution), frames)
-    pair = Pair(*bake_doc(doc), engine=engine)
+    doc = tiny.scene_doc({"ball": tiny.ball()}, {"ball": {"model": "ball"}}, {"key": tiny.point_light([2.0, 3.0, 2.5])},
+                         tiny.camera([0.0, 0.0, 3.0], resolution=resolution), frames)
+    pair = Pair(*tiny.bake_doc(doc), engine=engine)
     full = None
     for i, x in enumerate(offsets):
         p = measure(pair, i, offset_m=x)
@@ -673,13 +591,13 @@ def sweep_silhouettes(*, st_list=(2, 4, 8, 16), resolution=RESOLUTION, engine: s
     sw = Sweep("silhouettes", "Silhouettes at every interpolation mode", "st", "st samples per axis",
                notes="striped ball r=0.5 m and checkered cube 1 m, uv 32², camera 3 m away at 30° azimuth, light behind it")
     t0 = time.perf_counter()
-    cam = camera(3.0 * _unit([math.sin(math.radians(30)), 0.35, math.cos(math.radians(30))]), resolution=resolution)
+    cam = tiny.camera(3.0 * _unit([math.sin(math.radians(30)), 0.35, math.cos(math.radians(30))]), resolution=resolution)
     for st in st_list:
-        for obj, model in (("ball", ball_model(uv=32, st=int(st))),
-                           ("cube", box_model((1.0, 1.0, 1.0), uv=32, st=int(st), color=(1, 1, 1), texture=CUBE_STRIPES))):
-            doc = scene_doc({obj: model}, {obj: {"model": obj}}, {"key": point_light(10 * np.asarray(cam["position"]))}, cam)
+        for obj, model in (("ball", tiny.ball(uv=32, st=int(st))),
+                           ("cube", tiny.box((1.0, 1.0, 1.0), uv=32, st=int(st), color=(1, 1, 1), texture=tiny.CUBE_STRIPES))):
+            doc = tiny.scene_doc({obj: model}, {obj: {"model": obj}}, {"key": tiny.point_light(10 * np.asarray(cam["position"]))}, cam)
             try:
-                baked = bake_doc(doc)
+                baked = tiny.bake_doc(doc)
             except Exception as e:
                 sw.points += [measure_failed(e, st=int(st), object=obj, interp=m) for m in INTERPOLATORS]
                 continue
