@@ -11,7 +11,7 @@ Conventions shared by every measurement:
   5 bytes raw (R, G, B, ratio, depth): 40 bits; 6 bytes (48 bits) with a 2-byte normal.
 - Field PSNR: `lftools.codec.container.field_psnr` (decoded 8-bit codes over the hit rays, all
   channels pooled; depth on the same 8-bit peak). Lossless codecs report ``None`` (infinite).
-- Rendered PSNR: `lftools.eval.metrics.psnr_srgb8` semantics (8-bit sRGB, peak 255) of the light
+- Rendered PSNR: `lftools.eval.compare.compare_frame` (8-bit sRGB, peak 255) of the light
   field frame against the ground truth (`lftools.render.truth.TruthRenderer`); ``psnr_db`` is the
   mean over frames of the whole-frame PSNR, ``model_psnr_db[m]`` pools the squared error
   over the pixels whose ground-truth object is an instance of model m (a model's share of a
@@ -413,14 +413,6 @@ def truth_frames(scene, meshes: dict, frame_ids, *, repeat: int = 1) -> tuple[di
     return out, ms
 
 
-def _model_masks(truth, frame) -> dict:
-    masks = {}
-    for k, ob in enumerate(frame.objects):
-        m = truth.object_id == k
-        masks[ob.model] = masks.get(ob.model, False) | m
-    return masks
-
-
 def paired_ms(renderers: dict, scene, frame_ids, *, repeat: int = 3, warmup: bool = True) -> dict:
     """Time several renderers (anything with ``render(frame)``) on the same frames,
     interleaved: per frame, `repeat` rounds, each round rendering once with every renderer
@@ -462,8 +454,7 @@ def render_eval(fields: Fields | None, scene, frame_ids, truths: dict, *, interp
     coverage_diff_px (mean pixels whose hit/miss differs from the truth). With a
     `reference` renderer (e.g. the default configuration) it is timed alongside
     (`paired_ms`): ref_ms and ratio_to_ref = median per-frame ms / ref ms."""
-    from lftools.render.frames import to_srgb8
-    from lftools.eval.metrics import psnr_srgb8
+    from lftools.eval.compare import compare_frame, pool_frames
     from lftools.render.reference import RenderOptions, make_renderer
 
     opts = options or RenderOptions(interp=interp)
@@ -474,27 +465,11 @@ def render_eval(fields: Fields | None, scene, frame_ids, truths: dict, *, interp
     init_s = 0.0 if renderer is not None else time.perf_counter() - t
     ids = list(frame_ids)
     timing = paired_ms({"x": r, **({"ref": reference} if reference is not None else {})}, scene, ids, repeat=repeat)
-    psnr, cov = [], []
-    acc = {m: [0.0, 0] for m in models}
-    for i in ids:
-        fr = scene.frames[i]
-        res = timing["x"]["last"][i]
-        truth = truths[i]
-        psnr.append(float(psnr_srgb8(truth.rgb, res.rgb)))
-        cov.append(int(np.count_nonzero((truth.object_id >= 0) != (res.object_id >= 0))))
-        if models:
-            se = ((to_srgb8(truth.rgb).astype(np.float64) - to_srgb8(res.rgb).astype(np.float64)) ** 2).sum(axis=-1)
-            masks = _model_masks(truth, fr)
-            for m in models:
-                mk = masks.get(m)
-                if mk is None or not np.any(mk):
-                    continue
-                acc[m][0] += float(se[mk].sum())
-                acc[m][1] += int(np.count_nonzero(mk)) * 3
+    pooled = pool_frames(compare_frame(truths[i], timing["x"]["last"][i], scene.frames[i]) for i in ids)
     out = {"interp": opts.interp, "engine": engine, "init_s": init_s, "ms": timing["x"]["ms"],
-           "ms_frames": timing["x"]["ms_frames"], "psnr_db": float(np.mean(psnr)) if psnr else None, "psnr_frames": psnr,
-           "coverage_diff_px": float(np.mean(cov)) if cov else None,
-           "model_psnr_db": {m: _pooled_psnr(*a) for m, a in acc.items()}, "frames": ids}
+           "ms_frames": timing["x"]["ms_frames"], "psnr_db": pooled.mean_psnr_db, "psnr_frames": pooled.psnr_frames,
+           "coverage_diff_px": pooled.hit_diff_px_mean,
+           "model_psnr_db": {m: pooled.model_psnr_db.get(m) for m in models}, "frames": ids}
     if reference is not None:
         ratios = [a / b for a, b in zip(timing["x"]["ms_frames"], timing["ref"]["ms_frames"])]
         out.update(ref_ms=timing["ref"]["ms"], ref_ms_frames=timing["ref"]["ms_frames"],
@@ -540,14 +515,6 @@ def swap_model(renderer, mf: ModelFields) -> bool:
         row[rf.P_OFF] = d_off
         renderer.params[dst] = row
     return True
-
-
-def _pooled_psnr(se: float, n: int):
-    from lftools.eval.metrics import PSNR_CAP_DB
-
-    if n == 0:
-        return None
-    return PSNR_CAP_DB if se == 0 else min(10 * math.log10(255.0 ** 2 / (se / n)), PSNR_CAP_DB)
 
 
 # ---------------------------------------------------------------------------------------
