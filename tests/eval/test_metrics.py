@@ -55,3 +55,27 @@ def test_coverage_diff():
     b = np.array([[-1, 1, 1], [-1, 2, 0]], np.int16)  # object change, hit→miss, miss→hit
     assert coverage_diff(a, b) == 3 and coverage_diff(a, a) == 0
     assert isinstance(coverage_diff(a, b), int)
+
+
+def test_psnr_from_mse_analytic_and_capped():
+    from lftools.eval.metrics import psnr_from_mse
+
+    assert psnr_from_mse(255.0 ** 2) == pytest.approx(0.0)
+    assert psnr_from_mse(225 / 60) == pytest.approx(10 * math.log10(255 ** 2 / (225 / 60)))
+    assert psnr_from_mse(1.0, peak=10.0) == pytest.approx(20.0)
+    assert psnr_from_mse(0.0) == PSNR_CAP_DB
+    # an error small enough for 110 dB is reported as the cap, never above it
+    assert psnr_from_mse(255.0 ** 2 * 1e-11) == PSNR_CAP_DB
+
+
+def test_squared_error_srgb8_is_per_pixel_sum_over_channels():
+    from lftools.eval.metrics import squared_error_srgb8
+
+    a = np.zeros((2, 3, 3))
+    b = a.copy()
+    b[0, 1] = [1.0, 0.0, 0.5]  # 255 and 188 levels off
+    se = squared_error_srgb8(a, b)
+    assert se.shape == (2, 3) and se.dtype == np.float64
+    assert se[0, 1] == 255 ** 2 + 188 ** 2 and se.sum() == se[0, 1]
+    with pytest.raises(ValueError):
+        squared_error_srgb8(a, b[:1])

@@ -11,6 +11,7 @@ import numpy as np
 import pytest
 
 from lftools.experiments import stability as S
+from lftools.scene import tiny
 
 RES = (64, 48)
 
@@ -56,9 +57,9 @@ def test_an_object_entirely_outside_the_view_is_an_empty_frame_not_an_error():
 
 def test_an_exception_is_recorded_in_the_point_not_raised(monkeypatch):
     """A wrong point is reported, never hidden: the renderer's exception lands in the point."""
-    doc = S.scene_doc({"ball": S.ball_model(uv=8, st=2)}, {"ball": {"model": "ball"}},
-                      {"key": S.point_light([1, 2, 3])}, S.camera([0, 0, 3], resolution=(16, 12)))
-    pair = S.Pair(*S.bake_doc(doc))
+    doc = tiny.scene_doc({"ball": tiny.ball(uv=8, st=2)}, {"ball": {"model": "ball"}},
+                         {"key": tiny.point_light([1, 2, 3])}, tiny.camera([0, 0, 3], resolution=(16, 12)))
+    pair = S.Pair(*tiny.bake_doc(doc))
 
     def boom(frame):
         raise RuntimeError("kaputt")

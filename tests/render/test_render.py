@@ -1,24 +1,23 @@
-"""The light field renderer against the geometric ground truth on tiny scenes."""
+"""The light field renderer against the geometric ground truth on tiny scenes (lftools.scene.tiny)."""
 import copy
 
 import numpy as np
 import pytest
 
-from conftest import bake_doc
 from lftools.eval.metrics import psnr_srgb8
 from lftools.render.reference import INTERPOLATORS, LightFieldRenderer, RenderOptions
 from lftools.render.truth import TruthRenderer
+from lftools.scene import tiny
+from lftools.scene.tiny import bake_doc
 
-FLOOR = {"procedural": {"kind": "plane", "size": [4.0, 4.0], "resolution": 3}, "color": [0.8, 0.8, 0.8],
-         "bake": {"slabs": ["+z"], "uv": [256, 256], "st": [1, 1], "diffuse": "normal"}}
-CAM = {"position": [0.0, 3.0, 3.0], "target": [0.0, 0.0, 0.0], "fov_deg": 50, "resolution": [128, 96]}
+FLOOR = tiny.floor(4.0, uv=256, texture=None)
+CAM_RES = (128, 96)
+CAM_FOV_DEG = 50
+CAM = tiny.camera([0.0, 3.0, 3.0], fov_deg=CAM_FOV_DEG, resolution=CAM_RES)
 
 
-def scene_doc(**kw):
-    doc = {"format": "lftools-scene", "version": 1, "ambient": [0.15, 0.15, 0.15], "camera": CAM,
-           "models": {}, "objects": {}, "lights": {}}
-    doc.update(kw)
-    return doc
+def scene_doc(models, objects, lights, cam=CAM, frames=None):
+    return tiny.scene_doc(models, objects, lights, cam, frames)
 
 
 def render_both(scene, fields, meshes, frame=0, **opts):
@@ -29,12 +28,9 @@ def render_both(scene, fields, meshes, frame=0, **opts):
 
 
 def textured_ball(color_light):
-    return scene_doc(
-        models={"ball": {"procedural": {"kind": "sphere", "radius": 0.8, "resolution": 80}, "color": [1, 1, 1],
-                         "texture": {"kind": "stripes", "scale": 0.4, "axis": 1, "colors": [[0.9, 0.8, 0.2], [0.2, 0.5, 0.9]]},
-                         "bake": {"uv": [48, 48], "st": [16, 16]}}},
-        objects={"ball": {"model": "ball"}},
-        lights={"key": {"type": "point", "position": [2.0, 3.0, 2.5], "color": color_light}})
+    stripes = {**tiny.STRIPES, "scale": 0.4}
+    return scene_doc({"ball": tiny.ball(0.8, uv=48, st=16, resolution=80, texture=stripes)}, {"ball": {"model": "ball"}},
+                     {"key": tiny.point_light([2.0, 3.0, 2.5], color_light)})
 
 
 def test_coloured_light_gives_the_ground_truths_hue():
@@ -50,13 +46,10 @@ def test_coloured_light_gives_the_ground_truths_hue():
 
 
 def occluder_doc(xs):
-    doc = scene_doc(
-        models={"floor": FLOOR, "block": {"procedural": {"kind": "box", "size": [0.5, 0.3, 0.5]}, "color": [0.6, 0.3, 0.3],
-                                          "bake": {"uv": [32, 32], "st": [8, 8]}}},
-        objects={"floor": {"model": "floor", "rotation": [-90, 0, 0]}, "block": {"model": "block", "translation": [0, 0.8, 0]}},
-        lights={"lamp": {"type": "point", "position": [0.3, 3.0, 0.2], "color": [1, 1, 1]}})
-    doc["frames"] = [{"objects": {"block": {"translation": [x, 0.8, 0.0]}}} for x in xs]
-    return doc
+    return scene_doc({"floor": FLOOR, "block": tiny.box((0.5, 0.3, 0.5), uv=32, st=8, color=(0.6, 0.3, 0.3))},
+                     {"floor": {"model": "floor", **tiny.FLOOR_POSE}, "block": {"model": "block", "translation": [0, 0.8, 0]}},
+                     {"lamp": tiny.point_light([0.3, 3.0, 0.2])},
+                     frames=[{"objects": {"block": {"translation": [x, 0.8, 0.0]}}} for x in xs])
 
 
 def test_moving_occluder_moves_the_shadow_as_in_the_ground_truth():
@@ -75,10 +68,9 @@ def test_moving_occluder_moves_the_shadow_as_in_the_ground_truth():
 
 def rotated_mesh_doc(rotation):
     """A cube with per-vertex colours (so that colour travels with the mesh)."""
-    return scene_doc(models={"cube": {"procedural": {"kind": "box", "size": [1.0, 1.0, 1.0]}, "bake": {"uv": [24, 24], "st": [8, 8]}}},
-                     objects={"cube": {"model": "cube", "rotation": rotation}},
-                     lights={"key": {"type": "point", "position": [1.5, 2.5, 2.0], "color": [1, 1, 1]}},
-                     camera={**CAM, "position": [1.8, 1.5, 2.6]})
+    return scene_doc({"cube": tiny.box((1.0, 1.0, 1.0), uv=24, st=8, color=(0.8, 0.8, 0.8))},
+                     {"cube": {"model": "cube", "rotation": rotation}}, {"key": tiny.point_light([1.5, 2.5, 2.0])},
+                     cam=tiny.camera([1.8, 1.5, 2.6], fov_deg=CAM_FOV_DEG, resolution=CAM_RES))
 
 
 @pytest.mark.parametrize("rotation", [[90, 0, 0], [0, 90, 0], [0, 0, 90]])
@@ -117,8 +109,7 @@ def test_rotating_by_90_degrees_renders_like_rebaking_rotated(rotation):
 
 def test_a_light_switched_off_removes_exactly_its_term():
     doc = textured_ball([1.0, 1.0, 1.0])
-    doc["lights"]["fill"] = {"type": "spot", "position": [-2.0, 1.0, 2.0], "direction": [1, -0.5, -1], "color": [0.2, 0.4, 1.5],
-                             "inner_deg": 10, "outer_deg": 25}
+    doc["lights"]["fill"] = tiny.spot_light([-2.0, 1.0, 2.0], [1, -0.5, -1], [0.2, 0.4, 1.5], inner_deg=10, outer_deg=25)
     doc["frames"] = [{}, {"lights": {"fill": {"on": False}}}, {"lights": {"fill": {"on": True}, "key": {"on": False}}}]
     scene, fields, meshes = bake_doc(doc)
     r = LightFieldRenderer(fields, scene.object_models, scene.ambient)
@@ -146,8 +137,8 @@ def test_numba_engine_matches_the_numpy_reference(interp):
     from lftools.render.numba_engine import FastRenderer
 
     doc = occluder_doc([-0.3, 0.4])
-    doc["lights"]["spot"] = {"type": "spot", "position": [-1.0, 2.0, 1.0], "direction": [0.4, -1, -0.3], "color": [0.3, 0.5, 1.4],
-                             "inner_deg": 15, "outer_deg": 30, "falloff": "inverse-square"}
+    doc["lights"]["spot"] = tiny.spot_light([-1.0, 2.0, 1.0], [0.4, -1, -0.3], [0.3, 0.5, 1.4], inner_deg=15, outer_deg=30,
+                                            falloff="inverse-square")
     doc["models"]["ball"] = textured_ball([1, 1, 1])["models"]["ball"]
     doc["objects"]["ball"] = {"model": "ball", "translation": [0.8, 0.9, -0.5], "rotation": [20, 30, 40]}
     scene, fields, _ = bake_doc(doc)
