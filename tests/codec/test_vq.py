@@ -127,8 +127,11 @@ def test_many_duplicates_and_empty_clusters_still_fill_the_codebook():
     base = rng.integers(0, 256, (40, 8), dtype=np.uint8)
     x = base[rng.integers(0, 40, 5000)]  # 40 distinct vectors, heavily repeated
     vq = TreeVQ(32, branching=6, random_state=0).fit(x)
-    assert vq.n_codewords_ <= 32
-    assert (vq.distortion(x, vq.transform(x)) >= 0).all()
+    # 40 distinct vectors can fill 32 codewords: every one distinct and nearest to some vector
+    assert vq.n_codewords_ == 32
+    assert len(np.unique(vq.codebook_, axis=0)) == 32
+    used = np.unique(vq.transform(base, search="full"))
+    assert len(used) == 32, "an empty cluster left a codeword that no vector uses"
 
 
 def test_empty_input():

@@ -140,13 +140,37 @@ def test_constant_model_one_codeword(tmp_path):
     assert_valid(mf, dec)
 
 
-def test_one_codeword_gives_a_one_symbol_index_stream(tmp_path):
+def block_coverage_patterns(mf) -> int:
+    """Distinct hit/MISS patterns of the 2×2×2×2 (s, t, u, v) blocks that are not all MISS,
+    over every slab: counted straight from the hit masks, not through lftools.codec.blocks."""
+    rows = []
+    for sf in mf.slabs.values():
+        ns, nt, nu, nv = sf.hit.shape
+        b = sf.hit.reshape(ns // 2, 2, nt // 2, 2, nu // 2, 2, nv // 2, 2).transpose(0, 2, 4, 6, 1, 3, 5, 7)
+        rows.append(b.reshape(-1, 16))
+    rows = np.concatenate(rows)
+    return len(np.unique(rows[rows.any(axis=1)], axis=0))
+
+
+def test_one_codeword_grows_to_one_per_coverage_pattern(tmp_path):
+    """K = 1 cannot keep coverage where blocks differ in coverage: the repair gives each
+    coverage pattern of the data exactly one codeword, no more (a pattern never moves)."""
     mf = baked()
+    patterns = block_coverage_patterns(mf)
+    assert patterns > 1
     cm, dec = round_trip(mf, Codec("80", 1), tmp_path)
-    assert cm.codewords >= 1  # coverage repair may add codewords with exactly the needed coverage
+    assert cm.codewords == patterns
     assert_valid(mf, dec)
-    if cm.codewords == 1:
-        assert entropy_bits(np.bincount([0])) == 0.0 and cm.stats["entropy_bits"] == 0.0
+
+
+def test_one_pattern_gives_a_one_symbol_index_stream(tmp_path):
+    """A plane seen head-on through 2×2 st covers every block fully: one pattern, so K = 1
+    holds, and its index stream carries no information (0 bits of entropy)."""
+    mf = baked(kind="plane", slabs=("+z",), uv=(8, 8), st=(2, 2))
+    assert block_coverage_patterns(mf) == 1
+    cm, dec = round_trip(mf, Codec("80", 1), tmp_path)
+    assert cm.codewords == 1 and cm.stats["entropy_bits"] == 0.0
+    assert_valid(mf, dec)
 
 
 def test_a_slab_that_is_all_miss(tmp_path):

@@ -110,16 +110,21 @@ def test_rotating_by_90_degrees_renders_like_rebaking_rotated(rotation):
 def test_a_light_switched_off_removes_exactly_its_term():
     doc = textured_ball([1.0, 1.0, 1.0])
     doc["lights"]["fill"] = tiny.spot_light([-2.0, 1.0, 2.0], [1, -0.5, -1], [0.2, 0.4, 1.5], inner_deg=10, outer_deg=25)
-    doc["frames"] = [{}, {"lights": {"fill": {"on": False}}}, {"lights": {"fill": {"on": True}, "key": {"on": False}}}]
+    doc["frames"] = [{}, {"lights": {"fill": {"on": False}}}, {"lights": {"fill": {"on": True}, "key": {"on": False}}},
+                     {"lights": {"fill": {"on": False}, "key": {"on": False}}}]
     scene, fields, meshes = bake_doc(doc)
     r = LightFieldRenderer(fields, scene.object_models, scene.ambient)
-    both, key_only, fill_only = (r.render(f) for f in scene.frames)
+    both, key_only, fill_only, dark = (r.render(f) for f in scene.frames)
     hit = both.object_id >= 0
-    amb = both.rgb - (key_only.rgb - 0) - (fill_only.rgb - 0)  # = -ambient term
-    ambient_term = key_only.rgb + fill_only.rgb - both.rgb
-    # both = ambient + key + fill; key_only = ambient + key; fill_only = ambient + fill
-    np.testing.assert_allclose((both.rgb - key_only.rgb)[hit], (fill_only.rgb - ambient_term)[hit], atol=1e-5)
-    assert (both.rgb - key_only.rgb)[hit].max() > 0.05  # the fill light did contribute
+    # The fill term measured twice, from frames that share no render: with the key on and off.
+    fill_with_key = (both.rgb - key_only.rgb)[hit]
+    fill_alone = (fill_only.rgb - dark.rgb)[hit]
+    np.testing.assert_allclose(fill_with_key, fill_alone, atol=1e-5)
+    assert fill_alone.max() > 0.05  # the fill light did contribute
+    # With every light off only the ambient term is left: ambient ⊙ albedo, as the ground truth draws it.
+    truth_dark = TruthRenderer(scene, meshes).render(scene.frames[3])
+    assert np.array_equal(dark.object_id >= 0, key_only.object_id >= 0)
+    assert psnr_srgb8(truth_dark.rgb, dark.rgb) > 30
     assert np.array_equal(both.object_id, key_only.object_id)
 
 
