@@ -1,8 +1,8 @@
 """The `lftools` console script: one subcommand per pipeline stage.
 
-Each stage lives in `pipelines/<name>.py` and exposes `HELP`, `Config`, `POSITIONAL` and
-`main(cfg)`; a stage may instead expose `add_arguments(parser)` and `run(namespace)` when its
-command line is not a plain config (e.g. `table --paper`).
+Each stage lives in `pipelines/<name>.py` and exposes `HELP`, `Config` (a dataclass whose
+fields each carry a one-line docstring) and `main(cfg)`; the subcommand's arguments are
+derived from `Config` by `pipelines.common.add_config_args`.
 """
 from __future__ import annotations
 
@@ -23,8 +23,9 @@ def _load(name):
         raise
 
 
-def main(argv=None) -> int:
-    from pipelines.common import add_config_args, config_from_args
+def build_parser() -> tuple[argparse.ArgumentParser, dict]:
+    """The `lftools` parser and the stage modules it knows (name → module)."""
+    from pipelines.common import add_config_args
 
     parser = argparse.ArgumentParser(prog="lftools", description="Light fields of dynamic scenes: bake, compress, render, verify.")
     sub = parser.add_subparsers(dest="stage", required=True)
@@ -34,24 +35,31 @@ def main(argv=None) -> int:
         if mod is None:
             continue
         mods[name] = mod
-        p = sub.add_parser(name, help=mod.HELP, description=mod.HELP)
-        if hasattr(mod, "add_arguments"):
-            mod.add_arguments(p)
-        else:
-            add_config_args(p, mod.Config, getattr(mod, "POSITIONAL", ()))
+        add_config_args(sub.add_parser(name, help=mod.HELP, description=mod.HELP), mod.Config)
+    return parser, mods
+
+
+def parse_args(argv=None):
+    """(stage name, stage module, its Config) of a command line; argparse exits on a bad one."""
+    from pipelines.common import config_from_args
+
+    parser, mods = build_parser()
     ns = parser.parse_args(argv)
     mod = mods[ns.stage]
+    return ns.stage, mod, config_from_args(mod.Config, ns)
+
+
+def main(argv=None) -> int:
+    stage, mod, cfg = parse_args(argv)
     from lftools.errors import USER_ERRORS
 
     try:
-        if hasattr(mod, "run"):
-            return int(mod.run(ns) or 0)
-        return int(mod.main(config_from_args(mod.Config, ns)) or 0)
+        return int(mod.main(cfg) or 0)
     except USER_ERRORS as e:
-        print(f"lftools {ns.stage}: error: {e}", file=sys.stderr)
+        print(f"lftools {stage}: error: {e}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:
-        print(f"lftools {ns.stage}: interrupted; outputs already written are complete, none is half-written", file=sys.stderr)
+        print(f"lftools {stage}: interrupted; outputs already written are complete, none is half-written", file=sys.stderr)
         return 130
 
 

@@ -6,11 +6,13 @@ from dataclasses import dataclass
 from pathlib import Path
 
 HELP = "bake every model's ambient, diffuse and depth fields with open3d ray casting"
-POSITIONAL = ("scene",)
 
 
 @dataclass
 class Config:
+    POSITIONAL = ("scene",)
+    FLAGS = ("bare_cast",)
+
     scene: Path
     """Scene file (TOML) to bake."""
     output: Path = Path("out/fields.h5")
@@ -18,19 +20,7 @@ class Config:
     models: list[str] | None = None
     """Bake only these models (default: all)."""
     bare_cast: bool = False
-    """Afterwards, cast the same rays with a bare cast_rays loop and report both rates."""
-
-
-def add_arguments(p):
-    p.add_argument("scene", type=Path, help="scene file (TOML) to bake")
-    p.add_argument("-o", "--output", type=Path, default=Config.output, help="fields container to write (atomically)")
-    p.add_argument("--models", nargs="+", default=None, help="bake only these models (default: all)")
-    p.add_argument("--bare-cast", action="store_true",
-                   help="afterwards cast the same rays with a bare cast_rays loop and report both rates")
-
-
-def run(ns):
-    return main(Config(scene=ns.scene, output=ns.output, models=ns.models, bare_cast=ns.bare_cast))
+    """Afterwards cast the same rays with a bare cast_rays loop and report both rates."""
 
 
 def main(cfg: Config) -> int:

@@ -89,21 +89,6 @@ class Config:
     """Redraw the charts from OUTPUT/results.json without measuring anything."""
 
 
-def add_arguments(p):
-    import argparse
-
-    from .common import add_config_args
-
-    add_config_args(p, Config)
-    p.add_argument("-o", dest="output", type=Path, default=argparse.SUPPRESS, help="same as --output")
-
-
-def run(ns):
-    from .common import config_from_args
-
-    return main(config_from_args(Config, ns))
-
-
 def _say(msg: str) -> None:
     import os
 
@@ -267,11 +252,13 @@ def _quick_compressed(ctx: _Context):
     quick = Path(cfg.work) / "compressed_quick.h5"
     if quick.is_file() and quick.stat().st_mtime >= Path(cfg.fields).stat().st_mtime:
         return quick, f"quick (reused; train_size {cfg.quick_train_size})"
-    from . import compress
+    from lftools.codec.compress import compress_models, resolve_codecs, scene_codec_settings
+    from lftools.codec.container import write_compressed
 
     _say(f"{cfg.compressed} is missing: building {quick} (train_size {cfg.quick_train_size}, once)")
-    compress.main(compress.Config(fields=Path(cfg.fields), output=quick, table=None, scene=Path(cfg.scene),
-                                  train_size=cfg.quick_train_size))
+    settings, _, _ = scene_codec_settings(ctx.fields, cfg.scene)
+    codecs = resolve_codecs(ctx.fields, settings, train_size=cfg.quick_train_size)
+    write_compressed(quick, compress_models(ctx.fields, codecs))
     return quick, f"quick (built now; train_size {cfg.quick_train_size})"
 
 

@@ -16,6 +16,8 @@ HELP = "choose every model's slabs, uv/st resolution, diffuse channel and codec 
 
 @dataclass
 class Config:
+    POSITIONAL = ("scene",)
+
     scene: Path
     """Scene file (TOML or JSON) to plan for."""
     output: Path = Path("out/plan.json")
@@ -24,17 +26,6 @@ class Config:
     """Derived scene file with the planned settings (none when not given)."""
     target_psnr: float = 33.9
     """Rendered PSNR to aim at, dB (8-bit sRGB against the ground truth)."""
-
-
-def add_arguments(p):
-    p.add_argument("scene", type=Path, help="scene file to plan for")
-    p.add_argument("-o", "--output", type=Path, default=Config.output, help="plan file to write (formats/plan.md)")
-    p.add_argument("--scene-out", type=Path, default=None, help="derived scene file with the planned settings")
-    p.add_argument("--target-psnr", type=float, default=Config.target_psnr, help=f"target rendered PSNR, dB (default {Config.target_psnr})")
-
-
-def run(ns):
-    return main(Config(scene=ns.scene, output=ns.output, scene_out=ns.scene_out, target_psnr=ns.target_psnr))
 
 
 def read_document(path: Path) -> dict:

@@ -11,6 +11,8 @@ HELP = "render the scene's frames from light fields alone (no mesh is read)"
 
 @dataclass
 class Config:
+    POSITIONAL = ("container", "scene")
+
     container: Path
     """Fields container (out/fields.h5) or compressed container (out/compressed.h5)."""
     scene: Path
@@ -25,58 +27,12 @@ class Config:
     """Frame indices to render (default: all)."""
 
 
-def add_arguments(p):
-    p.add_argument("container", type=Path, help="fields or compressed container")
-    p.add_argument("scene", type=Path, help="scene file (poses, lights, camera per frame)")
-    p.add_argument("-o", "--output", type=Path, default=Config.output, help="output folder")
-    p.add_argument("--interp", default=Config.interp, help="nearest | bilinear-uv | quadrilinear | depth-corrected")
-    p.add_argument("--engine", default=Config.engine, help="numba (fast) | numpy (the reference)")
-    p.add_argument("--frames", type=int, nargs="+", default=None, help="frame indices (default: all)")
-
-
-def run(ns):
-    return main(Config(container=ns.container, scene=ns.scene, output=ns.output, interp=ns.interp, engine=ns.engine, frames=ns.frames))
-
-
-def load_light_fields(path):
-    """Fields from a fields container, or decoded from a compressed container (at load)."""
-    import h5py
-
-    from lftools.fields.container import ContainerError, read_fields
-
-    path = Path(path)
-    try:
-        with h5py.File(path, "r") as f:
-            fmt = f.attrs.get("format")
-    except (OSError, FileNotFoundError):
-        return read_fields(path)  # raises the one-line ContainerError
-    if isinstance(fmt, bytes):
-        fmt = fmt.decode()
-    if fmt == "lftools-compressed":
-        from lftools.codec.container import decode_compressed
-
-        return decode_compressed(path)
-    if fmt != "lftools-fields":
-        raise ContainerError(f"{path.name}: neither a fields nor a compressed container (format {fmt!r})")
-    return read_fields(path)
-
-
-def frame_indices(scene, wanted):
-    from lftools.errors import ConfigError
-
-    n = len(scene.frames)
-    if wanted is None:
-        return list(range(n))
-    bad = [i for i in wanted if not 0 <= i < n]
-    if bad:
-        raise ConfigError(f"frame {bad[0]} does not exist (the scene has {n} frames)")
-    return list(wanted)
-
-
 def main(cfg: Config) -> int:
+    from lftools.fields.load import load_light_fields
     from lftools.render.frames import frame_attrs, write_exr, write_png
     from lftools.render.reference import RenderOptions, make_renderer
     from lftools.scene.model import read_scene
+    from lftools.scene.selection import frame_indices
 
     from .common import progress, save_config
 

@@ -1,7 +1,8 @@
 """Stage `resolutions`: which bake resolutions reach the render targets?
 
 Re-bakes the benchmark (or any scene) with named variants of its per-model bake settings,
-verifies each against the ground truth and prints one JSON line per variant (PSNR, shadow
+verifies each against the ground truth (running `lftools bake` and `lftools verify` as child
+processes, as a user would) and prints one JSON line per variant (PSNR, shadow
 IoU, raw MB). Answers the [render] issue's "if the paper's resolutions cannot reach it,
 show which resolutions do", and the cost of the paper's single-direction ratio on flat
 models ('flat-ratio': walls and floor with the ratio channel instead of stored normals).
@@ -9,7 +10,10 @@ models ('flat-ratio': walls and floor with the ratio channel instead of stored n
 from __future__ import annotations
 
 import json
+import subprocess
+import sys
 import tomllib
+from dataclasses import dataclass, field
 from pathlib import Path
 
 HELP = "re-bake a scene with variants of its bake resolutions and verify each"
@@ -50,40 +54,53 @@ VARIANTS = {"paper": lambda m: None, "column-st8": _col8, "column-st8+limbs-uv2"
 """Named edits of the benchmark's models (the paper's Table 1 settings are 'paper')."""
 
 
-def add_arguments(p):
-    p.add_argument("scene", type=Path, nargs="?", default=Path("out/scenes/benchmark/scene.toml"), help="scene file (the benchmark)")
-    p.add_argument("-o", "--output", type=Path, default=Path("out/resolutions"), help="output folder")
-    p.add_argument("--variants", nargs="+", default=list(VARIANTS), help=f"variants to run ({', '.join(VARIANTS)})")
+@dataclass
+class Config:
+    POSITIONAL = ("scene",)
+
+    scene: Path = Path("out/scenes/benchmark/scene.toml")
+    """Scene file whose models the variants edit (the benchmark's)."""
+    output: Path = Path("out/resolutions")
+    """Folder for one sub-folder per variant (scene.toml, verify/) and results.json."""
+    variants: list[str] = field(default_factory=lambda: list(VARIANTS))
+    """Variants to run, names of VARIANTS."""
 
 
-def run(ns):
+def _stage(*argv) -> int:
+    """Run one stage as the console script does, in a child process (its JSON line goes to
+    stdout, an error to stderr as its one line); its exit status."""
+    sys.stdout.flush()
+    return subprocess.run([sys.executable, "-m", "lftools.cli", *map(str, argv)]).returncode
+
+
+def main(cfg: Config) -> int:
     import tomli_w
 
     from lftools.errors import ConfigError
+    from lftools.fields.container import read_fields
+    from lftools.fields.load import describe
 
-    from . import bake as bake_stage
-    from . import verify as verify_stage
-    from .info import describe
+    from .common import save_config
 
-    bad = [v for v in ns.variants if v not in VARIANTS]
+    bad = [v for v in cfg.variants if v not in VARIANTS]
     if bad:
         raise ConfigError(f"unknown variant {bad[0]!r} (known: {', '.join(VARIANTS)})")
-    doc = tomllib.loads(Path(ns.scene).read_text())
+    doc = tomllib.loads(Path(cfg.scene).read_text())
     rows = []
-    for name in ns.variants:
+    for name in cfg.variants:
         d = json.loads(json.dumps(doc))
         VARIANTS[name](d["models"])
-        out = ns.output / name
+        out = cfg.output / name
         out.mkdir(parents=True, exist_ok=True)
         for m in d["models"].values():  # keep mesh paths valid from the new folder
             if "mesh" in m:
-                m["mesh"] = str((Path(ns.scene).parent / m["mesh"]).resolve())
+                m["mesh"] = str((Path(cfg.scene).parent / m["mesh"]).resolve())
         (out / "scene.toml").write_text(tomli_w.dumps(d))
         fields = out / "fields.h5"
-        bake_stage.main(bake_stage.Config(scene=out / "scene.toml", output=fields))
-        verify_stage.main(verify_stage.Config(scene=out / "scene.toml", fields=fields, output=out / "verify", sheets=False))
-        from lftools.fields.container import read_fields
-
+        rc = _stage("bake", out / "scene.toml", "-o", fields) or \
+            _stage("verify", out / "scene.toml", "--fields", fields, "-o", out / "verify", "--no-sheets")
+        if rc:
+            return rc  # the stage has said why on stderr
         raw = describe(read_fields(fields))["total_raw_mb"]
         s = json.loads((out / "verify" / "report.json").read_text())["summary"]
         row = {"variant": name, "raw_mb": round(raw, 1), "mean_psnr_db": round(s["mean_psnr_db"], 2),
@@ -92,5 +109,6 @@ def run(ns):
         rows.append(row)
         print(json.dumps(row), flush=True)
         fields.unlink()  # hundreds of MB each; the report stays
-    (ns.output / "results.json").write_text(json.dumps(rows, indent=2) + "\n")
+    (cfg.output / "results.json").write_text(json.dumps(rows, indent=2) + "\n")
+    save_config(cfg, cfg.output / "resolutions.config.json")
     return 0

@@ -7,35 +7,28 @@ by lftools/benchmark.py; this stage only writes it.
 """
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+import typing
+from dataclasses import dataclass
 from pathlib import Path
 
 HELP = "write a built-in scene (benchmark: the paper's room with a walking girl) as PLY meshes + scene.toml"
-SCENES = ("benchmark",)
+SceneName = typing.Literal["benchmark"]
+SCENES = typing.get_args(SceneName)
 
 
 @dataclass
 class Config:
-    name: str = "benchmark"
-    """Built-in scene to write (benchmark)."""
+    POSITIONAL = ("name",)
+    METAVAR = {"resolution": ("W", "H")}
+
+    name: SceneName = "benchmark"
+    """Built-in scene to write."""
     output: Path = Path("out/scenes/benchmark")
     """Folder to write scene.toml and meshes/ into."""
     frames: int = 24
     """Animation length in frames (the paper's figures are 320×240 frames of a walk)."""
-    resolution: list[int] = field(default_factory=lambda: [320, 240])
+    resolution: tuple[int, int] = (320, 240)
     """Camera resolution (width, height) in pixels."""
-
-
-def add_arguments(p):
-    p.add_argument("name", choices=SCENES, help="built-in scene to write")
-    p.add_argument("-o", "--output", type=Path, default=Config.output, help="folder for scene.toml and meshes/")
-    p.add_argument("--frames", type=int, default=Config.frames, help="animation length in frames (default 24)")
-    p.add_argument("--resolution", type=int, nargs=2, default=[320, 240], metavar=("W", "H"),
-                   help="camera resolution in pixels (default 320 240)")
-
-
-def run(ns):
-    return main(Config(name=ns.name, output=ns.output, frames=ns.frames, resolution=list(ns.resolution)))
 
 
 def write_ply(path: Path, mesh) -> None:

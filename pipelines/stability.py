@@ -20,26 +20,18 @@ HELP = "sweep one parameter at a time into trouble (PSNR, shadow IoU vs the grou
 
 @dataclass
 class Config:
+    METAVAR = {"resolution": ("W", "H")}
+
     output: Path = Path("out/stability")
     """Folder for results.json and one PNG chart per sweep."""
     sweeps: list[str] = field(default_factory=list)
     """Sweeps to run (default: all of lftools.experiments.stability.SWEEPS)."""
-    resolution: list[int] = field(default_factory=lambda: [128, 96])
-    """Frame width and height in pixels (128×96: the silhouette of a 1 m ball 3 m away is
-    ~140 px long, so one pixel more or less does not swing the PSNR by a dB)."""
+    # 128×96: the silhouette of a 1 m ball 3 m away is ~140 px long, so one pixel more or less
+    # does not swing the PSNR by a dB.
+    resolution: tuple[int, int] = (128, 96)
+    """Frame width and height in pixels."""
     engine: str = "numpy"
     """Light field render engine: numpy (the reference; no JIT start-up) or numba."""
-
-
-def add_arguments(p):
-    p.add_argument("-o", "--output", type=Path, default=Config.output, help="folder for results.json and the charts")
-    p.add_argument("--sweeps", nargs="+", default=[], help="sweeps to run (default: all)")
-    p.add_argument("--resolution", type=int, nargs=2, default=[128, 96], metavar=("W", "H"), help="frame size (default 128 96)")
-    p.add_argument("--engine", default=Config.engine, help="numpy (the reference) | numba")
-
-
-def run(ns):
-    return main(Config(output=ns.output, sweeps=list(ns.sweeps), resolution=list(ns.resolution), engine=ns.engine))
 
 
 def main(cfg: Config) -> int:

@@ -6,11 +6,12 @@ from dataclasses import dataclass
 from pathlib import Path
 
 HELP = "render the scene's frames from the posed meshes (open3d ray casting): the reference for every accuracy figure"
-POSITIONAL = ("scene",)
 
 
 @dataclass
 class Config:
+    POSITIONAL = ("scene",)
+
     scene: Path
     """Scene file (TOML) to render."""
     output: Path = Path("out/truth")
@@ -21,20 +22,6 @@ class Config:
     """Store EXR pixels as 16-bit half floats instead of 32-bit floats."""
     png: bool = True
     """Also write an 8-bit sRGB PNG per frame."""
-
-
-def add_arguments(p):
-    import argparse
-
-    p.add_argument("scene", type=Path, help="scene file (TOML) to render")
-    p.add_argument("-o", "--output", type=Path, default=Config.output, help="output folder (default out/truth)")
-    p.add_argument("--frames", nargs="+", type=int, default=None, help="render only these frame indices (default: all)")
-    p.add_argument("--half", action=argparse.BooleanOptionalAction, default=False, help="EXR pixels as half floats")
-    p.add_argument("--png", action=argparse.BooleanOptionalAction, default=True, help="also write sRGB PNGs")
-
-
-def run(ns):
-    return main(Config(scene=ns.scene, output=ns.output, frames=ns.frames, half=ns.half, png=ns.png))
 
 
 def frame_stem(index: int) -> str:

@@ -18,6 +18,8 @@ HELP = "render both ways (ground truth and light field) and write a PSNR / shado
 
 @dataclass
 class Config:
+    POSITIONAL = ("scene",)
+
     scene: Path
     """Scene file to verify."""
     fields: Path = Path("out/fields.h5")
@@ -36,24 +38,6 @@ class Config:
     """Write a side-by-side sheet (truth | light field | difference x4) per frame."""
     table: Path | None = None
     """Table 1 stem (from `lftools compress`): rewrite STEM.md/.csv with the rendered PSNR per model."""
-
-
-def add_arguments(p):
-    p.add_argument("scene", type=Path, help="scene file to verify")
-    p.add_argument("--fields", type=Path, default=Config.fields, help="fields container")
-    p.add_argument("--compressed", type=Path, default=None, help="compressed container (skipped if missing)")
-    p.add_argument("-o", "--output", type=Path, default=Config.output, help="report folder")
-    p.add_argument("--interp", default=Config.interp, help="nearest | bilinear-uv | quadrilinear | depth-corrected")
-    p.add_argument("--engine", default=Config.engine, help="numba (fast) | numpy (the reference)")
-    p.add_argument("--frames", type=int, nargs="+", default=None, help="frame indices (default: all)")
-    p.add_argument("--sheets", action=__import__("argparse").BooleanOptionalAction, default=True, help="write sheets")
-    p.add_argument("--table", type=Path, default=None,
-                   help="Table 1 stem from `lftools compress` (e.g. out/table1): fill in its rendered PSNR per model")
-
-
-def run(ns):
-    return main(Config(scene=ns.scene, fields=ns.fields, compressed=ns.compressed, output=ns.output, interp=ns.interp, engine=ns.engine,
-                       frames=ns.frames, sheets=ns.sheets, table=ns.table))
 
 
 def compare(truth, lf, lights) -> dict:
@@ -138,8 +122,10 @@ def main(cfg: Config) -> int:
     from lftools.render.truth import TruthRenderer
     from lftools.atomic import atomic_write_text
 
+    from lftools.fields.load import load_light_fields
+    from lftools.scene.selection import frame_indices
+
     from .common import progress, save_config
-    from .render import frame_indices, load_light_fields
 
     scene = read_scene(cfg.scene)
     idx = frame_indices(scene, cfg.frames)

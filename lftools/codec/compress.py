@@ -1,0 +1,152 @@
+"""Compressing a whole fields container's models: the `compress` stage's work, and the bench's
+quick compressed container.
+
+Per model the codec comes from the scene file's ``[models.NAME.codec]`` settings
+(`scene_codec_settings`), overridden by ``MODEL=VALUE`` items (or a bare VALUE for every
+model) and the shared quantizer options (`resolve_codecs`); `compress_models` then runs the
+models in forked worker processes with one BLAS/OpenMP thread each, largest first. File
+reading and writing stay with the caller (`read_fields`, `write_compressed`), except the
+scene file the settings come from.
+"""
+from __future__ import annotations
+
+from pathlib import Path
+
+from lftools.codec.container import Codec, CompressedFields, compress_model
+from lftools.errors import ConfigError
+from lftools.fields.container import Fields
+
+DEFAULT_WORKERS = 2
+"""Models compressed at once (this project's machines have 2 cores)."""
+
+
+def only_models(fields: Fields, names, where: str = "the fields") -> Fields:
+    """`fields` with only the models `names` (all when empty), in that order; the input is
+    not changed. ConfigError for a name the fields do not hold."""
+    if not names:
+        return fields
+    unknown = [n for n in names if n not in fields.models]
+    if unknown:
+        raise ConfigError(f"no model named {unknown[0]!r} in {where}")
+    return Fields(models={n: fields.models[n] for n in names}, scene_name=fields.scene_name, attrs=dict(fields.attrs))
+
+
+def scene_codec_settings(fields: Fields, scene=None) -> tuple[dict, str, str | None]:
+    """(model name → CodecSettings, where they came from, a note or None).
+
+    From the scene file `scene`, else from the fields' `scene_file` attribute when that file
+    exists; else no settings (every model gets CodecSettings()) and, when the attribute names
+    a file that is gone, a note saying so."""
+    from lftools.scene.model import read_scene
+
+    path = Path(scene) if scene is not None else (
+        Path(str(fields.attrs["scene_file"])) if fields.attrs.get("scene_file") else None)
+    if path is not None and (scene is not None or path.is_file()):
+        return {n: m.codec for n, m in read_scene(path).models.items()}, str(path), None
+    if path is not None:
+        return {}, "defaults (no scene file)", f"scene file {path} not found; default codec settings"
+    return {}, "defaults (no scene file)", None
+
+
+def _overrides(items, names: list[str], what: str) -> dict:
+    out = {}
+    for it in items:
+        if "=" in it:
+            k, v = it.split("=", 1)
+            if k not in names:
+                raise ConfigError(f"--{what} {it}: no model named {k!r}")
+            out[k] = v
+        else:
+            out.update({n: it for n in names})
+    return out
+
+
+def _block(v: str):
+    from lftools.codec.blocks import BLOCK_PRESETS, block_spec
+
+    try:
+        return block_spec(v) if v in BLOCK_PRESETS else block_spec(tuple(int(x) for x in v.split(",")))
+    except ValueError as e:
+        raise ConfigError(f"--block {v}: {e}") from None
+
+
+def resolve_codecs(fields: Fields, settings: dict, *, block=(), codewords=(), quantizer: str = "tree", search: str = "tree",
+                   coder: str = "ans", depth_weight: float = 4.0, train_size: int = 524288, beam: int = 2,
+                   seed: int = 0) -> dict[str, Codec]:
+    """Model name → Codec for every model of `fields`.
+
+    settings: model name → CodecSettings (missing models: the defaults); block: items
+    MODEL=SHAPE or SHAPE for all, SHAPE a preset (80, 20, 16) or bu,bv,bs,bt; codewords:
+    items MODEL=K or K for all (0 = raw); the rest apply to every model (Codec;
+    train_size and beam are tree-quantizer parameters, lftools.codec.vq.TreeVQ)."""
+    from lftools.scene.model import CodecSettings
+
+    names = list(fields.models)
+    blocks = _overrides(block, names, "block")
+    kws = _overrides(codewords, names, "codewords")
+    codecs = {}
+    for n in names:
+        cs = settings.get(n, CodecSettings())
+        shape = _block(blocks[n]) if n in blocks else cs.block
+        try:
+            k = int(kws[n]) if n in kws else int(cs.codewords)
+        except ValueError:
+            raise ConfigError(f"--codewords {kws[n]}: not an integer") from None
+        codecs[n] = Codec(block=shape, codewords=k, quantizer=quantizer, search=search, coder=coder,
+                          weights={"depth": float(depth_weight)}, seed=seed,
+                          params={"train_size": int(train_size), "beam": int(beam)} if quantizer.startswith("tree") else {})
+    return codecs
+
+
+_JOB = {}
+
+
+def _compress_one(name):
+    from threadpoolctl import threadpool_limits
+
+    # One BLAS/OpenMP thread a worker: two workers on two cores, not four threads fighting.
+    with threadpool_limits(limits=1):
+        cm = compress_model(_JOB["fields"].models[name], _JOB["codecs"][name])
+    cm.quantizer = None  # in-memory training state: not worth pickling back
+    return name, cm
+
+
+def _compress_parallel(fields: Fields, codecs: dict, workers: int, progress) -> dict:
+    """Models in a pool of `workers` forked processes, largest first (the fields are shared
+    by fork, not pickled). Each model is seeded on its own, so the result does not depend
+    on the order in which they finish."""
+    import multiprocessing as mp
+    from concurrent.futures import ProcessPoolExecutor, as_completed
+
+    _JOB.update(fields=fields, codecs=codecs)
+    order = sorted(fields.models, key=lambda n: -fields.models[n].rays)
+    out = {}
+    try:
+        with ProcessPoolExecutor(max_workers=workers, mp_context=mp.get_context("fork")) as pool:
+            for fut in as_completed([pool.submit(_compress_one, n) for n in order]):
+                name, res = fut.result()
+                out[name] = res
+                if progress:
+                    progress(name, None)
+    finally:
+        _JOB.clear()
+    return out
+
+
+def compress_models(fields: Fields, codecs: dict, *, workers: int = DEFAULT_WORKERS, progress=None) -> CompressedFields:
+    """Every model of `fields` compressed with its codec (codecs: model name → Codec).
+
+    workers > 1: that many forked processes, one BLAS thread each; 1: in this process (the
+    BLAS threads on every core). progress(name, status): a step of a model in process
+    (status a short text), or a model done (status None). The container keeps the fields'
+    model order and root attributes (less format, version and tool)."""
+    out = {}
+    if workers <= 1 or len(fields.models) == 1:
+        for name, mf in fields.models.items():
+            out[name] = compress_model(mf, codecs[name], progress=(lambda s, n=name: progress(n, s)) if progress else None)
+            if progress:
+                progress(name, None)
+    else:
+        out = _compress_parallel(fields, codecs, workers, progress)
+    attrs = {k: v for k, v in fields.attrs.items() if k not in ("format", "version", "tool")}
+    return CompressedFields({n: out[n] for n in fields.models}, fields.scene_name, attrs)

@@ -1,0 +1,51 @@
+"""Light fields from either container: a fields container (formats/fields.md) as stored, or
+a compressed container (formats/compressed.md) decoded at load.
+
+The codec is imported only when the file is not a fields container, so loading a fields
+container does not pay for it.
+"""
+from __future__ import annotations
+
+from pathlib import Path
+
+from lftools.errors import ContainerError
+from lftools.fields.container import FIELDS_FORMAT, Fields, read_fields
+
+
+def load_light_fields(path) -> Fields:
+    """`Fields` from a fields container, or decoded from a compressed container (the same
+    models, slabs, shapes and dtypes; quantised values); a ContainerError with a one-line
+    message for anything else."""
+    import h5py
+
+    path = Path(path)
+    try:
+        with h5py.File(path, "r") as f:
+            fmt = f.attrs.get("format")
+    except OSError:  # missing, not HDF5, truncated: the fields reader says which, in one line
+        return read_fields(path)
+    if isinstance(fmt, bytes):
+        fmt = fmt.decode()
+    if fmt == FIELDS_FORMAT:
+        return read_fields(path)
+    from lftools.codec.container import COMPRESSED_FORMAT, decode_compressed
+
+    if fmt != COMPRESSED_FORMAT:
+        raise ContainerError(f"{path.name}: neither a fields nor a compressed container (format {fmt!r})")
+    return decode_compressed(path)
+
+
+def describe(fields: Fields) -> dict:
+    """What `fields` holds, in the paper's accounting: per model its slabs, uv and st
+    resolution (of its first slab), rays, bytes per ray as stored, raw MB at 5 B/ray
+    (MB = 1e6 B), stored MB, diffuse kind and half extents (metres); and the total raw MB."""
+    models = []
+    for name, mf in fields.models.items():
+        first = next(iter(mf.slabs.values())).slab
+        models.append({"name": name, "slabs": len(mf.slabs), "slab_names": list(mf.slabs),
+                       "uv": list(first.uv_res), "st": list(first.st_res), "rays": mf.rays,
+                       "bytes_per_ray": mf.bytes_per_ray, "raw_mb": mf.rays * 5 / 1e6,
+                       "stored_mb": mf.raw_bytes / 1e6, "diffuse": mf.diffuse_kind,
+                       "half_extents_m": [round(float(x), 4) for x in mf.half]})
+    return {"scene": fields.scene_name, "format": fields.attrs.get("format"), "version": int(fields.attrs.get("version", 0)),
+            "models": models, "total_raw_mb": sum(m["raw_mb"] for m in models)}
