@@ -1,5 +1,5 @@
 """Stage `info`: what a fields container holds, in the paper's accounting
-(`lftools.fields.load.describe`)."""
+(`lftools.fields.load.describe_fields`)."""
 from __future__ import annotations
 
 import json
@@ -22,9 +22,9 @@ class Config:
 
 def main(cfg: Config) -> int:
     from lftools.fields.container import read_fields
-    from lftools.fields.load import describe
+    from lftools.fields.load import describe_fields
 
-    d = describe(read_fields(cfg.file))
+    d = describe_fields(read_fields(cfg.file))
     if cfg.json:
         print(json.dumps(d, indent=2))
         return 0

@@ -78,7 +78,7 @@ def main(cfg: Config) -> int:
 
     from lftools.errors import ConfigError
     from lftools.fields.container import read_fields
-    from lftools.fields.load import describe
+    from lftools.fields.load import describe_fields
 
     from .common import save_config
 
@@ -101,7 +101,7 @@ def main(cfg: Config) -> int:
             _stage("verify", out / "scene.toml", "--fields", fields, "-o", out / "verify", "--no-sheets")
         if rc:
             return rc  # the stage has said why on stderr
-        raw = describe(read_fields(fields))["total_raw_mb"]
+        raw = describe_fields(read_fields(fields))["total_raw_mb"]
         s = json.loads((out / "verify" / "report.json").read_text())["summary"]
         row = {"variant": name, "raw_mb": round(raw, 1), "mean_psnr_db": round(s["mean_psnr_db"], 2),
                "min_psnr_db": round(s["min_psnr_db"], 2), "shadow_iou": {k: round(v, 3) for k, v in s["shadow_iou"].items()},

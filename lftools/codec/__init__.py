@@ -4,7 +4,9 @@
 (coverage repaired so a MISS never moves); `vq` is the tree-structured vector quantizer
 (scikit-learn estimator contract); `entropy` codes index streams with constriction;
 `container` compresses models, decodes them, and reads and writes the compressed container
-(`formats/compressed.md`); `table` is the paper's Table 1 accounting.
+(`formats/compressed.md`); `compress` resolves every model's codec from the scene file and
+overrides and compresses all models in worker processes; `table` is the paper's Table 1
+accounting.
 """
 from lftools._exports import lazy_exports
 
@@ -14,5 +16,6 @@ __getattr__, __all__ = lazy_exports(__name__, {
     **dict.fromkeys(["encode_indices", "decode_indices", "entropy_bits", "CODERS"], "entropy"),
     **dict.fromkeys(["Codec", "CompressedFields", "compress_model", "decode_model", "write_compressed",
                      "read_compressed", "decode_compressed"], "container"),
+    **dict.fromkeys(["resolve_codecs", "scene_codec_settings", "compress_models"], "compress"),
     **dict.fromkeys(["container_table", "paper_table", "format_markdown", "format_csv"], "table"),
 })

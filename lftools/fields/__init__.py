@@ -4,7 +4,8 @@
 octahedral normals); `bake` casts every slab's rays with open3d and quantises ambient,
 diffuse and depth to 8 bits (`bake_kernels`: its numba ray generation and hit shading);
 `container` holds the in-memory `Fields` and reads and writes the fields container
-(`formats/fields.md`).
+(`formats/fields.md`); `load` gives `Fields` from either container (a compressed one decoded)
+and describes them in the paper's accounting.
 """
 from lftools._exports import lazy_exports
 
@@ -12,4 +13,5 @@ __getattr__, __all__ = lazy_exports(__name__, {
     **dict.fromkeys(["Slab", "make_slabs", "model_box", "choose_slab", "oct_encode", "oct_decode"], "slabs"),
     **dict.fromkeys(["bake_model", "bake_slab", "raycasting_scene"], "bake"),
     **dict.fromkeys(["Fields", "ModelFields", "SlabFields", "read_fields", "write_fields"], "container"),
+    **dict.fromkeys(["load_light_fields", "describe_fields"], "load"),
 })

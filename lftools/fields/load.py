@@ -35,7 +35,7 @@ def load_light_fields(path) -> Fields:
     return decode_compressed(path)
 
 
-def describe(fields: Fields) -> dict:
+def describe_fields(fields: Fields) -> dict:
     """What `fields` holds, in the paper's accounting: per model its slabs, uv and st
     resolution (of its first slab), rays, bytes per ray as stored, raw MB at 5 B/ray
     (MB = 1e6 B), stored MB, diffuse kind and half extents (metres); and the total raw MB."""
