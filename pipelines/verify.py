@@ -121,7 +121,6 @@ def main(cfg: Config) -> int:
     from lftools.scene.model import read_scene
     from lftools.render.truth import TruthRenderer
     from lftools.atomic import atomic_write_text
-
     from lftools.fields.load import load_light_fields
     from lftools.scene.selection import frame_indices
 
