@@ -37,8 +37,6 @@ class Config:
     """Table 1 stem (from `lftools compress`): rewrite STEM.md/.csv with the rendered PSNR per model."""
 
 
-
-
 def main(cfg: Config) -> int:
     from functools import partial
 
