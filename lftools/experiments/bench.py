@@ -504,42 +504,17 @@ def render_eval(fields: Fields | None, scene, frame_ids, truths: dict, *, interp
 
 def swap_model(renderer, mf: ModelFields) -> bool:
     """Write `mf` in place of the same-named model inside a built numba renderer
-    (lftools.render.numba_engine.FastRenderer), so that a sweep over one model's decoded fields does
-    not rebuild the whole scene's arrays for every point (about 1.5 s each here).
-
-    The model's slab parameters and arrays come from a FastRenderer built on that model
-    alone (so every per-slab flag is derived by the renderer's own code), copied into the
-    rows and offsets of the big one. Only when every slab has the shape already there;
-    returns False (nothing changed) otherwise or for another engine, and the caller builds a
-    renderer. tests/test_bench.py checks that a swapped renderer renders what a freshly
-    built one does."""
+    (`lftools.render.numba_engine.FastRenderer.replace_model`), so that a sweep over one
+    model's decoded fields does not rebuild the whole scene's arrays for every point (about
+    1.5 s each here). Returns False (nothing changed) for another engine, an unknown model
+    or other slab shapes; the caller then builds a renderer."""
     try:
-        from lftools.render import numba_engine as rf
+        from lftools.render.numba_engine import FastRenderer
     except ImportError:  # pragma: no cover
         return False
-    if not isinstance(renderer, rf.FastRenderer) or mf.name not in renderer.model_index:
+    if not isinstance(renderer, FastRenderer):
         return False
-    mi = renderer.model_index[mf.name]
-    small = rf.FastRenderer(Fields(models={mf.name: mf}), {"_": mf.name}, renderer.ambient, renderer.options)
-    if small.params.shape[1] != renderer.params.shape[1] or \
-            set(np.flatnonzero(small.slab_of[0] >= 0)) != set(np.flatnonzero(renderer.slab_of[mi] >= 0)):
-        return False
-    shape_cols = (rf.P_NS, rf.P_NT, rf.P_NU, rf.P_NV)
-    pairs = []
-    for k in np.flatnonzero(small.slab_of[0] >= 0):
-        src, dst = int(small.slab_of[0, k]), int(renderer.slab_of[mi, k])
-        if not np.array_equal(small.params[src, list(shape_cols)], renderer.params[dst, list(shape_cols)]):
-            return False
-        pairs.append((src, dst))
-    for src, dst in pairs:
-        s_off, d_off = int(small.params[src, rf.P_OFF]), int(renderer.params[dst, rf.P_OFF])
-        n = int(np.prod(small.params[src, list(shape_cols)]))
-        renderer.chan[d_off:d_off + n] = small.chan[s_off:s_off + n]
-        renderer.depth[d_off:d_off + n] = small.depth[s_off:s_off + n]
-        row = small.params[src].copy()
-        row[rf.P_OFF] = d_off
-        renderer.params[dst] = row
-    return True
+    return renderer.replace_model(mf)
 
 
 def _pooled_psnr(se: float, n: int):

@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from lftools import shading
 from lftools.fields.container import ModelFields, SlabFields
 from lftools.scene.meshes import MeshData, surface_at
 from lftools.scene.model import Model
@@ -47,7 +48,8 @@ def bake_slab(scene, mesh: MeshData, model: Model, slab: Slab, *, depth_bits: in
     """Bake one slab. `progress(n_rays)` is called after each batch.
 
     engine 'numba' generates rays and shades hits in lftools.fields.bake_kernels (meshes with texture
-    images fall back to numpy); 'numpy' is the reference it is tested against.
+    images fall back to numpy); 'numpy' is the reference it is tested against. Both shade
+    with the functions of lftools.shading (the numpy path through `surface_at`).
     """
     from lftools.fields import bake_kernels as bake_fast
 
@@ -76,7 +78,7 @@ def bake_slab(scene, mesh: MeshData, model: Model, slab: Slab, *, depth_bits: in
         ambient[sl] = blk_amb.reshape(ambient[sl].shape)
         if diffuse == "ratio":
             r = np.zeros(len(t), np.uint8)
-            r[idx] = np.rint(np.clip(-(n * d[idx]).sum(axis=1), 0, 1) * 255)
+            r[idx] = np.rint(np.minimum(shading.lambert_array(n, d[idx]), 1.0) * 255)
         else:
             r = np.zeros((len(t), 2), np.uint8)
             r[idx] = np.rint((oct_encode(n) + 1) * 127.5)
@@ -102,7 +104,7 @@ def _bake_slab_fast(scene, mesh, model, slab, diffuse, rows, ambient, diff, dept
     empty = np.zeros((1, 3))
     mesh_args = (mesh.vertices, mesh.triangles, mesh.normals if mesh.normals is not None else empty, mesh.normals is not None,
                  mesh.colors if mesh.colors is not None else empty, mesh.colors is not None, np.asarray(model.color, np.float64),
-                 bake_fast.TEX_KIND[None if tex is None else tex.kind], 1.0 if tex is None else float(tex.scale),
+                 shading.TEXTURE_KINDS[None if tex is None else tex.kind], 1.0 if tex is None else float(tex.scale),
                  1 if tex is None else int(tex.axis), np.asarray(tex.colors[0] if tex else (1, 1, 1), np.float64),
                  np.asarray(tex.colors[1] if tex else (1, 1, 1), np.float64), diffuse == "normal")
     center = np.asarray(slab.center, np.float64)

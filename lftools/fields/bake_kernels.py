@@ -1,7 +1,10 @@
 """The bake's per-ray work in numba: ray generation and hit shading, straight into the
-uint8 fields. Same results as the numpy path in `lftools.fields.bake` (tested code for code, ±1 at
-rounding ties), which stays the reference; `lftools.scene.meshes.surface_at` stays the one
-definition of normals and albedo that the ground truth uses.
+uint8 fields. The numpy path in `lftools.fields.bake` stays the reference it is tested
+against (code for code, ±1 at rounding ties: the numpy path casts float64 rays, open3d the
+float32 rays made here). The shading itself is not re-derived here: `shade_hits` calls the
+scalar functions of `lftools.shading` (shading normal, barycentric colour, solid texture,
+octahedral code, cosine) that `lftools.scene.meshes.surface_at`, the numpy bake and the
+ground truth run over their arrays.
 """
 from __future__ import annotations
 
@@ -11,9 +14,9 @@ import numba
 import numpy as np
 from numba import njit, prange
 
-numba.config.THREADING_LAYER = "workqueue"
+from lftools.shading import barycentric, lambert, oct_encode, shading_normal, texture_blend, texture_weight
 
-TEX_KIND = {None: 0, "checker": 1, "stripes": 2}
+numba.config.THREADING_LAYER = "workqueue"
 
 
 def supported(mesh) -> bool:
@@ -52,7 +55,12 @@ def gen_rays(center, axis, sign, dist, ss, ts, us, vs, rays, length):
 @njit(parallel=True, cache=True)
 def shade_hits(rays, length, t_hit, prim, bary, verts, tris, normals, has_normals, colors, has_colors, base_color,
                tex_kind, tex_scale, tex_axis, tex_c0, tex_c1, diffuse_normal, amb_out, dif_out, depth_out):
-    """Per ray: albedo × 255, ratio × 255 or octahedral normal, depth (NaN at MISS)."""
+    """Per ray: albedo × 255, ratio × 255 or octahedral normal, depth (NaN at MISS).
+
+    rays (n, 6) float32 origin and unit direction; length (n,) origin to uv crossing; t_hit,
+    prim, bary: open3d's cast_rays; mesh arrays as MeshData (normals, colors ignored unless
+    has_*); tex_kind: lftools.shading.TEXTURE_KINDS. Writes amb_out (n, 3), dif_out (n, 1 or 2)
+    uint8 and depth_out (n,) metres from the uv crossing."""
     for r in prange(len(t_hit)):
         t = t_hit[r]
         if not np.isfinite(t):
@@ -60,47 +68,24 @@ def shade_hits(rays, length, t_hit, prim, bary, verts, tris, normals, has_normal
             continue
         f = prim[r]
         w1, w2 = np.float64(bary[r, 0]), np.float64(bary[r, 1])
-        w0 = 1.0 - w1 - w2
         i0, i1, i2 = tris[f, 0], tris[f, 1], tris[f, 2]
         p = np.empty(3)
         for c in range(3):
             p[c] = np.float64(rays[r, c]) + np.float64(t) * np.float64(rays[r, 3 + c])
-        n = np.empty(3)
-        ln = 0.0
-        if has_normals:
-            for c in range(3):
-                n[c] = w0 * normals[i0, c] + w1 * normals[i1, c] + w2 * normals[i2, c]
-            ln = math.sqrt(n[0] * n[0] + n[1] * n[1] + n[2] * n[2])
-        if ln < 1e-9:
-            e1 = verts[i1] - verts[i0]
-            e2 = verts[i2] - verts[i0]
-            n[0] = e1[1] * e2[2] - e1[2] * e2[1]
-            n[1] = e1[2] * e2[0] - e1[0] * e2[2]
-            n[2] = e1[0] * e2[1] - e1[1] * e2[0]
-            ln = max(math.sqrt(n[0] * n[0] + n[1] * n[1] + n[2] * n[2]), 1e-300)
-        for c in range(3):
-            n[c] /= ln
+        nx, ny, nz = shading_normal(verts, tris, normals, has_normals, f, w1, w2)
         # albedo: vertex colours or the model colour, times the solid texture
-        if tex_kind == 1:
-            s = 0
-            for c in range(3):
-                s += int(math.floor(p[c] / tex_scale + 1e-4))
-            w = float(s & 1)
-        elif tex_kind == 2:
-            w = 0.5 + 0.5 * math.sin(2 * math.pi * p[tex_axis] / tex_scale)
+        w = texture_weight(tex_kind, tex_scale, tex_axis, p[0], p[1], p[2])
         for c in range(3):
-            a = (w0 * colors[i0, c] + w1 * colors[i1, c] + w2 * colors[i2, c]) if has_colors else base_color[c]
+            a = barycentric(w1, w2, colors[i0, c], colors[i1, c], colors[i2, c]) if has_colors else base_color[c]
             if tex_kind != 0:
-                a *= tex_c0[c] * (1 - w) + tex_c1[c] * w
+                a *= texture_blend(w, tex_c0[c], tex_c1[c])
             amb_out[r, c] = np.uint8(np.rint(min(max(a, 0.0), 1.0) * 255))
         if diffuse_normal:
-            s1 = abs(n[0]) + abs(n[1]) + abs(n[2])
-            x, y, z = n[0] / s1, n[1] / s1, n[2] / s1
-            ox = x if z >= 0 else (1 - abs(y)) * (1.0 if x >= 0 else -1.0)
-            oy = y if z >= 0 else (1 - abs(x)) * (1.0 if y >= 0 else -1.0)
+            ox, oy = oct_encode(nx, ny, nz)
             dif_out[r, 0] = np.uint8(np.rint((ox + 1) * 127.5))
             dif_out[r, 1] = np.uint8(np.rint((oy + 1) * 127.5))
         else:
-            cos = -(n[0] * rays[r, 3] + n[1] * rays[r, 4] + n[2] * rays[r, 5])
-            dif_out[r, 0] = np.uint8(np.rint(min(max(cos, 0.0), 1.0) * 255))
+            # the ratio: cos θ for a unit white light on the ray itself
+            cos = lambert(nx, ny, nz, np.float64(rays[r, 3]), np.float64(rays[r, 4]), np.float64(rays[r, 5]))
+            dif_out[r, 0] = np.uint8(np.rint(min(cos, 1.0) * 255))
         depth_out[r] = t - length[r]

@@ -26,7 +26,11 @@ from dataclasses import dataclass
 
 import numpy as np
 
-SLAB_AXES = {"+x": (0, 1), "-x": (0, -1), "+y": (1, 1), "-y": (1, -1), "+z": (2, 1), "-z": (2, -1)}
+from lftools import shading
+from lftools.scene.model import SLAB_NAMES
+
+SLAB_AXES = {name: ("xyz".index(name[1]), 1 if name[0] == "+" else -1) for name in SLAB_NAMES}
+"""Slab name → (axis a, sign σ), read off the name (`SLAB_NAMES`, their one definition)."""
 IN_PLANE = {0: (1, 2), 1: (0, 2), 2: (0, 1)}
 MIN_HALF_FRACTION = 1e-3
 """Flat models get half extent MIN_HALF_FRACTION × their largest one on the flat axis."""
@@ -175,20 +179,12 @@ def choose_slab(dirs: np.ndarray, slabs: dict[str, Slab]) -> tuple[np.ndarray, l
 
 
 def oct_encode(n: np.ndarray) -> np.ndarray:
-    """Unit normals (N, 3) → octahedral coordinates in [-1, 1]^2 (N, 2)."""
-    n = n / np.maximum(np.abs(n).sum(axis=1, keepdims=True), 1e-300)
-    x, y, z = n[:, 0], n[:, 1], n[:, 2]
-    ox = np.where(z >= 0, x, (1 - np.abs(y)) * np.where(x >= 0, 1.0, -1.0))
-    oy = np.where(z >= 0, y, (1 - np.abs(x)) * np.where(y >= 0, 1.0, -1.0))
-    return np.stack([ox, oy], axis=1)
+    """Unit normals (N, 3) → octahedral coordinates in [-1, 1]^2 (N, 2) float64
+    (`lftools.shading.oct_encode` per row, the function the numba bake calls)."""
+    return shading.oct_encode_array(np.asarray(n, np.float64))
 
 
 def oct_decode(o: np.ndarray) -> np.ndarray:
-    """Octahedral coordinates (N, 2) in [-1, 1]^2 → unit normals (N, 3)."""
-    x, y = o[:, 0], o[:, 1]
-    z = 1 - np.abs(x) - np.abs(y)
-    tx = np.clip(-z, 0, None)
-    x = x - np.where(x >= 0, tx, -tx)
-    y = y - np.where(y >= 0, tx, -tx)
-    n = np.stack([x, y, z], axis=1)
-    return n / np.linalg.norm(n, axis=1, keepdims=True)
+    """Octahedral coordinates (N, 2) in [-1, 1]^2 → unit normals (N, 3) float64
+    (`lftools.shading.oct_decode` per row, the function the numba renderer calls)."""
+    return shading.oct_decode_array(np.asarray(o, np.float64))

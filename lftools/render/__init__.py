@@ -1,6 +1,7 @@
 """Rendering a dynamic scene: from the light fields, and the geometric ground truth.
 
-`shading` is the one shading model (spot cone, falloff) every renderer and the bake use;
+`shading` hands a scene's lights to the spot cone and falloff of `lftools.shading`, where
+the shading math that every renderer and the bake call is written once;
 `reference` is the numpy light field renderer (the paper's Figure 6 as array code) and
 `make_renderer`, which picks an engine by name through `lftools.registry`;
 `numba_engine` renders the same pixels with numba; `truth` renders the posed meshes with

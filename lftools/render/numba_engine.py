@@ -5,6 +5,9 @@ against it pixel by pixel); only the order of work differs: per pixel, objects n
 viewer first with early termination, then per light the self-shadow lookup and the other
 objects nearest the light first, stopping at the first occluder. Fields stay uint8 (5 bytes
 per ray) and are decoded on the fly, so the working set is the container itself.
+
+The kernel does not re-derive the shading: it calls the scalar functions of `lftools.shading`
+(spot factor and falloff, cosine, octahedral decode) that the reference runs over its arrays.
 """
 from __future__ import annotations
 
@@ -19,27 +22,28 @@ from numba import njit, prange
 # warning at every start and behaves the same for this one parallel loop.
 numba.config.THREADING_LAYER = "workqueue"
 
-from lftools.fields.container import Fields
-from lftools.render.reference import DC_CONVERGED, INTERPOLATORS, RenderOptions, is_flat, is_pinhole, view_order
+from lftools.fields.container import Fields, ModelFields
+from lftools.render.reference import (DC_CONVERGED, INTERPOLATORS, RenderOptions, check_render_inputs, is_flat, is_pinhole,
+                                      view_order)
 from lftools.render.result import RenderResult
-from lftools.scene.model import Frame
+from lftools.render.shading import light_terms
+from lftools.scene.model import SLAB_NAMES, Frame
+from lftools.shading import lambert, light_factor, oct_decode
 
 MODES = {name: i for i, name in enumerate(INTERPOLATORS)}
 NEAREST, BILINEAR_UV, QUADRILINEAR, DEPTH_CORRECTED = range(4)
 # slab parameter columns
 (P_CX, P_CY, P_CZ, P_AXIS, P_SIGN, P_DIST, P_UH0, P_UH1, P_SH0, P_SH1, P_NS, P_NT, P_NU, P_NV,
  P_OFF, P_DOFF, P_DSCALE, P_MISS, P_CELL, P_PIN, P_FLAT, P_NCOL) = range(22)
-SLAB_ORDER = ("+x", "-x", "+y", "-y", "+z", "-z")
+P_SHAPE = (P_NS, P_NT, P_NU, P_NV)
 
 
 class FastRenderer:
     """Drop-in for `LightFieldRenderer` (same constructor and `render`)."""
 
     def __init__(self, fields: Fields, object_models: dict, ambient, options: RenderOptions | None = None):
-        from lftools.render.reference import LightFieldRenderer
-
         self.options = options or RenderOptions()
-        LightFieldRenderer._check(fields, object_models, self.options)
+        check_render_inputs(fields, object_models, self.options)
         names = sorted(set(object_models.values()))
         self.model_index = {n: i for i, n in enumerate(names)}
         self.object_models = dict(object_models)
@@ -56,7 +60,7 @@ class FastRenderer:
                 s = sf.slab
                 ns, nt, nu, nv = s.shape
                 cell = max(2 * s.uv_half[0] / nu, 2 * s.uv_half[1] / nv)
-                slab_of[mi, SLAB_ORDER.index(sname)] = len(params)
+                slab_of[mi, SLAB_NAMES.index(sname)] = len(params)
                 params.append([*s.center, s.axis, s.sign, s.distance, *s.uv_half, *s.st_half, ns, nt, nu, nv, off,
                                sf.depth_offset, sf.depth_scale, sf.depth_miss, cell, float(is_pinhole(sf, cell, self.options)),
                                float(is_flat(sf, cell, self.options))])
@@ -73,6 +77,40 @@ class FastRenderer:
         self.kinds = kinds
         self.boxes = boxes
         self.mode = MODES[self.options.interp]
+
+    def replace_model(self, mf: ModelFields) -> bool:
+        """Put `mf` in place of the same-named model's fields, without rebuilding the other
+        models' arrays (a sweep over one model's decoded fields).
+
+        The slab parameters and arrays come from a renderer built on `mf` alone, so every
+        per-slab flag is derived by the constructor's own code, then copied into this
+        renderer's rows and offsets. Possible only when `mf` has the same slabs with the same
+        shapes as the model it replaces; returns False (nothing changed) otherwise, and the
+        caller builds a renderer. tests/experiments/test_bench.py checks that a renderer
+        after the swap renders what a freshly built one does."""
+        mi = self.model_index.get(mf.name)
+        if mi is None:
+            return False
+        small = FastRenderer(Fields(models={mf.name: mf}), {"_": mf.name}, self.ambient, self.options)
+        if small.params.shape[1] != self.params.shape[1] or \
+                set(np.flatnonzero(small.slab_of[0] >= 0)) != set(np.flatnonzero(self.slab_of[mi] >= 0)):
+            return False
+        shape_cols = list(P_SHAPE)
+        pairs = []
+        for k in np.flatnonzero(small.slab_of[0] >= 0):
+            src, dst = int(small.slab_of[0, k]), int(self.slab_of[mi, k])
+            if not np.array_equal(small.params[src, shape_cols], self.params[dst, shape_cols]):
+                return False
+            pairs.append((src, dst))
+        for src, dst in pairs:
+            s_off, d_off = int(small.params[src, P_OFF]), int(self.params[dst, P_OFF])
+            n = int(np.prod(small.params[src, shape_cols]))
+            self.chan[d_off:d_off + n] = small.chan[s_off:s_off + n]
+            self.depth[d_off:d_off + n] = small.depth[s_off:s_off + n]
+            row = small.params[src].copy()
+            row[P_OFF] = d_off
+            self.params[dst] = row
+        return True
 
     def render(self, frame: Frame) -> RenderResult:
         t0 = time.perf_counter()
@@ -92,9 +130,8 @@ class FastRenderer:
         lp = np.zeros((max(nl, 1), 16))
         light_order = np.zeros((max(nl, 1), nobj), np.int64)
         for li, l in enumerate(lights):
-            ci, co = math.cos(math.radians(l.inner_deg)), math.cos(math.radians(l.outer_deg))
-            lp[li] = [*l.position, *l.color, *l.direction, float(l.on), 1.0 if l.kind == "spot" else 0.0, ci, co,
-                      1.0 if l.falloff == "inverse-square" else 0.0, 0.0, 0.0]
+            spot, ci, co, inverse_square = light_terms(l)
+            lp[li] = [*l.position, *l.color, *l.direction, float(l.on), float(spot), ci, co, float(inverse_square), 0.0, 0.0]
             light_order[li] = view_order(objs, boxes, l.position)
         # World bounding spheres: a cheap, conservative pre-test before the box test.
         cen_m = (self.boxes[om, :3] + self.boxes[om, 3:]) / 2
@@ -393,16 +430,6 @@ def _box(boxes, m, o, d, pad):
     return tmin, tmax
 
 
-@njit(cache=True)
-def _oct_decode(ox, oy):
-    z = 1 - abs(ox) - abs(oy)
-    tx = max(-z, 0.0)
-    x = ox - (tx if ox >= 0 else -tx)
-    y = oy - (tx if oy >= 0 else -tx)
-    n = math.sqrt(x * x + y * y + z * z)
-    return x / n, y / n, z / n
-
-
 @njit(parallel=True, cache=True)
 def _render_kernel(origin, dirs, om, rot, tra, view_order, lp, light_order, params, chan, depth, slab_of, kinds, boxes,
                    ambient, mode, opts, spheres, rgb, obj_id, shadow, cast, tout):
@@ -441,7 +468,7 @@ def _render_kernel(origin, dirs, om, rot, tra, view_order, lp, light_order, para
                 for c in range(3):
                     alb[c] = out[c] / 255.0
                 if kinds[m] == 1:
-                    n = _oct_decode(out[3] / 127.5 - 1.0, out[4] / 127.5 - 1.0)
+                    n = oct_decode(out[3] / 127.5 - 1.0, out[4] / 127.5 - 1.0)
                     nrm[0], nrm[1], nrm[2] = n[0], n[1], n[2]
         if best < 0:
             for c in range(3):
@@ -459,20 +486,10 @@ def _render_kernel(origin, dirs, om, rot, tra, view_order, lp, light_order, para
             if lp[li, 9] <= 0:
                 continue
             lx, ly, lz = lp[li, 0], lp[li, 1], lp[li, 2]
-            # spot factor and falloff (lftools.render.shading)
             wx, wy, wz = pwx - lx, pwy - ly, pwz - lz
             dist_w = math.sqrt(wx * wx + wy * wy + wz * wz)
-            scale = 1.0
-            if lp[li, 10] > 0:
-                ca = (wx * lp[li, 6] + wy * lp[li, 7] + wz * lp[li, 8]) / max(dist_w, 1e-12)
-                ci, co = lp[li, 11], lp[li, 12]
-                if ci <= co:
-                    scale = 1.0 if ca >= co else 0.0
-                else:
-                    tt = min(max((ca - co) / max(ci - co, 1e-12), 0.0), 1.0)
-                    scale = tt * tt * (3 - 2 * tt)
-            if lp[li, 13] > 0:
-                scale /= max(dist_w * dist_w, 1e-12)
+            scale = light_factor(wx, wy, wz, lp[li, 6], lp[li, 7], lp[li, 8], lp[li, 10] > 0, lp[li, 11], lp[li, 12],
+                                 lp[li, 13] > 0)
             if scale <= 0:
                 continue
             lm = _to_model(rot, tra, best, lx, ly, lz)
@@ -494,7 +511,7 @@ def _render_kernel(origin, dirs, om, rot, tra, view_order, lp, light_order, para
             if kinds[mb] == 0:
                 cos = out[3] / 255.0 if hit else 0.0
             else:
-                cos = max(-(nrm[0] * wdx + nrm[1] * wdy + nrm[2] * wdz), 0.0)
+                cos = lambert(nrm[0], nrm[1], nrm[2], wdx, wdy, wdz)
             cc = min(max(cos, 1e-3), 1.0)
             tan = min(math.sqrt(1 - cc * cc) / cc, opts[2])
             bias = opts[0] * params[si, P_DSCALE] + opts[1] * params[si, P_CELL] * tan

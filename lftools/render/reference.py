@@ -37,6 +37,7 @@ from lftools.render.result import RenderResult
 from lftools.scene.model import Frame
 from lftools.render.shading import light_scale
 from lftools.fields.slabs import Slab, choose_slab, oct_decode
+from lftools.shading import lambert_array
 
 INTERPOLATORS = ("nearest", "bilinear-uv", "quadrilinear", "depth-corrected")
 DC_CONVERGED = 1e-3
@@ -324,6 +325,20 @@ def view_order(objects, boxes: dict, point) -> np.ndarray:
     return np.argsort(dist, kind="stable")
 
 
+def check_render_inputs(fields: Fields, object_models: dict, options: RenderOptions) -> None:
+    """What every light field renderer checks before it builds anything: a known
+    interpolation (ConfigError) and light fields for every model the objects use
+    (ContainerError)."""
+    from lftools.errors import ConfigError
+    from lftools.fields.container import ContainerError
+
+    if options.interp not in INTERPOLATORS:
+        raise ConfigError(f"unknown interpolation {options.interp!r}; choose from {', '.join(INTERPOLATORS)}")
+    missing = sorted({m for m in object_models.values() if m not in fields.models})
+    if missing:
+        raise ContainerError(f"the container has no light fields for model(s) {', '.join(missing)}")
+
+
 class LightFieldRenderer:
     """Render frames of a dynamic scene from light fields alone.
 
@@ -333,21 +348,10 @@ class LightFieldRenderer:
 
     def __init__(self, fields: Fields, object_models: dict, ambient, options: RenderOptions | None = None):
         self.options = options or RenderOptions()
-        self._check(fields, object_models, self.options)
+        check_render_inputs(fields, object_models, self.options)
         self.models = {name: prepare_model(fields.models[name], self.options) for name in set(object_models.values())}
         self.object_models = dict(object_models)
         self.ambient = np.asarray(ambient, np.float64)
-
-    @staticmethod
-    def _check(fields: Fields, object_models: dict, options: RenderOptions) -> None:
-        from lftools.errors import ConfigError
-        from lftools.fields.container import ContainerError
-
-        if options.interp not in INTERPOLATORS:
-            raise ConfigError(f"unknown interpolation {options.interp!r}; choose from {', '.join(INTERPOLATORS)}")
-        missing = sorted({m for m in object_models.values() if m not in fields.models})
-        if missing:
-            raise ContainerError(f"the container has no light fields for model(s) {', '.join(missing)}")
 
     # -- public ----------------------------------------------------------------------------
 
@@ -452,7 +456,7 @@ class LightFieldRenderer:
             lut = m.luts[name]
             if normals is not None and lut.flat:
                 # A flat surface cannot shadow itself: cos θ from its stored normal, no lookup.
-                cos[sel] = np.clip(-(normals[sel] * wd[sel]).sum(axis=1), 0, None)
+                cos[sel] = lambert_array(normals[sel], wd[sel])
                 continue
             org = np.broadcast_to(lm, (sel.size, 3))
             # The ratio channel is cos θ for a light anywhere on this line (no falloff baked).
@@ -461,7 +465,7 @@ class LightFieldRenderer:
             if normals is None:
                 cos[sel] = np.where(hit, chan[:, 3], 0.0)
             else:
-                cos[sel] = np.clip(-(normals[sel] * wd[sel]).sum(axis=1), 0, None)
+                cos[sel] = lambert_array(normals[sel], wd[sel])
             # d1 = P's own distance from the light along the line; t_surf the first hit's.
             # The bias grows with the slope of the surface seen from the light: a neighbouring
             # sample one uv cell away sits cell·tan(θ) deeper (or shallower).

@@ -2,9 +2,10 @@
 
 Primary rays from the camera, first hit by open3d ray casting over every posed object at once,
 then one shadow ray per light. Normals and albedo come from `meshes.surface_at` (the same
-lookup the bake uses) and the spot factor and falloff from `shading.light_scale` (the same
-the light field renderer uses), so the two renderers differ only in how they find P, n, A
-and V, which is what verification measures.
+lookup the numpy bake uses, over the functions the numba bake calls), the hit point, the
+cosine max(0, n·ω), the spot factor and the falloff from the compiled functions of
+`lftools.shading` that both light field renderers call too, so the renderers differ only in
+how they find P, n, A and V, which is what verification measures.
 
     I(P) = a ⊙ A(P) + Σ_l c_l ⊙ A(P) · max(0, n·ω_l) · V(P, l) · S_l(P) · F_l(P)
 
@@ -44,6 +45,7 @@ from lftools.scene.meshes import MeshData, surface_at
 from lftools.render.result import RenderResult
 from lftools.scene.model import Frame, Scene
 from lftools.render.shading import light_scale
+from lftools.shading import barycentric_array, lambert_array
 
 SHADOW_EPSILON = 1e-5
 """Shadow-ray origin offset along the geometric normal, as a fraction of the frame's world
@@ -182,7 +184,7 @@ class TruthRenderer:
             mesh = self.meshes[obj.model]
             pr, b = prims[idx[sel]], bary[idx[sel]]
             tri = mesh.vertices[mesh.triangles[pr]]  # (n, 3 corners, 3)
-            pm = (1.0 - b[:, :1] - b[:, 1:]) * tri[:, 0] + b[:, :1] * tri[:, 1] + b[:, 1:] * tri[:, 2]
+            pm = barycentric_array(tri[:, 0], tri[:, 1], tri[:, 2], b)
             n_m, alb = surface_at(mesh, self.scene.models[obj.model], pr, b, pm)
             P[sel] = obj.pose.apply(pm)
             N[sel] = obj.pose.apply_dir(n_m)
@@ -208,7 +210,7 @@ class TruthRenderer:
             to_l = light.position - P
             dist = np.linalg.norm(to_l, axis=1)
             omega = to_l / np.maximum(dist, 1e-300)[:, None]
-            cos_n = (N * omega).sum(axis=1)
+            cos_n = lambert_array(N, -omega)  # max(0, n·ω): -ω runs from the light to P
             scale = light_scale(light, P)
             # Would receive light unless occluded: on, inside the cone, shading normal facing it.
             recv = (scale > 0) & (cos_n > 0)

@@ -1,9 +1,11 @@
-"""Meshes and surface attributes: the one place where albedo and normals at a hit are computed.
+"""Meshes and surface attributes at a hit: shading normal and albedo.
 
-Bake and ground truth both call `surface_at`, so they agree on shading normals and albedo
-by construction (DESIGN.md §4: interpolated vertex normals when the mesh has them, else
-face normals; albedo = vertex colour or texture image or model colour, times the
-procedural solid texture).
+The numpy bake and the ground truth call `surface_at`; the numba bake
+(`lftools.fields.bake_kernels`) calls the scalar functions that `surface_at` runs over its
+arrays (`lftools.shading`: barycentric interpolation, shading and face normals, the solid
+texture), so all three agree on shading normals and albedo by construction (DESIGN.md §4:
+interpolated vertex normals when the mesh has them, else face normals; albedo = vertex
+colour or texture image or model colour, times the procedural solid texture).
 """
 from __future__ import annotations
 
@@ -12,6 +14,7 @@ from pathlib import Path
 
 import numpy as np
 
+from lftools import shading
 from lftools.scene.model import Model, Texture
 from lftools.errors import MeshError
 
@@ -40,9 +43,8 @@ class MeshData:
         return self.vertices.min(axis=0), self.vertices.max(axis=0)
 
     def face_normals(self) -> np.ndarray:
-        v = self.vertices[self.triangles]
-        n = np.cross(v[:, 1] - v[:, 0], v[:, 2] - v[:, 0])
-        return n / np.maximum(np.linalg.norm(n, axis=1, keepdims=True), 1e-300)
+        """(F, 3) unit face normals, (v1 - v0) × (v2 - v0) normalised (`lftools.shading.face_normal`)."""
+        return shading.face_normal_array(np.asarray(self.vertices, np.float64), self.triangles)
 
 
 def _from_legacy(mesh, name: str) -> MeshData:
@@ -129,8 +131,7 @@ def _split_box_faces(m):
     v = np.asarray(m.vertices)[np.asarray(m.triangles)].reshape(-1, 3)
     tris = np.arange(len(v)).reshape(-1, 3)
     out = o3d.geometry.TriangleMesh(o3d.utility.Vector3dVector(v), o3d.utility.Vector3iVector(tris))
-    fn = np.cross(v[1::3] - v[0::3], v[2::3] - v[0::3])
-    fn /= np.linalg.norm(fn, axis=1, keepdims=True)
+    fn = shading.face_normal_array(v, tris)
     out.vertex_normals = o3d.utility.Vector3dVector(np.repeat(fn, 3, axis=0))
     return out
 
@@ -223,17 +224,13 @@ def _read_quietly(o3d, path: Path):
 
 
 def texture_factor(tex: Texture | None, points: np.ndarray) -> np.ndarray:
-    """(N, 3) multiplicative albedo of a procedural solid texture at model points (N, 3)."""
+    """(N, 3) multiplicative albedo of a procedural solid texture at model points (N, 3)
+    (`lftools.shading.texture_weight` and `texture_blend`, which the numba bake calls too)."""
     if tex is None:
         return np.ones_like(points)
-    c0, c1 = np.asarray(tex.colors[0]), np.asarray(tex.colors[1])
-    if tex.kind == "checker":
-        # The small offset keeps planes through the origin (z = 0) off a cell boundary.
-        cell = np.floor(points / tex.scale + 1e-4).astype(np.int64).sum(axis=1) & 1
-        w = cell[:, None].astype(np.float64)
-    else:  # stripes: smooth bands, so that their spectrum is band-limited
-        w = (0.5 + 0.5 * np.sin(2 * np.pi * points[:, tex.axis] / tex.scale))[:, None]
-    return c0 * (1 - w) + c1 * w
+    return shading.texture_factor_array(shading.TEXTURE_KINDS[tex.kind], float(tex.scale), int(tex.axis),
+                                        np.asarray(tex.colors[0], np.float64), np.asarray(tex.colors[1], np.float64),
+                                        np.asarray(points, np.float64))
 
 
 def surface_at(mesh: MeshData, model: Model, prim: np.ndarray, bary: np.ndarray, points: np.ndarray):
@@ -243,22 +240,15 @@ def surface_at(mesh: MeshData, model: Model, prim: np.ndarray, bary: np.ndarray,
     points: (N, 3) hit points in model coordinates.
     Returns normals (N, 3) unit, model frame; albedo (N, 3) linear in [0, 1].
     """
+    bary = np.asarray(bary, np.float64)
+    has_normals = mesh.normals is not None
+    n = shading.shading_normal_array(np.asarray(mesh.vertices, np.float64), mesh.triangles,
+                                     mesh.normals if has_normals else np.zeros((1, 3)), has_normals, prim, bary)
     tri = mesh.triangles[prim]
-    w1, w2 = bary[:, 0:1], bary[:, 1:2]
-    w0 = 1.0 - w1 - w2
-    if mesh.normals is not None:
-        n = w0 * mesh.normals[tri[:, 0]] + w1 * mesh.normals[tri[:, 1]] + w2 * mesh.normals[tri[:, 2]]
-        ln = np.linalg.norm(n, axis=1, keepdims=True)
-        bad = ln[:, 0] < 1e-9
-        n = n / np.maximum(ln, 1e-300)
-        if bad.any():
-            n[bad] = mesh.face_normals()[prim[bad]]
-    else:
-        n = mesh.face_normals()[prim]
     if mesh.colors is not None:
-        albedo = w0 * mesh.colors[tri[:, 0]] + w1 * mesh.colors[tri[:, 1]] + w2 * mesh.colors[tri[:, 2]]
+        albedo = shading.barycentric_array(mesh.colors[tri[:, 0]], mesh.colors[tri[:, 1]], mesh.colors[tri[:, 2]], bary)
     elif mesh.texture is not None and mesh.uvs is not None:
-        uv = w0 * mesh.uvs[prim, 0] + w1 * mesh.uvs[prim, 1] + w2 * mesh.uvs[prim, 2]
+        uv = shading.barycentric_array(mesh.uvs[prim, 0], mesh.uvs[prim, 1], mesh.uvs[prim, 2], bary)
         albedo = _sample_bilinear(mesh.texture, uv)
     else:
         albedo = np.broadcast_to(np.asarray(model.color, dtype=np.float64), points.shape)
