@@ -27,6 +27,8 @@ from lftools.errors import SceneError
 SCENE_FORMAT = "lftools-scene"
 SCENE_VERSION = 1
 SLAB_NAMES = ("+x", "-x", "+y", "-y", "+z", "-z")
+"""The six slabs a model may bake (formats/scene.md), defined here only: `lftools.fields.slabs`
+reads each one's axis and sign off its name, the numba engine indexes slabs in this order."""
 SCHEMA_PATH = Path(__file__).resolve().parents[2] / "formats" / "scene.schema.json"
 
 

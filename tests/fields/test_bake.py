@@ -156,3 +156,41 @@ def test_numba_bake_matches_the_numpy_reference(diffuse):
             x, y = getattr(a, k).astype(int), getattr(b, k).astype(int)
             # float32 rays vs float64 rays: a code may differ by one at a rounding tie
             assert np.abs(x - y).max() <= 1 and (x != y).mean() < 1e-3, (name, k)
+
+
+@pytest.mark.parametrize("engine", ["numba", "numpy"])
+@pytest.mark.parametrize("kind", ["stripes", "checker"])
+def test_both_bake_engines_shade_a_plane_as_the_closed_form(engine, kind):
+    """Albedo × solid texture, the ratio cos θ and the octahedral normal of a flat tile, from
+    each bake engine, against closed forms written out here (not lftools.shading's)."""
+    from lftools.fields.bake import bake_slab, raycasting_scene
+    from lftools.fields.slabs import make_slabs, model_box
+
+    c0, c1 = np.array([0.9, 0.8, 0.2]), np.array([0.2, 0.5, 0.9])
+    tex = Texture(kind=kind, scale=0.25, axis=0, colors=(tuple(c0), tuple(c1)))
+    m = Model("tile", procedural={"kind": "plane", "size": [2.0, 1.0], "resolution": 1}, color=(1, 1, 1), texture=tex)
+    mesh = load_mesh(m)
+    c, h = model_box(*mesh.bounds)
+    slab = make_slabs(c, h, ("+z",), (64, 32), (1, 1), 2.0)["+z"]
+    rs = raycasting_scene(mesh)
+    us, vs = slab.sample_coords("uv")
+    x, y = np.meshgrid(us + slab.center[0], vs + slab.center[1], indexing="ij")  # (64, 32): the hits on z = 0
+    inside = (np.abs(x) < 1) & (np.abs(y) < 0.5)
+    if kind == "stripes":
+        w = 0.5 + 0.5 * np.sin(2 * np.pi * x / 0.25)
+    else:  # uv samples sit at odd multiples of 1/64 m, never on a cell boundary
+        w = ((np.floor(x / 0.25) + np.floor(y / 0.25)) % 2)
+    want_albedo = np.rint((c0 * (1 - w[..., None]) + c1 * w[..., None]) * 255)
+    st = slab.plane_point("st", *[a[0] for a in slab.sample_coords("st")])  # the one st sample
+    dist = np.sqrt((x - st[0]) ** 2 + (y - st[1]) ** 2 + st[2] ** 2)
+    want_ratio = np.rint(st[2] / dist * 255)  # cos θ between the +z normal and the ray from st
+    ratio = bake_slab(rs, mesh, m, slab, diffuse="ratio", engine=engine)
+    normal = bake_slab(rs, mesh, m, slab, diffuse="normal", engine=engine)
+    assert ratio.hit[0, 0][inside].all() and inside.sum() > 1500
+    for got, want in ((ratio.ambient[0, 0], want_albedo), (ratio.diffuse[0, 0], want_ratio)):
+        err = np.abs(got[inside].astype(int) - want[inside])
+        # ±1 only at a rounding tie of the float32 hit point (measured: none, every sample exact)
+        assert err.max() <= 1 and (err > 0).mean() < 1e-2
+    # +z is octahedral (0, 0), stored as rint(127.5) = 128 in both bytes
+    assert (normal.diffuse[0, 0][inside] == 128).all()
+    np.testing.assert_array_equal(normal.ambient, ratio.ambient)
