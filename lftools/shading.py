@@ -1,4 +1,4 @@
-"""The shading math, written once (DESIGN.md §4).
+"""The shading math, written once (docs/design.md §4).
 
     I(P) = a ⊙ A(P) + Σ_l c_l ⊙ A(P) · max(0, n·ω_l) · V(P, l) · S_l(P) · F_l(P)
 

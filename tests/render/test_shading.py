@@ -11,7 +11,7 @@ import math
 import numpy as np
 import pytest
 
-from conftest import bake_doc
+from lftools.scene.tiny import bake_doc
 from lftools import shading as sh
 from lftools.fields.slabs import oct_decode, oct_encode
 from lftools.render import shading as light_shading
