@@ -11,7 +11,7 @@ import importlib
 import sys
 
 STAGES = ("scene", "bake", "info", "truth", "render", "verify", "compress", "table", "bench", "stability", "plan",
-          "resolutions")
+          "resolutions", "export")
 
 
 def _load(name):
