@@ -17,7 +17,7 @@ ifeq ($(PLAN),1)
 override SCENE := $(PLANNED)
 endif
 
-.PHONY: setup demo test scene bake truth render verify compress table bench stability plan clean
+.PHONY: setup demo test scene bake truth render verify compress table bench stability plan export clean
 
 setup: $(STAMP)
 
@@ -61,6 +61,11 @@ verify: setup $(SCENE)
 
 compress: setup
 	$(LF) compress out/fields.h5 -o out/compressed.h5 --table out/table1
+
+# `make export EXPORT_INPUT=out/compressed.h5` exports the decoded fields instead.
+EXPORT_INPUT ?= out/fields.h5
+export: setup
+	$(LF) export $(EXPORT_INPUT) --output out/export --models head wall
 
 demo: setup
 	$(MAKE) scene bake compress render verify

@@ -244,7 +244,8 @@ def write_slab_export(folder, views: SlabViews, *, layout: str, parameters: dict
         "source": source, "model": model, **geometry_doc(g),
         "disparity": {"units": "pixels per camera step, > 0 in front of the uv plane", "range": [lo, hi],
                       "y_over_x": views.disparity_y_over_x},
-        "depth": {"units": "metres from the camera (st) plane along forward"},
+        "depth": {"units": "metres from the camera (st) plane along forward",
+                  "clipped_rays": int(views.clipped.sum()), "clipped_fraction": float(views.clipped.sum() / max(1, views.coverage.sum()))},
         "miss": {"png": "alpha 0, RGB 0", "exr": "RGBA 0", "pfm": "NaN", "coverage": "0 (hit: 255)"},
         "files": {name: sha256_file(folder / name) for name in written},
     }

@@ -158,7 +158,8 @@ def view_geometry(slab: Slab) -> ViewGeometry:
     col_axis = 0 if right[b[0]] != 0 else 1
     col_sign = int(np.sign(right[b[col_axis]]))
     row_sign = int(np.sign(-up[b[1 - col_axis]]))
-    return ViewGeometry(slab, tuple(forward), tuple(right), tuple(up), col_axis, col_sign, row_sign)
+    vec = lambda x: tuple(float(c) + 0.0 for c in x)  # noqa: E731  (+ 0.0: no negative zeros)
+    return ViewGeometry(slab, vec(forward), vec(right), vec(up), col_axis, col_sign, row_sign)
 
 
 @dataclass
@@ -170,7 +171,10 @@ class SlabViews:
     depth: float32 metres, the hit's distance from the camera plane along `forward`
     (HCI's depth: z in the camera's frame), NaN at MISS;
     disparity: float32 pixels per camera column along image x (module docstring), NaN at
-    MISS; along image y it is ``disparity × disparity_y_over_x``.
+    MISS; along image y it is ``disparity × disparity_y_over_x``;
+    clipped: bool, hits whose depth may have been clipped at bake time: rays steeper than
+    the depth code range covers (formats/fields.md, "Depth") whose code is an end of the
+    range. Their depth and disparity are the clipped value's.
     """
 
     geometry: ViewGeometry
@@ -178,6 +182,7 @@ class SlabViews:
     coverage: np.ndarray
     depth: np.ndarray
     disparity: np.ndarray
+    clipped: np.ndarray
 
     @property
     def disparity_y_over_x(self) -> float:
@@ -199,6 +204,16 @@ def ray_lengths(slab: Slab) -> np.ndarray:
     return np.sqrt(slab.distance ** 2 + du2[:, None, :, None] + dv2[None, :, None, :])
 
 
+def steep_rays(slab: Slab, obliqueness: float) -> np.ndarray:
+    """(Ns, Nt, Nu, Nv) bool: rays with max(|u - s|, |v - t|) / D above `obliqueness`."""
+    us, vs = slab.sample_coords("uv")
+    ss, ts = slab.sample_coords("st")
+    lim = obliqueness * slab.distance
+    su = np.abs(ss[:, None] - us[None, :]) > lim  # (Ns, Nu)
+    tv = np.abs(ts[:, None] - vs[None, :]) > lim  # (Nt, Nv)
+    return su[:, None, :, None] | tv[None, :, None, :]
+
+
 def slab_views(sf: SlabFields) -> SlabViews:
     """The views of one baked (or decoded) slab.
 
@@ -215,8 +230,12 @@ def slab_views(sf: SlabFields) -> SlabViews:
     disparity = -d / (length + d) * g.disparity_scale[0]
     rgb = sf.ambient.astype(np.float32) / np.float32(255)
     rgb[~hit] = 0.0
+    from lftools.fields.bake import DEPTH_RANGE_OBLIQUENESS
+
+    at_end = (sf.depth == 0) | (sf.depth == sf.depth_miss - 1)
+    clipped = hit & at_end & steep_rays(sf.slab, DEPTH_RANGE_OBLIQUENESS)
     return SlabViews(g, g.to_image(rgb), g.to_image(hit), g.to_image(depth_z.astype(np.float32)),
-                     g.to_image(disparity.astype(np.float32)))
+                     g.to_image(disparity.astype(np.float32)), g.to_image(clipped))
 
 
 def hci_disparity_bounds(lo: float, hi: float, step: float = HCI_DISPARITY_ROUNDING) -> tuple[float, float]:
