@@ -45,13 +45,13 @@ def remove_stale(path) -> list:
     prefix = f".{path.name}."
     gone = []
     try:
-        entries = list(path.parent.iterdir())
+        names = os.listdir(path.parent)  # plain names: cheap in a folder of thousands of files (an export)
     except OSError:
         return gone
-    for p in entries:
-        n = p.name
+    for n in names:
         if not (n.startswith(prefix) and n.endswith(".tmp")):
             continue
+        p = path.parent / n
         pid = n[len(prefix):].split(".", 1)[0]
         if not pid.isdigit() or _alive(int(pid)):
             continue

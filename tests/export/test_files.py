@@ -148,3 +148,15 @@ def test_hci_view_names_sort_into_the_camera_grid_as_the_hci_reader_assumes(ball
         img = np.asarray(Image.open(tmp_path / n))
         r, c = idx // g.cols, idx % g.cols
         np.testing.assert_array_equal(img[..., 3] > 0, v.coverage[r, c])
+
+
+def test_frozen_version_1_export_still_opens_and_verifies():
+    from pathlib import Path
+
+    folder = Path(__file__).parent / "data" / "export_v1"  # a 2 × 3-view +z slab of a checkered ball
+    assert verify_slab_export(folder) == []
+    m, a = read_slab_export(folder)
+    assert (m["version"], m["layout"], m["model"], m["slab"]["name"]) == (1, "hci", "ball", "+z")
+    assert a["png"].shape == (3, 2, 5, 6, 4)  # rows = t (3), cols = s (2); H = Nv, W = Nu
+    np.testing.assert_array_equal(a["png"][..., 3] > 0, a["coverage"])
+    assert np.isfinite(a["disparity"][a["coverage"]]).all() and np.isnan(a["disparity"][~a["coverage"]]).all()
