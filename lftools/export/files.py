@@ -18,7 +18,8 @@ import numpy as np
 from lftools import __version__
 from lftools.atomic import atomic_path, atomic_write_bytes, atomic_write_text
 from lftools.errors import ContainerError
-from lftools.export.views import SlabViews, ViewGeometry, epi_image, views_sheet
+from lftools.export.views import SlabViews, ViewGeometry, epi_image, view_geometry, views_sheet
+from lftools.fields.slabs import Slab
 
 EXPORT_FORMAT = "lftools-export"
 EXPORT_VERSION = 1
@@ -180,7 +181,7 @@ def sha256_file(path) -> str:
 def geometry_doc(g: ViewGeometry) -> dict:
     """The manifest's description of the slab and of its views (formats/export.md)."""
     s = g.slab
-    axis_name = "xyz"
+    xyz = "xyz"
     b = s.in_plane
     return {
         "slab": {"name": s.name, "axis": s.axis, "sign": s.sign, "center": list(s.center), "half_extents": list(s.half),
@@ -188,8 +189,8 @@ def geometry_doc(g: ViewGeometry) -> dict:
                  "uv_half": [float(x) for x in s.uv_half], "st_half": [float(x) for x in s.st_half]},
         "views": {"rows": g.rows, "cols": g.cols, "height": g.height, "width": g.width,
                   "forward": list(g.forward), "right": list(g.right), "up": list(g.up),
-                  "image_x": f"{'+' if g.col_sign > 0 else '-'}{'uv'[g.col_axis]} ({axis_name[b[g.col_axis]]})",
-                  "image_y": f"{'+' if g.row_sign > 0 else '-'}{'uv'[g.row_axis]} ({axis_name[b[g.row_axis]]})",
+                  "image_x": f"{'+' if g.col_sign > 0 else '-'}{'uv'[g.col_axis]} ({xyz[b[g.col_axis]]})",
+                  "image_y": f"{'+' if g.row_sign > 0 else '-'}{'uv'[g.row_axis]} ({xyz[b[g.row_axis]]})",
                   "camera_col": f"{'+' if g.col_sign > 0 else '-'}{'st'[g.col_axis]}",
                   "camera_row": f"{'+' if g.row_sign > 0 else '-'}{'st'[g.row_axis]}",
                   "focus_distance_m": g.focus_distance, "pixel_pitch_m": list(g.pixel_pitch),
@@ -292,9 +293,6 @@ def verify_slab_export(folder) -> list[str]:
 def read_slab_export(folder) -> tuple[dict, dict[str, np.ndarray]]:
     """(manifest, arrays) of an exported slab; arrays in image order (rows, cols, H, W, ...):
     png (uint8 RGBA), exr_rgb, exr_alpha (float32), disparity, depth (float32), coverage (bool)."""
-    from lftools.export.views import view_geometry
-    from lftools.fields.slabs import Slab
-
     folder = Path(folder)
     m = read_manifest(folder)
     s = m["slab"]
