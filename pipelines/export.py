@@ -1,5 +1,9 @@
 """Stage `export`: fields or compressed container → per model and slab, a folder of
-sub-aperture views in the HCI 4D light field layout (formats/export.md)."""
+sub-aperture views in the HCI 4D light field layout (formats/export.md).
+
+The command line is generated from `Config` (pipelines/common.py), which has no short flags:
+the output folder is `--output`, not `-o`.
+"""
 from __future__ import annotations
 
 import json

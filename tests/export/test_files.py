@@ -9,6 +9,8 @@ import json
 
 import numpy as np
 import pytest
+from hypothesis import given, settings, strategies as st
+from hypothesis.extra import numpy as hnp
 from PIL import Image
 
 from lftools.errors import ContainerError
@@ -49,6 +51,13 @@ def test_pfm_is_read_by_pillow_as_written_and_round_trips():
     np.testing.assert_array_equal(decode_pfm(data), a)
     big = b"Pf\n4 3\n1.0\n" + np.ascontiguousarray(a[::-1]).astype(">f4").tobytes()  # big-endian, scale > 0
     np.testing.assert_array_equal(decode_pfm(big), a)
+
+
+@settings(max_examples=50, deadline=None)
+@given(hnp.arrays(np.float32, hnp.array_shapes(min_dims=2, max_dims=2, max_side=9),
+                  elements=st.floats(width=32, allow_nan=True, allow_infinity=True)))
+def test_pfm_round_trips_any_float32_image(a):
+    np.testing.assert_array_equal(decode_pfm(encode_pfm(a)), a)  # NaN where NaN, bit for bit elsewhere
 
 
 @pytest.mark.parametrize("layout", sorted(LAYOUTS))
