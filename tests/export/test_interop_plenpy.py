@@ -8,15 +8,15 @@ an analytic answer from the slab geometry alone (formats/export.md):
 w / (D - w) × camera pitch / pixel pitch for a plate at axial offset w.
 
 Texture: seeded Gaussian-filtered noise (numpy default_rng(TEXTURE_SEED)); the figures below
-depend on the seed only through the texture, and were measured with seed 0 (this module's
-functions, the values printed once; only the tolerances are asserted):
+depend on the seed only through the texture, and were measured with seed 0 (printed by
+`python tests/export/interop_figures.py`; only the tolerances are asserted):
 
 - plenpy's structure-tensor disparity (fusion 'average') against the exported disparity on
   the centre view: median absolute error 0.071 px over the 3852 covered pixels away from
   edges (0.072 px over all 7608 covered pixels). Per plate plenpy's median is 7-8 % smaller
   in magnitude (+1.151 for +1.248, -1.075 for -1.153, 0.000 for 0.001). A 9×9 light field
-  of one noise image shifted by scipy.ndimage.shift gives the same shortfall (0.75 for 0.8,
-  1.41 for 1.5), so it is the estimator's bias, not the export's. Tolerances: 0.15 px
+  of one noise image shifted by scipy.ndimage.shift gives a like shortfall (0.75 for 0.8,
+  1.42 for 1.5), so it is the estimator's bias, not the export's. Tolerances: 0.15 px
   median, 12 % per plate.
 - The exported disparity against the analytic one: 0.0099 px at most (depth quantisation).
 - plenpy's refocus at the uv plane's disparity (0): the middle plate's variance of the
