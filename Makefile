@@ -65,7 +65,7 @@ compress: setup
 # `make export EXPORT_INPUT=out/compressed.h5` exports the decoded fields instead.
 EXPORT_INPUT ?= out/fields.h5
 export: setup
-	$(LF) export $(EXPORT_INPUT) --output out/export --models head wall
+	$(LF) export $(EXPORT_INPUT) -o out/export --models head wall
 
 demo: setup
 	$(MAKE) scene bake compress render verify

@@ -1,32 +1,30 @@
 """Stage `export`: fields or compressed container → per model and slab, a folder of
-sub-aperture views in the HCI 4D light field layout (formats/export.md).
-
-The command line is generated from `Config` (pipelines/common.py), which has no short flags:
-the output folder is `--output`, not `-o`.
-"""
+sub-aperture views in the HCI 4D light field layout (formats/export.md)."""
 from __future__ import annotations
 
 import json
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from pathlib import Path
+from typing import Literal
 
 HELP = ("write every slab as sub-aperture views other light field tools read (HCI 4D layout: PNG/EXR views, "
         "PFM depth and disparity, coverage masks, parameters.cfg, manifest.json)")
-POSITIONAL = ("input",)
 
 
 @dataclass
 class Config:
+    POSITIONAL = ("input",)
+
     input: Path
     """Fields container (out/fields.h5) or compressed container (out/compressed.h5, decoded)."""
     output: Path = Path("out/export")
     """Folder to write: OUTPUT/<model>/<slab folder>/ per slab (px nx py ny pz nz)."""
-    models: list[str] = field(default_factory=list)
+    models: list[str] | None = None
     """Export only these models (default: all)."""
-    slabs: list[str] = field(default_factory=list)
+    slabs: list[str] | None = None
     """Export only these slabs, by name (+z) or folder name (nx: a leading '-' reads as an option) (default: all)."""
-    format: str = "hci"
+    format: Literal["hci", "views"] = "hci"
     """Layout: hci (the HCI benchmark's file names, one folder) or views (one folder per kind)."""
     previews: bool = True
     """Also write preview_views.png (a contact sheet) and preview_epi.png (an EPI) per slab."""
@@ -35,7 +33,7 @@ class Config:
 def main(cfg: Config) -> int:
     from lftools.errors import ConfigError
     from lftools.export.files import LAYOUTS, SLAB_DIRS, sha256_file, write_slab_export
-    from lftools.export.source import load_light_fields
+    from lftools.fields.load import load_light_fields
     from lftools.export.views import hci_parameters, slab_views
 
     from .common import progress, save_config
@@ -43,11 +41,11 @@ def main(cfg: Config) -> int:
     if cfg.format not in LAYOUTS:
         raise ConfigError(f"--format {cfg.format!r}: expected one of {', '.join(LAYOUTS)}")
     by_dir = {d: s for s, d in SLAB_DIRS.items()}
-    bad = [s for s in cfg.slabs if s not in SLAB_DIRS and s not in by_dir]
+    bad = [s for s in cfg.slabs or () if s not in SLAB_DIRS and s not in by_dir]
     if bad:
         raise ConfigError(f"--slabs {bad[0]!r}: expected slab names ({' '.join(SLAB_DIRS)}) or folder names "
                           f"({' '.join(by_dir)})")
-    wanted = {by_dir.get(s, s) for s in cfg.slabs}
+    wanted = {by_dir.get(s, s) for s in cfg.slabs or ()}
     t0 = time.perf_counter()
     fields = load_light_fields(cfg.input)
     names = cfg.models or list(fields.models)
@@ -56,7 +54,7 @@ def main(cfg: Config) -> int:
         raise ConfigError(f"no model named {unknown[0]!r} in {cfg.input.name} (it has {', '.join(fields.models)})")
     todo = [(m, s) for m in names for s in fields.models[m].slabs if not wanted or s in wanted]
     if not todo:
-        raise ConfigError(f"none of the models {', '.join(names)} has a slab among {' '.join(cfg.slabs)}")
+        raise ConfigError(f"none of the models {', '.join(names)} has a slab among {' '.join(cfg.slabs or ())}")
     source = {"path": str(cfg.input), "name": cfg.input.name, "format": fields.attrs.get("format"),
               "version": int(fields.attrs.get("version", 0)), "tool": fields.attrs.get("tool"),
               "scene": fields.scene_name, "sha256": sha256_file(cfg.input)}

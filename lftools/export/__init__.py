@@ -4,8 +4,9 @@
 coverage, depth and the disparity between neighbouring views, each array in image order —
 and computes the HCI benchmark's parameters.cfg and the previews (compute only, no I/O);
 `files` writes and reads an exported slab folder in the `hci` or `views` layout (PNG, EXR,
-PFM, parameters.cfg, manifest.json with checksums; every write atomic); `source` reads the
-light fields an export starts from (a fields container, or a compressed one decoded).
+PFM, parameters.cfg, manifest.json with checksums; every write atomic). The light fields
+come from `lftools.fields.load.load_light_fields` (a fields container, or a compressed one
+decoded).
 """
 from lftools._exports import lazy_exports
 
@@ -15,5 +16,4 @@ __getattr__, __all__ = lazy_exports(__name__, {
     **dict.fromkeys(["EXPORT_FORMAT", "EXPORT_VERSION", "LAYOUTS", "SLAB_DIRS", "view_names", "write_slab_export",
                      "read_slab_export", "read_manifest", "verify_slab_export", "encode_pfm", "decode_pfm",
                      "read_pfm", "write_pfm", "read_parameters", "encode_parameters"], "files"),
-    "load_light_fields": "source",
 })

@@ -47,7 +47,7 @@ def test_export_of_a_fields_container_writes_every_slab(containers, tmp_path, ca
 
 
 def test_export_of_a_compressed_container_shows_the_decoded_fields(containers, tmp_path):
-    assert cli(["export", str(containers / "compressed.h5"), "--output", str(tmp_path), "--models", "ball",
+    assert cli(["export", str(containers / "compressed.h5"), "-o", str(tmp_path), "--models", "ball",
                 "--slabs", "nx", "--format", "views"]) == 0
     assert sorted(p.name for p in tmp_path.iterdir()) == ["ball", "export.config.json"]
     assert sorted(p.name for p in (tmp_path / "ball").iterdir()) == ["nx"]
@@ -62,13 +62,19 @@ def test_export_of_a_compressed_container_shows_the_decoded_fields(containers, t
 @pytest.mark.parametrize("args, message", [
     (["--models", "nobody"], "no model named 'nobody'"),
     (["--slabs", "+w"], "--slabs '+w'"),
-    (["--format", "tiff"], "--format 'tiff'"),
     (["--models", "tile", "--slabs", "nx"], "has a slab among"),
 ])
 def test_bad_options_are_one_line_errors(containers, tmp_path, capsys, args, message):
     assert cli(["export", str(containers / "fields.h5"), "--output", str(tmp_path), *args]) == 2
     err = capsys.readouterr().err.strip()
     assert err.startswith("lftools export: error:") and message in err and len(err.splitlines()) == 1
+    assert not any(tmp_path.iterdir())
+
+
+def test_an_unknown_layout_is_refused_by_the_command_line(containers, tmp_path, capsys):
+    with pytest.raises(SystemExit) as e:
+        cli(["export", str(containers / "fields.h5"), "-o", str(tmp_path), "--format", "tiff"])
+    assert e.value.code == 2 and "invalid choice: 'tiff'" in capsys.readouterr().err
     assert not any(tmp_path.iterdir())
 
 

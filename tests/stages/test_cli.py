@@ -138,9 +138,12 @@ MAKEFILE = {  # every `$(LF) ...` recipe of the Makefile → what it parses to (
         config("compress", fields=P("out/fields.h5"), output=P("out/compressed.h5"), table=P("out/table1")),
     "bench -o bench": config("bench", output=P("bench")),
     "stability -o out/stability": config("stability", output=P("out/stability")),
+    "export $(EXPORT_INPUT) -o out/export --models head wall":
+        config("export", input=P("out/fields.h5"), output=P("out/export"), models=["head", "wall"]),
 }
 MAKE_VARS = {"$(dir $(SCENE))": "out/scenes/benchmark/", "$(dir $(PLAN_INPUT))": "out/scenes/benchmark/", "$(SCENE)": S,
-             "$(PLAN_INPUT)": S, "$(PLANNED)": "out/scenes/planned/scene.toml", "$(TARGET_PSNR)": "33.9"}
+             "$(PLAN_INPUT)": S, "$(PLANNED)": "out/scenes/planned/scene.toml", "$(TARGET_PSNR)": "33.9",
+             "$(EXPORT_INPUT)": "out/fields.h5"}
 
 
 def expand_optional(text: str) -> list[str]:
