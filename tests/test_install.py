@@ -8,6 +8,7 @@ editable-install hook stays out); `lftools` itself must come from the wheel.
 from __future__ import annotations
 
 import json
+import os
 import subprocess
 import sys
 import sysconfig
@@ -19,7 +20,9 @@ ROOT = Path(__file__).resolve().parents[1]
 
 
 def run(*argv, cwd):
-    return subprocess.run([str(a) for a in argv], cwd=cwd, capture_output=True, text=True, timeout=600)
+    # PYTHONPATH (a developer's checkout) would put the source tree ahead of the wheel
+    env = {k: v for k, v in os.environ.items() if k != "PYTHONPATH"}
+    return subprocess.run([str(a) for a in argv], cwd=cwd, capture_output=True, text=True, timeout=600, env=env)
 
 
 def test_wheel_installs_and_bakes_the_example(tmp_path):
