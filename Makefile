@@ -1,6 +1,7 @@
 # lftools — every target is a one-line alias of the `lftools` console script.
-# `make demo` and `make test` install what they need (Debian's libusb-1.0-0 for open3d,
-# a virtual environment in .venv with the package and its dependencies).
+# `make demo` and `make test` install what they need (Debian's libusb-1.0-0 for open3d and
+# chromium for the report page's browser test, a virtual environment in .venv with the
+# package and its dependencies).
 SHELL := /bin/bash
 PYTHON ?= python3
 VENV := .venv
@@ -8,6 +9,8 @@ PY := $(VENV)/bin/python
 LF := $(VENV)/bin/lftools
 SCENE ?= out/scenes/benchmark/scene.toml
 STAMP := $(VENV)/.installed
+# Debian's browser, which tests/eval/test_report_page.py drives (playwright never downloads one here).
+CHROMIUM := /usr/bin/chromium
 # `make demo PLAN=1`: plan the scene first (lftools plan) and bake/compress/render/verify the
 # planned scene instead; TARGET_PSNR is the plan's target (README "Planning").
 TARGET_PSNR ?= 33.9
@@ -25,10 +28,13 @@ $(STAMP): pyproject.toml
 	@if ! ldconfig -p | grep -q libusb-1.0.so.0; then \
 	  echo "installing libusb-1.0-0 (open3d needs it)"; \
 	  (apt-get install -y -q libusb-1.0-0 || (apt-get update -q && apt-get install -y -q libusb-1.0-0)); fi
+	@if ! test -x $(CHROMIUM); then \
+	  echo "installing chromium (the browser test of the verify page drives it through playwright)"; \
+	  (apt-get install -y -q chromium || (apt-get update -q && apt-get install -y -q chromium)); fi
 	@test -x $(PY) || $(PYTHON) -m venv $(VENV)
 	$(PY) -m pip install -q --upgrade pip
 	$(PY) -m pip install -q -e '.[dev]'
-	$(PY) -c "import open3d, h5py, OpenEXR, sklearn, constriction"
+	$(PY) -c "import open3d, h5py, OpenEXR, sklearn, constriction, playwright"
 	@touch $(STAMP)
 
 scene: setup
@@ -61,6 +67,9 @@ verify: setup $(SCENE)
 
 compress: setup
 	$(LF) compress out/fields.h5 -o out/compressed.h5 --table out/table1
+
+table: setup
+	$(LF) table out/compressed.h5
 
 demo: setup
 	$(MAKE) scene bake compress render verify

@@ -2,7 +2,8 @@
 
 Writes report.json / report.md: per frame and in total, PSNR on 8-bit sRGB against the
 ground truth, shadow IoU per light, silhouette (coverage) error in pixels, ms per frame of
-each renderer measured in the same run; and a side-by-side sheet per frame.
+each renderer measured in the same run; a side-by-side sheet per frame; and index.html, the
+report as one self-contained page with a frame scrubber (lftools.eval.report_html).
 """
 from __future__ import annotations
 
@@ -35,12 +36,17 @@ class Config:
     """Write a side-by-side sheet (truth | light field | difference x4) per frame."""
     table: Path | None = None
     """Table 1 stem (from `lftools compress`): rewrite STEM.md/.csv with the rendered PSNR per model."""
+    page: bool = True
+    """Write index.html: the report as one self-contained page (frame scrubber, every image embedded)."""
+    charts: Path | None = Path("bench")
+    """Folder whose *.png charts the page embeds (from `lftools bench`; skipped when it does not exist)."""
 
 
 def main(cfg: Config) -> int:
     from functools import partial
 
     from lftools.atomic import atomic_write_text
+    from lftools.eval.report_html import encode_image, frame_panels, report_page
     from lftools.eval.verify import report_markdown, verify_scene
     from lftools.fields.load import load_light_fields
     from lftools.render.frames import contact_sheet, write_png
@@ -57,17 +63,26 @@ def main(cfg: Config) -> int:
     if cfg.compressed is not None and Path(cfg.compressed).exists():
         variants["compressed"] = load_light_fields(cfg.compressed)
 
-    def write_sheet(i, truth, renders):
+    page_images = []  # per frame: panel → PNG bytes (a few hundred kB a frame at 320×240)
+
+    def on_frame(i, truth, renders):
         if cfg.sheets:
             write_png(cfg.output / "sheets" / f"frame_{i:04d}.png", contact_sheet(truth.rgb, renders["fields"].rgb))
+        if cfg.page:
+            page_images.append({k: encode_image(v) for k, v in frame_panels(truth, renders, scene.frames[i]).items()})
 
     report = verify_scene(scene, meshes, variants, frame_ids=idx, interp=cfg.interp, engine=cfg.engine,
                           scene_label=str(cfg.scene), progress=partial(progress, desc="verify frames", unit="frame"),
-                          on_frame=write_sheet)
+                          on_frame=on_frame)
     if cfg.table is not None and "compressed" in report:
         write_rendered_table(cfg.compressed, cfg.table, report["compressed"]["per_model_psnr_db"])
     atomic_write_text(cfg.output / "report.json", json.dumps(report, indent=2) + "\n")
     atomic_write_text(cfg.output / "report.md", report_markdown(report))
+    if cfg.page:
+        charts = {}
+        if cfg.charts is not None and Path(cfg.charts).is_dir():
+            charts = {p.name: p.read_bytes() for p in sorted(Path(cfg.charts).glob("*.png"))}
+        atomic_write_text(cfg.output / "index.html", report_page(report, page_images, charts=charts))
     save_config(cfg, cfg.output / "verify.config.json")
     print(json.dumps({k: (round(v, 3) if isinstance(v, float) else v) for k, v in report["summary"].items() if k not in ("shadow_iou", "cast_shadow_iou", "shadow_iou_outside_edge_band")}))
     if "compressed" in report:
