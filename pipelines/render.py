@@ -1,4 +1,6 @@
-"""Stage `render`: light field container (fields or compressed) + scene → frames (EXR, PNG)."""
+"""Stage `render`: light field container (fields or compressed) + scene → frames (EXR with
+data layers, PNG; optionally one animated WebP). The scene's mesh files are not read and
+need not exist."""
 from __future__ import annotations
 
 import json
@@ -25,31 +27,48 @@ class Config:
     """Render engine: numba (fast) or numpy (the reference)."""
     frames: list[int] | None = None
     """Frame indices to render (default: all)."""
+    half: bool = False
+    """Store the EXR's RGB as 16-bit half floats instead of 32-bit floats (Z and id stay 32-bit)."""
+    animation: Path | None = None
+    """Also write the rendered frames as one looping animated WebP here (e.g. out/frames/animation.webp)."""
+    animation_fps: float = 12.0
+    """Frames per second of the animation."""
+    animation_width: int | None = None
+    """Scale the animation's frames to this width in pixels, aspect kept (default: the frames' own)."""
 
 
 def main(cfg: Config) -> int:
     from lftools.fields.load import load_light_fields
-    from lftools.render.frames import frame_attrs, write_exr, write_png
+    from lftools.render.frames import (check_animation_options, frame_attrs, frame_layers, to_srgb8, write_animation,
+                                       write_exr, write_png)
     from lftools.render.reference import RenderOptions, make_renderer
     from lftools.scene.model import read_scene
     from lftools.scene.selection import frame_indices
 
     from .common import progress, save_config
 
-    scene = read_scene(cfg.scene)
+    if cfg.animation is not None:  # refused now, not after every frame is rendered
+        check_animation_options(fps=cfg.animation_fps, width=cfg.animation_width)
+    scene = read_scene(cfg.scene, check_meshes=False)  # poses, lights, camera: no mesh is read
     t = time.perf_counter()
     fields = load_light_fields(cfg.container)
     load_s = time.perf_counter() - t
     renderer = make_renderer(fields, scene.object_models, scene.ambient, RenderOptions(interp=cfg.interp), engine=cfg.engine)
-    times = []
+    times, shown = [], []
     for i in progress(frame_indices(scene, cfg.frames), desc="render frames", unit="frame"):
         fr = scene.frames[i]
         res = renderer.render(fr)
         times.append(res.seconds)
         stem = cfg.output / f"frame_{i:04d}"
         write_exr(stem.with_suffix(".exr"), res.rgb,
-                  frame_attrs(fr, seconds=res.seconds, renderer=f"lightfield/{cfg.interp}", scene_name=scene.name))
-        write_png(stem.with_suffix(".png"), res.rgb)
+                  frame_attrs(fr, seconds=res.seconds, renderer=f"lightfield/{cfg.interp}", scene_name=scene.name),
+                  half=cfg.half, layers=frame_layers(res, fr))
+        srgb = to_srgb8(res.rgb)
+        write_png(stem.with_suffix(".png"), srgb)
+        if cfg.animation is not None:
+            shown.append(srgb)
+    if cfg.animation is not None:
+        write_animation(cfg.animation, shown, fps=cfg.animation_fps, width=cfg.animation_width)
     import numpy as np
 
     stats = {"load_seconds": load_s, "ms_per_frame_median": 1000 * float(np.median(times)), "frames": len(times)}

@@ -1,14 +1,20 @@
-"""Frames out: EXR (linear RGB) and PNG (8-bit sRGB), and the side-by-side contact sheet.
+"""Frames out: EXR (linear RGB plus data layers), PNG (8-bit sRGB), animated WebP, and the
+side-by-side contact sheet.
 
 The frame format is specified in formats/frames.md (version `FRAME_VERSION`).
 
 - EXR: one part, scanline, ZIP, channels R, G, B as float32 (or half with ``half=True``),
-  scene-linear RGB, row 0 at the top. Header attributes carry the provenance of a frame
-  (`frame_attrs`): camera position/target/up (V3d), vertical fov in degrees, frame index,
-  render time in seconds, renderer and scene names. Scalars go in as the EXR types the
-  `OpenEXR` package picks: Python floats as 32-bit 'float', ints as 32-bit 'int', strings as
-  'string'; 2- and 3-vectors as V2d/V3d (64-bit).
+  scene-linear RGB, row 0 at the top; from version 2 also the data layers of
+  `frame_layers`: ``Z`` (float32, metres along the pixel's view ray, inf on the
+  background), ``id`` (uint32, 1 + the object's index in the frame, 0 on the background) and
+  one ``shadow.<light>`` (half, 1 in the light's shadow) per light. Header attributes carry
+  the provenance of a frame (`frame_attrs`): camera position/target/up (V3d), vertical fov
+  in degrees, frame index, render time in seconds, renderer and scene names, the object
+  names in ``id`` order. Scalars go in as the EXR types the `OpenEXR` package picks: Python
+  floats as 32-bit 'float', ints as 32-bit 'int', strings as 'string'; 2- and 3-vectors as
+  V2d/V3d (64-bit).
 - PNG: 8-bit sRGB (IEC 61966-2-1 OETF on values clipped to [0, 1]), RGB, no alpha.
+- Animation: the frames of a render as one animated WebP (`write_animation`), sRGB.
 
 Every write is atomic (lftools.atomic): a temporary file beside the target, then rename.
 The temporary name ends in '.tmp', so formats are always named explicitly, never guessed
@@ -23,7 +29,10 @@ import numpy as np
 from lftools.atomic import atomic_path
 
 FRAME_FORMAT = "lftools-frame"
-FRAME_VERSION = 1
+FRAME_VERSION = 2
+"""Version 2 added the data layers (Z, id, shadow.<light>) and the object_names attribute;
+version 1 frames (RGB only) are still read."""
+RGB_CHANNELS = ("R", "G", "B")
 EXR_STANDARD_ATTRS = frozenset({
     "channels", "compression", "dataWindow", "displayWindow", "lineOrder", "pixelAspectRatio",
     "screenWindowCenter", "screenWindowWidth", "type", "name", "version", "chunkCount", "tiles"})
@@ -46,7 +55,34 @@ def frame_attrs(frame, *, seconds: float, renderer: str, scene_name: str = "") -
         "render_seconds": float(seconds),
         "renderer": str(renderer),
         "scene": str(scene_name),
+        "object_names": ",".join(o.name for o in frame.objects),
     }
+
+
+def frame_layers(result, frame) -> dict:
+    """The data layers of a rendered frame (formats/frames.md, version 2), channel name →
+    (H, W) array, from a RenderResult of either renderer:
+
+    - ``Z``: float32, metres from the camera along the pixel's unit view ray to the surface
+      seen (both renderers report it: the ground truth as ``extra["depth"]``, the light
+      field renderers as the ray parameter ``extra["t"]``); inf on the background.
+    - ``id``: uint32, 1 + the index in `frame.objects` of the object seen (so the
+      `object_names` attribute, in that order, names it); 0 on the background.
+    - ``shadow.<light>``: half, 1 where the pixel is in that light's shadow
+      (RenderResult.shadow: inside its cone, not reached), else 0; one per `frame.lights`,
+      off lights included (all 0).
+    """
+    oid = np.asarray(result.object_id)
+    z = result.extra.get("depth", result.extra.get("t"))
+    if z is None:
+        raise ValueError("the render has no per-pixel depth (extra['depth'] or extra['t'])")
+    z = np.where(oid >= 0, np.asarray(z, np.float32), np.float32(np.inf)).astype(np.float32)
+    layers = {"Z": z, "id": (oid.astype(np.int64) + 1).astype(np.uint32)}
+    if len(result.shadow) != len(frame.lights):
+        raise ValueError(f"{len(result.shadow)} shadow masks for {len(frame.lights)} lights")
+    for light, mask in zip(frame.lights, result.shadow):
+        layers[f"shadow.{light.name}"] = np.asarray(mask, bool).astype(np.float16)
+    return layers
 
 
 def _exr_value(key: str, v):
@@ -66,10 +102,16 @@ def _exr_value(key: str, v):
     raise ValueError(f"EXR attribute {key!r}: unsupported value {v!r} (int, float, str, 2- or 3-vector)")
 
 
-def write_exr(path, rgb: np.ndarray, attrs: dict | None = None, *, half: bool = False) -> None:
+LAYER_DTYPES = (np.float16, np.float32, np.uint32)
+"""Pixel types of EXR channels (half, float, uint)."""
+
+
+def write_exr(path, rgb: np.ndarray, attrs: dict | None = None, *, half: bool = False, layers: dict | None = None) -> None:
     """Write (H, W, 3) linear RGB as an EXR with `attrs` as header attributes (atomically).
 
-    half: store 16-bit half floats instead of 32-bit floats.
+    half: store the RGB channels as 16-bit half floats instead of 32-bit floats.
+    layers: more channels, name → (H, W) array of float16, float32 or uint32, stored as
+    given (e.g. `frame_layers`: Z and id stay 32-bit with ``half``).
     """
     import OpenEXR
 
@@ -77,6 +119,16 @@ def write_exr(path, rgb: np.ndarray, attrs: dict | None = None, *, half: bool = 
     if rgb.ndim != 3 or rgb.shape[2] != 3:
         raise ValueError(f"expected (H, W, 3) RGB, got shape {rgb.shape}")
     pix = np.ascontiguousarray(rgb, dtype=np.float16 if half else np.float32)
+    channels = {c: np.ascontiguousarray(pix[..., i]) for i, c in enumerate(RGB_CHANNELS)}
+    for name, a in (layers or {}).items():
+        a = np.asarray(a)
+        if name in RGB_CHANNELS or not name or name.startswith(".") or name.endswith("."):
+            raise ValueError(f"EXR layer name {name!r} is not allowed")
+        if a.shape != rgb.shape[:2]:
+            raise ValueError(f"EXR layer {name!r}: shape {a.shape}, expected {rgb.shape[:2]}")
+        if a.dtype.type not in LAYER_DTYPES:
+            raise ValueError(f"EXR layer {name!r}: dtype {a.dtype}, expected float16, float32 or uint32")
+        channels[name] = np.ascontiguousarray(a)
     header = {"compression": OpenEXR.ZIP_COMPRESSION, "type": OpenEXR.scanlineimage,
               "lftools_format": FRAME_FORMAT, "lftools_version": FRAME_VERSION}
     for k, v in (attrs or {}).items():
@@ -84,7 +136,7 @@ def write_exr(path, rgb: np.ndarray, attrs: dict | None = None, *, half: bool = 
             raise ValueError(f"EXR attribute {k!r} is reserved")
         header[k] = _exr_value(k, v)
     with atomic_path(path) as tmp:
-        OpenEXR.File(header, {"RGB": pix}).write(str(tmp))
+        OpenEXR.File(header, channels).write(str(tmp))
 
 
 def read_exr(path) -> tuple[np.ndarray, dict]:
@@ -93,7 +145,32 @@ def read_exr(path) -> tuple[np.ndarray, dict]:
     attrs holds the non-standard header attributes (`lftools_format` and `lftools_version`
     included); vectors come back as float64 arrays. An EXR from elsewhere (no
     `lftools_format`) is read too; a frame of another format or a newer version is refused.
+    Versions 1 and 2 are read; the data layers of version 2 are `read_exr_layers`'.
     """
+    path = Path(path)
+    header, ch = _open_exr(path)
+    missing = [c for c in RGB_CHANNELS if c not in ch]
+    if missing:
+        raise ValueError(f"{path.name}: EXR has no channel {missing[0]!r} (channels: {', '.join(sorted(ch))})")
+    rgb = np.stack([ch[c].pixels for c in RGB_CHANNELS], axis=-1).astype(np.float32)
+    attrs = {}
+    for k, v in header.items():
+        if k in EXR_STANDARD_ATTRS:
+            continue
+        attrs[k] = np.asarray(v, dtype=np.float64) if isinstance(v, np.ndarray) else v
+    return rgb, attrs
+
+
+def read_exr_layers(path) -> dict:
+    """The channels of an EXR beyond R, G, B, name → (H, W) array as stored (a version 2
+    frame: Z float32, id uint32, shadow.<light> float16; a version 1 frame: none). The same
+    checks as `read_exr`."""
+    _, ch = _open_exr(path)
+    return {name: c.pixels for name, c in sorted(ch.items()) if name not in RGB_CHANNELS}
+
+
+def _open_exr(path) -> tuple[dict, dict]:
+    """(header, channels) of an EXR, refusing another lftools format or a newer version."""
     import OpenEXR
 
     path = Path(path)
@@ -105,18 +182,8 @@ def read_exr(path) -> tuple[np.ndarray, dict]:
     if fmt is not None and fmt != FRAME_FORMAT:
         raise ValueError(f"{path.name}: not an lftools frame (lftools_format = {fmt!r})")
     if isinstance(ver, int) and ver > FRAME_VERSION:
-        raise ValueError(f"{path.name}: frame is version {ver}, this lftools reads version {FRAME_VERSION}")
-    ch = f.channels()
-    missing = [c for c in "RGB" if c not in ch]
-    if missing:
-        raise ValueError(f"{path.name}: EXR has no channel {missing[0]!r} (channels: {', '.join(sorted(ch))})")
-    rgb = np.stack([ch[c].pixels for c in "RGB"], axis=-1).astype(np.float32)
-    attrs = {}
-    for k, v in header.items():
-        if k in EXR_STANDARD_ATTRS:
-            continue
-        attrs[k] = np.asarray(v, dtype=np.float64) if isinstance(v, np.ndarray) else v
-    return rgb, attrs
+        raise ValueError(f"{path.name}: frame is version {ver}, this lftools reads versions 1 to {FRAME_VERSION}")
+    return header, f.channels()
 
 
 # ---------------------------------------------------------------------------------------
@@ -164,6 +231,53 @@ def read_png(path) -> np.ndarray:
 
     with Image.open(path) as im:
         return np.asarray(im.convert("RGB"))
+
+
+# ---------------------------------------------------------------------------------------
+# Animation
+
+ANIMATION_FPS = 12.0
+"""Default frame rate of an animation: the benchmark's 24 frames play in 2 s."""
+ANIMATION_QUALITY = 80
+"""WebP quality (lossy, 0–100) of an animation. On the benchmark's 24 frames at 320×240,
+80 gives about 20 kB a frame with no visible blocking (measured with `write_animation`)."""
+
+
+def check_animation_options(*, fps: float, width: int | None) -> None:
+    """Raise ConfigError for a frame rate or width `write_animation` cannot use."""
+    from lftools.errors import ConfigError
+
+    if not fps > 0:
+        raise ConfigError(f"animation frame rate must be > 0, got {fps}")
+    if width is not None and width < 1:
+        raise ConfigError(f"animation width must be >= 1 pixel, got {width}")
+
+
+def write_animation(path, frames, *, fps: float = ANIMATION_FPS, width: int | None = None,
+                    quality: int = ANIMATION_QUALITY) -> None:
+    """Write frames as one looping animated WebP (atomically), through Pillow.
+
+    frames: sequence of (H, W, 3) images, linear float RGB (through `to_srgb8`) or uint8 sRGB;
+    fps: frames per second; width: scale every frame to this width in pixels (Lanczos,
+    aspect kept; None: as given); quality: WebP quality, 0–100 (lossy).
+    """
+    from PIL import Image
+
+    check_animation_options(fps=fps, width=width)
+    images = []
+    for f in frames:
+        f = np.asarray(f)
+        if f.ndim != 3 or f.shape[2] != 3:
+            raise ValueError(f"expected (H, W, 3) frames, got shape {f.shape}")
+        im = Image.fromarray(np.ascontiguousarray(f if f.dtype == np.uint8 else to_srgb8(f)))
+        if width is not None and width != im.width:
+            im = im.resize((width, max(1, round(im.height * width / im.width))), Image.Resampling.LANCZOS)
+        images.append(im)
+    if not images:
+        raise ValueError("no frames to animate")
+    with atomic_path(path) as tmp:
+        images[0].save(tmp, format="WEBP", save_all=True, append_images=images[1:], duration=round(1000 / fps), loop=0,
+                       quality=int(quality), method=4)
 
 
 # ---------------------------------------------------------------------------------------

@@ -316,8 +316,12 @@ PROCEDURAL_NEEDS = {"sphere": ("radius",), "box": ("size",), "plane": ("size",),
 """The fields each procedural kind needs; others given with it are ignored."""
 
 
-def read_scene(path) -> Scene:
-    """Read and validate a scene file (TOML or JSON). Raises SceneError naming file and field."""
+def read_scene(path, *, check_meshes: bool = True) -> Scene:
+    """Read and validate a scene file (TOML or JSON). Raises SceneError naming file and field.
+
+    check_meshes: refuse a scene whose mesh files are missing. The light field renderer
+    reads no mesh (only poses, lights and camera), so `lftools render` passes False; the
+    mesh paths are resolved either way."""
     path = Path(path)
     try:
         text = path.read_bytes()
@@ -330,11 +334,12 @@ def read_scene(path) -> Scene:
             raw = tomllib.loads(text.decode("utf-8"))
     except (tomllib.TOMLDecodeError, json.JSONDecodeError, UnicodeDecodeError) as e:
         raise SceneError(f"{path.name}: not a valid {'JSON' if path.suffix == '.json' else 'TOML'} file: {e}") from None
-    return scene_from_dict(raw, name=path.name, base=path.parent)
+    return scene_from_dict(raw, name=path.name, base=path.parent, check_meshes=check_meshes)
 
 
-def scene_from_dict(raw: dict, *, name: str = "<scene>", base: Path | None = None) -> Scene:
-    """Validate a parsed scene document and resolve it into a `Scene`."""
+def scene_from_dict(raw: dict, *, name: str = "<scene>", base: Path | None = None, check_meshes: bool = True) -> Scene:
+    """Validate a parsed scene document and resolve it into a `Scene`; mesh paths are
+    relative to `base`, and checked to exist when `base` is given and `check_meshes`."""
     import jsonschema
 
     if not isinstance(raw, dict):
@@ -370,7 +375,7 @@ def scene_from_dict(raw: dict, *, name: str = "<scene>", base: Path | None = Non
         except ValueError as e:
             fail(where, str(e))
 
-    check_files = base is not None
+    check_files = base is not None and check_meshes
     scene_path = None if base is None else Path(base) / name
     base = Path(base) if base is not None else Path(".")
     models = {}

@@ -35,7 +35,7 @@ def test_exr_half_and_errors(tmp_path):
     write_exr(tmp_path / "h.exr", rgb, {}, half=True)
     back, attrs = read_exr(tmp_path / "h.exr")
     np.testing.assert_array_equal(back, rgb)
-    assert attrs == {"lftools_format": "lftools-frame", "lftools_version": 1}
+    assert attrs == {"lftools_format": "lftools-frame", "lftools_version": 2}
     with pytest.raises(ValueError, match="32 bits"):
         write_exr(tmp_path / "x.exr", rgb, {"big": 2 ** 40})
     with pytest.raises(ValueError, match="reserved"):

@@ -57,7 +57,8 @@ KNOWN = {
 
 
 RENDERABLE = {"fields_is_compressed.h5", "compressed_is_fields.h5"}
-"""Valid containers of the other kind: wrong for that one reader, but `lftools render` reads both."""
+"""Valid containers of the other kind: wrong for that one reader, but `lftools render` and
+`lftools info` read both."""
 
 
 def cases(reader=None):
@@ -165,10 +166,10 @@ def test_bake_cli_one_line_and_no_output(case, tmp_path, capfd):
 @pytest.mark.parametrize("case", cases(("fields", "compressed")))
 def test_info_and_render_cli_one_line_and_no_output(case, tmp_path, capfd):
     bad = BAD / case["file"]
-    if case["reader"] == "fields":
-        assert_one_line(*cli(["info", bad], capfd), case["file"])
     if case["file"] in RENDERABLE:
         return
+    if case["reader"] == "fields":
+        assert_one_line(*cli(["info", bad], capfd), case["file"])
     frames = tmp_path / "frames"
     rc, so, se = cli(["render", bad, BAD / "ok_scene.toml", "-o", frames, "--engine", "numpy"], capfd)
     assert_one_line(rc, so, se, case["file"])

@@ -136,6 +136,7 @@ MAKEFILE = {  # every `$(LF) ...` recipe of the Makefile → what it parses to (
                table=P("out/table1")),
     "compress out/fields.h5 -o out/compressed.h5 --table out/table1":
         config("compress", fields=P("out/fields.h5"), output=P("out/compressed.h5"), table=P("out/table1")),
+    "table out/compressed.h5": config("table", file=P("out/compressed.h5")),
     "bench -o bench": config("bench", output=P("bench")),
     "stability -o out/stability": config("stability", output=P("out/stability")),
 }
@@ -209,12 +210,13 @@ def test_bad_command_lines_are_refused(argv, capsys):
 # ---------------------------------------------------------------------------------------
 # Provenance
 
-CONFIG_KEYS = {  # the keys of each stage's saved *.config.json "config" (commit 42c0cee)
+CONFIG_KEYS = {  # the keys of each stage's saved *.config.json "config" (commit 42c0cee; new ones appended after them)
     "scene": ["name", "output", "frames", "resolution"],
     "bake": ["scene", "output", "models", "bare_cast"],
-    "truth": ["scene", "output", "frames", "half", "png"],
-    "render": ["container", "scene", "output", "interp", "engine", "frames"],
-    "verify": ["scene", "fields", "compressed", "output", "interp", "engine", "frames", "sheets", "table"],
+    "truth": ["scene", "output", "frames", "half", "png", "animation", "animation_fps", "animation_width"],
+    "render": ["container", "scene", "output", "interp", "engine", "frames", "half", "animation", "animation_fps",
+               "animation_width"],
+    "verify": ["scene", "fields", "compressed", "output", "interp", "engine", "frames", "sheets", "table", "page", "charts"],
     "compress": ["fields", "output", "table", "scene", "models", "block", "codewords", "quantizer", "search", "coder",
                  "depth_weight", "train_size", "beam", "seed", "workers"],
     "plan": ["scene", "output", "scene_out", "target_psnr"],
