@@ -239,8 +239,9 @@ def read_png(path) -> np.ndarray:
 ANIMATION_FPS = 12.0
 """Default frame rate of an animation: the benchmark's 24 frames play in 2 s."""
 ANIMATION_QUALITY = 80
-"""WebP quality (lossy, 0–100) of an animation. On the benchmark's 24 frames at 320×240,
-80 gives about 20 kB a frame with no visible blocking (measured with `write_animation`)."""
+"""WebP quality (lossy, 0–100) of an animation. On the benchmark's 24 light field frames at
+320×240, 80 gives 174 kB in all (7 kB a frame) and 38.0 dB PSNR of frame 12 against its PNG,
+no visible blocking (`lftools render out/fields.h5 SCENE -o out/frames --animation ...`)."""
 
 
 def check_animation_options(*, fps: float, width: int | None) -> None:
