@@ -7,8 +7,9 @@ decoded compressed container, ...), compares each render with the truth
 frame and pooled over the frames, PSNR on 8-bit sRGB, shadow IoU per light (strict, cast
 shadow, outside the edge band), coverage error, ms per frame of each renderer measured in
 the same run, and per-model PSNR over each model's own pixels. `report_markdown` writes it
-as text. The `verify` stage (pipelines/verify.py) loads the inputs, calls these and writes
-report.json, report.md and the sheets.
+as text and `lftools.eval.report_html.report_page` as a page. The `verify` stage
+(pipelines/verify.py) loads the inputs, calls these and writes report.json, report.md,
+index.html and the sheets.
 
 Nothing here reads or writes a file.
 """
