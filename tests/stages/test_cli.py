@@ -104,6 +104,12 @@ README = [  # (text in README.md, with [..] optional parts; what it parses to wi
     ("lftools verify SCENE --fields out/fields.h5 --compressed out/compressed.h5 -o out/verify --table out/table1",
      config("verify", scene=P(S), fields=P("out/fields.h5"), compressed=P("out/compressed.h5"), output=P("out/verify"),
             table=P("out/table1"))),
+    ("lftools render out/fields.h5 SCENE -o out/frames --animation out/frames/animation.webp",
+     config("render", container=P("out/fields.h5"), scene=P(S), output=P("out/frames"),
+            animation=P("out/frames/animation.webp"))),
+    ("lftools table out/compressed.h5", config("table", file=P("out/compressed.h5"))),
+    ("lftools info out/compressed.h5", config("info", file=P("out/compressed.h5"))),
+    ("lftools info out/compressed.h5 --json", config("info", file=P("out/compressed.h5"), json=True)),
     ("lftools info out/fields.h5", config("info", file=P("out/fields.h5"))),
     ("lftools info out/fields.h5 --json", config("info", file=P("out/fields.h5"), json=True)),
     ("lftools table --paper", config("table", paper=True)),
@@ -136,6 +142,7 @@ MAKEFILE = {  # every `$(LF) ...` recipe of the Makefile → what it parses to (
                table=P("out/table1")),
     "compress out/fields.h5 -o out/compressed.h5 --table out/table1":
         config("compress", fields=P("out/fields.h5"), output=P("out/compressed.h5"), table=P("out/table1")),
+    "table out/compressed.h5": config("table", file=P("out/compressed.h5")),
     "bench -o bench": config("bench", output=P("bench")),
     "stability -o out/stability": config("stability", output=P("out/stability")),
     "export $(EXPORT_INPUT) -o out/export --models head wall":
@@ -212,12 +219,13 @@ def test_bad_command_lines_are_refused(argv, capsys):
 # ---------------------------------------------------------------------------------------
 # Provenance
 
-CONFIG_KEYS = {  # the keys of each stage's saved *.config.json "config" (commit 42c0cee)
+CONFIG_KEYS = {  # the keys of each stage's saved *.config.json "config" (commit 42c0cee; new ones appended after them)
     "scene": ["name", "output", "frames", "resolution"],
     "bake": ["scene", "output", "models", "bare_cast"],
-    "truth": ["scene", "output", "frames", "half", "png"],
-    "render": ["container", "scene", "output", "interp", "engine", "frames"],
-    "verify": ["scene", "fields", "compressed", "output", "interp", "engine", "frames", "sheets", "table"],
+    "truth": ["scene", "output", "frames", "half", "png", "animation", "animation_fps", "animation_width"],
+    "render": ["container", "scene", "output", "interp", "engine", "frames", "half", "animation", "animation_fps",
+               "animation_width"],
+    "verify": ["scene", "fields", "compressed", "output", "interp", "engine", "frames", "sheets", "table", "page", "charts"],
     "compress": ["fields", "output", "table", "scene", "models", "block", "codewords", "quantizer", "search", "coder",
                  "depth_weight", "train_size", "beam", "seed", "workers"],
     "plan": ["scene", "output", "scene_out", "target_psnr"],
