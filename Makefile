@@ -17,7 +17,7 @@ ifeq ($(PLAN),1)
 override SCENE := $(PLANNED)
 endif
 
-.PHONY: setup demo test scene bake truth render verify compress table bench stability plan clean
+.PHONY: setup demo test scene bake truth render verify compress table bench stability plan corpus clean
 
 setup: $(STAMP)
 
@@ -73,6 +73,9 @@ bench: setup
 
 stability: setup
 	$(LF) stability -o out/stability
+
+corpus: setup
+	$(LF) corpus -o out/corpus
 
 clean:
 	rm -rf out

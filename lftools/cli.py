@@ -11,7 +11,7 @@ import importlib
 import sys
 
 STAGES = ("scene", "bake", "info", "truth", "render", "verify", "compress", "table", "bench", "stability", "plan",
-          "resolutions")
+          "resolutions", "corpus")
 
 
 def _load(name):
@@ -39,6 +39,9 @@ def main(argv=None) -> int:
             mod.add_arguments(p)
         else:
             add_config_args(p, mod.Config, getattr(mod, "POSITIONAL", ()))
+            if "output" in mod.Config.__dataclass_fields__:  # `-o` as every stage has it
+                p.add_argument("-o", dest="output", type=type(mod.Config.__dataclass_fields__["output"].default),
+                               default=argparse.SUPPRESS, help="same as --output")
     ns = parser.parse_args(argv)
     mod = mods[ns.stage]
     from lftools.errors import USER_ERRORS

@@ -1,10 +1,14 @@
 """Stage `plan`: scene → per-model bake and codec settings with their reasons (formats/plan.md).
 
 ``lftools plan SCENE --target-psnr 30 -o out/plan.json --scene-out out/scenes/planned/scene.toml``
-reads the scene and its meshes' bounds, calls `lftools.plan.planner.plan_scene`, writes the plan
-file and, with --scene-out, a derived scene file with the planned settings (mesh paths
-rewritten relative to it) that `lftools bake` and `lftools compress` take unchanged.
-Writes plan.config.json beside the plan for provenance.
+reads the scene and its meshes, proposes by rule (`lftools.plan.planner.plan_scene`), then
+with --rounds N (default 4) measures and refines: it bakes, renders a few frames against the
+ground truth and re-bakes the models that miss or overshoot, at most N times
+(`lftools.plan.loop.refine_plan`; --rounds 0: rule only). A plan that needs more than
+--max-mb raw MB to hold the target is a one-line error (exit 2) naming the models that need
+the most and what they would get at the cap. Writes the plan file and, with --scene-out, a
+derived scene file with the planned settings (mesh paths rewritten relative to it) that
+`lftools bake` and `lftools compress` take unchanged; plan.config.json beside the plan.
 """
 from __future__ import annotations
 
@@ -24,6 +28,10 @@ class Config:
     """Derived scene file with the planned settings (none when not given)."""
     target_psnr: float = 33.9
     """Rendered PSNR to aim at, dB (8-bit sRGB against the ground truth)."""
+    max_mb: float = 2000.0
+    """Largest plan, raw MB (5 B a ray): a plan that needs more to hold the target is an error."""
+    rounds: int = 4
+    """Re-bakes of the closed loop (measure, refine); 0 plans by rule only."""
 
 
 def add_arguments(p):
@@ -31,10 +39,14 @@ def add_arguments(p):
     p.add_argument("-o", "--output", type=Path, default=Config.output, help="plan file to write (formats/plan.md)")
     p.add_argument("--scene-out", type=Path, default=None, help="derived scene file with the planned settings")
     p.add_argument("--target-psnr", type=float, default=Config.target_psnr, help=f"target rendered PSNR, dB (default {Config.target_psnr})")
+    p.add_argument("--max-mb", type=float, default=Config.max_mb, help=f"largest plan, raw MB (default {Config.max_mb:g})")
+    p.add_argument("--rounds", type=int, default=Config.rounds,
+                   help=f"closed-loop re-bakes, 0: rule only (default {Config.rounds})")
 
 
 def run(ns):
-    return main(Config(scene=ns.scene, output=ns.output, scene_out=ns.scene_out, target_psnr=ns.target_psnr))
+    return main(Config(scene=ns.scene, output=ns.output, scene_out=ns.scene_out, target_psnr=ns.target_psnr,
+                       max_mb=ns.max_mb, rounds=ns.rounds))
 
 
 def read_document(path: Path) -> dict:
@@ -50,18 +62,38 @@ def main(cfg: Config) -> int:
     import json
     import math
 
+    import os
+    import sys
+
     from lftools.errors import ConfigError
+    from lftools.plan.loop import fmt_step, refine_plan
+    from lftools.plan.planner import PlanOptions, check_budget, mesh_shape, plan_scene, planned_document, survey, write_plan
     from lftools.scene.meshes import load_mesh
-    from lftools.plan.planner import PlanOptions, plan_scene, planned_document, write_plan
     from lftools.scene.model import read_scene, write_scene
 
     from .common import save_config
 
     if not math.isfinite(cfg.target_psnr) or cfg.target_psnr <= 0:
         raise ConfigError(f"--target-psnr must be a positive number of dB, got {cfg.target_psnr}")
+    if not (math.isfinite(cfg.max_mb) and cfg.max_mb > 0) or cfg.rounds < 0:
+        raise ConfigError(f"--max-mb must be > 0 and --rounds >= 0, got {cfg.max_mb} and {cfg.rounds}")
     scene = read_scene(cfg.scene)
-    bounds = {name: load_mesh(m).bounds for name, m in scene.models.items()}
-    plan = plan_scene(scene, bounds, options=PlanOptions(target_psnr_db=cfg.target_psnr))
+    meshes = {name: load_mesh(m) for name, m in scene.models.items()}
+    options = PlanOptions(target_psnr_db=cfg.target_psnr, max_mb=cfg.max_mb, loop_rounds=cfg.rounds)
+    if cfg.rounds > 0:
+        def log(step):
+            if not os.environ.get("LFTOOLS_QUIET"):
+                print(fmt_step(step), file=sys.stderr, flush=True)
+
+        plan = refine_plan(scene, meshes, options=options, log=log)  # BudgetError is a ConfigError: exit 2
+    else:
+        bounds = {n: m.bounds for n, m in meshes.items()}
+        shapes = {n: mesh_shape(m) for n, m in meshes.items()}
+        seen = survey(scene, bounds, options, meshes)
+        plan = plan_scene(scene, bounds, options=options, shapes=shapes, seen=seen)
+        check_budget(plan, lambda d: plan_scene(scene, bounds, options=options, shapes=shapes, seen=seen,
+                                                offsets={n: d for n in bounds}), cfg.max_mb)
+        plan["steps"] = []
     plan["scene"] = str(cfg.scene)
     if cfg.scene_out is not None:
         doc = planned_document(read_document(cfg.scene), plan, scene_dir=Path(cfg.scene).parent, out_dir=Path(cfg.scene_out).parent)

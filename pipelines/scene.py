@@ -1,41 +1,54 @@
-"""Stage `scene`: write a built-in scene (meshes as PLY + scene.toml) into a folder.
+"""Stage `scene`: write a built-in scene (meshes as PLY or OBJ + scene.toml) into a folder.
 
 ``lftools scene benchmark -o out/scenes/benchmark`` writes ``meshes/<model>.ply`` (binary
 PLY with vertex normals and linear vertex colours) and ``scene.toml`` (formats/scene.md),
-then ``scene.config.json`` beside them for provenance. The scene itself is built in memory
-by lftools/benchmark.py; this stage only writes it.
+then ``scene.config.json`` beside them for provenance. A mesh with a texture image is
+written as ``meshes/<model>.obj`` with its ``.mtl`` and ``.png`` (`map_Kd`). The scenes are
+built in memory by lftools/scene/builtin.py (benchmark) and lftools/scene/corpus.py (the
+corpus: room, closeup, far_object, textured, crowd, tilted, fly_through, light_between);
+this stage only writes them.
 """
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from pathlib import Path
 
-HELP = "write a built-in scene (benchmark: the paper's room with a walking girl) as PLY meshes + scene.toml"
-SCENES = ("benchmark",)
+HELP = ("write a built-in scene (benchmark: the paper's room with a walking girl; or a corpus scene) "
+        "as meshes + scene.toml")
+
+
+def _scene_names() -> tuple:
+    from lftools.scene.corpus import CORPUS
+
+    return ("benchmark",) + tuple(CORPUS)
+
+
+SCENES = _scene_names()
 
 
 @dataclass
 class Config:
     name: str = "benchmark"
-    """Built-in scene to write (benchmark)."""
+    """Built-in scene to write (benchmark, or a corpus scene: lftools/scene/corpus.py)."""
     output: Path = Path("out/scenes/benchmark")
     """Folder to write scene.toml and meshes/ into."""
-    frames: int = 24
-    """Animation length in frames (the paper's figures are 320×240 frames of a walk)."""
-    resolution: list[int] = field(default_factory=lambda: [320, 240])
-    """Camera resolution (width, height) in pixels."""
+    frames: int | None = None
+    """Animation length in frames (default: the scene's own; the benchmark's 24, as the paper's walk)."""
+    resolution: list[int] | None = None
+    """Camera resolution (width, height) in pixels (default: the scene's own; the benchmark's 320×240)."""
 
 
 def add_arguments(p):
     p.add_argument("name", choices=SCENES, help="built-in scene to write")
     p.add_argument("-o", "--output", type=Path, default=Config.output, help="folder for scene.toml and meshes/")
-    p.add_argument("--frames", type=int, default=Config.frames, help="animation length in frames (default 24)")
-    p.add_argument("--resolution", type=int, nargs=2, default=[320, 240], metavar=("W", "H"),
-                   help="camera resolution in pixels (default 320 240)")
+    p.add_argument("--frames", type=int, default=None, help="animation length in frames (default: the scene's own; benchmark 24)")
+    p.add_argument("--resolution", type=int, nargs=2, default=None, metavar=("W", "H"),
+                   help="camera resolution in pixels (default: the scene's own; benchmark 320 240)")
 
 
 def run(ns):
-    return main(Config(name=ns.name, output=ns.output, frames=ns.frames, resolution=list(ns.resolution)))
+    return main(Config(name=ns.name, output=ns.output, frames=ns.frames,
+                       resolution=None if ns.resolution is None else list(ns.resolution)))
 
 
 def write_ply(path: Path, mesh) -> None:
@@ -57,26 +70,74 @@ def write_ply(path: Path, mesh) -> None:
         ply.replace(tmp)
 
 
+def write_obj(path: Path, mesh) -> None:
+    """A MeshData with a texture image as OBJ (positions, per-corner texture coordinates,
+    vertex normals) + MTL (`map_Kd`) + PNG beside it, each atomically; the PNG is written
+    first, the OBJ last, so that a complete OBJ always finds its material and image.
+
+    The image's row 0 is v = 0 (lftools.scene.meshes._sample_bilinear), the bottom row of
+    the file in OBJ's v-up convention: it is flipped on write, as open3d flips it on read."""
+    import numpy as np
+    from PIL import Image
+
+    from lftools.atomic import atomic_path, atomic_write_text
+
+    path = Path(path)
+    png, mtl = path.with_suffix(".png"), path.with_suffix(".mtl")
+    img = np.clip(np.rint(np.asarray(mesh.texture)[::-1] * 255), 0, 255).astype(np.uint8)
+    with atomic_path(png) as tmp:
+        Image.fromarray(img).save(tmp, format="PNG")
+    atomic_write_text(mtl, f"newmtl surface\nKa 0 0 0\nKd 1 1 1\nKs 0 0 0\nmap_Kd {png.name}\n")
+    v, f, uv = mesh.vertices, mesh.triangles, mesh.uvs.reshape(-1, 2)
+    lines = [f"mtllib {mtl.name}"]
+    lines += [f"v {x:.9g} {y:.9g} {z:.9g}" for x, y, z in v]
+    lines += [f"vt {a:.9g} {b:.9g}" for a, b in uv]
+    if mesh.normals is not None:
+        lines += [f"vn {x:.9g} {y:.9g} {z:.9g}" for x, y, z in mesh.normals]
+    lines.append("usemtl surface")
+    for k, tri in enumerate(f):  # OBJ indices are 1-based; texture coordinates are per corner
+        if mesh.normals is not None:
+            lines.append("f " + " ".join(f"{i + 1}/{3 * k + c + 1}/{i + 1}" for c, i in enumerate(tri)))
+        else:
+            lines.append("f " + " ".join(f"{i + 1}/{3 * k + c + 1}" for c, i in enumerate(tri)))
+    atomic_write_text(path, "\n".join(lines) + "\n")
+
+
+def write_mesh(folder: Path, name: str, mesh) -> Path:
+    """Write `mesh` into `folder` as NAME.obj (with a texture image) or NAME.ply; returns the path."""
+    if mesh.texture is not None and mesh.uvs is not None:
+        write_obj(folder / f"{name}.obj", mesh)
+        return folder / f"{name}.obj"
+    write_ply(folder / f"{name}.ply", mesh)
+    return folder / f"{name}.ply"
+
+
 def main(cfg: Config) -> int:
     import json
 
-    from lftools.scene.builtin import build_benchmark
     from lftools.errors import ConfigError
+    from lftools.scene.builtin import build_benchmark
+    from lftools.scene.corpus import build_corpus_scene
     from lftools.scene.model import write_scene
 
     from .common import progress, save_config
 
     if cfg.name not in SCENES:
         raise ConfigError(f"no built-in scene named {cfg.name!r} (known: {', '.join(SCENES)})")
-    if cfg.frames < 2:
+    if cfg.frames is not None and cfg.frames < 2:
         raise ConfigError(f"--frames must be >= 2, got {cfg.frames}")
-    if len(cfg.resolution) != 2 or min(cfg.resolution) < 1:
+    if cfg.resolution is not None and (len(cfg.resolution) != 2 or min(cfg.resolution) < 1):
         raise ConfigError(f"--resolution needs two positive integers, got {cfg.resolution}")
-    doc, meshes = build_benchmark(frames=cfg.frames, resolution=tuple(cfg.resolution))
+    if cfg.name == "benchmark":
+        kw = {k: v for k, v in (("frames", cfg.frames), ("resolution", None if cfg.resolution is None else tuple(cfg.resolution)))
+              if v is not None}
+        doc, meshes = build_benchmark(**kw)
+    else:
+        doc, meshes = build_corpus_scene(cfg.name, frames=cfg.frames, resolution=cfg.resolution)
     out = Path(cfg.output)
     with progress(total=len(meshes), desc="write meshes", unit="mesh") as bar:
         for name, mesh in meshes.items():
-            write_ply(out / "meshes" / f"{name}.ply", mesh)
+            write_mesh(out / "meshes", name, mesh)
             bar.update(1)
     write_scene(out / "scene.toml", doc)  # validates against formats/scene.schema.json first
     n_tri = {name: int(len(m.triangles)) for name, m in meshes.items()}

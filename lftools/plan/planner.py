@@ -55,16 +55,19 @@ from __future__ import annotations
 import copy
 import math
 import os
-from dataclasses import asdict, dataclass
+from dataclasses import asdict, dataclass, replace
 
 import numpy as np
 
+from lftools.errors import ConfigError
 from lftools.scene.model import Scene
-from lftools.fields.slabs import SLAB_AXES, make_slabs, model_box
+from lftools.fields.slabs import MIN_HALF_FRACTION, SLAB_AXES, make_slabs, model_box
 from lftools.codec.table import index_bits
 
 PLAN_FORMAT = "lftools-plan"
-PLAN_VERSION = 1
+PLAN_VERSION = 2
+READABLE_VERSIONS = (1, 2)
+"""Plan versions this lftools reads (formats/plan.md: version 2 added steps, budget, shapes)."""
 SAMPLES_PER_BOX = 125
 """Points per model box (5×5×5 grid) whose rays are counted."""
 
@@ -162,8 +165,43 @@ class PlanOptions:
     """Below this codebook size VQ does not pay: store raw."""
     raw_codebook_fraction: float = 0.25
     """Store raw where the codebook alone would take this fraction of the raw bytes."""
-    flat_fraction: float = 1e-3
-    """A model is flat along an axis whose extent is at most this × its largest extent."""
+    thin_fraction: float = 0.05
+    """A model is plane-like when its thickness (extent along its thinnest principal axis) is at
+    most this × its largest extent, whatever the axis and its orientation in the model frame:
+    one slab per side of the plane that is seen, st 1×1 (the depth-corrected pinhole reprojects a
+    plane exactly), stored normals. The issue's 4 × 0.05 × 4 m box floor is 0.0125; its side
+    faces, 5 cm, are not recorded (README "Scene corpus": room)."""
+    max_mb: float | None = 2000.0
+    """Largest plan, raw MB (5 B a ray): a plan that needs more to hold the target is an error
+    (`BudgetError`) naming the models that need the most and what they would get at the cap.
+    2 GB raw is about 2.4 GB stored, which `lftools bake` holds in memory until it writes, and
+    1.9 GB more in the numba renderer's arrays. None: no cap."""
+    bake_mrays_per_s: float = 6.9
+    """Bake rate, M rays a second, for the bake-time estimate (README "How it works": the
+    benchmark's 75.2 M rays in 10.9 s on this 2-core machine)."""
+    bake_mrays_per_s_textured: float = 4.1
+    """Bake rate of meshes with texture images, which take the numpy path (README Benchmarks:
+    numpy bake 4.1 M rays/s)."""
+    bake_base_mb: float = 370.0
+    """Resident memory of `lftools bake` before its first ray (Python, numpy, open3d, numba, h5py,
+    the meshes), MB: a bake of 25 k rays peaked at 371.5 MB here (README "Scene corpus")."""
+    bake_quantize_bytes_per_ray: float = 23.0
+    """Bytes a ray of the largest slab takes beyond its stored fields while it is quantised
+    (float32 depths, masks, temporaries; lftools.fields.bake.quantize_depth). Fitted with the two
+    below to the peak memory of 17 `lftools bake` runs, 25 k to 75 M rays (README "Scene corpus")."""
+    bake_batch_bytes_per_ray: float = 47.0
+    """Bytes a ray of one bake batch (up to 2M rays) takes: float32 rays, float64 lengths, open3d's
+    hit arrays (the numba path)."""
+    bake_batch_bytes_per_ray_textured: float = 160.0
+    """The same for meshes with texture images, whose hits are shaded by the numpy path."""
+    loop_rounds: int = 4
+    """Closed loop: re-bakes after the first bake (each re-bakes only the models whose settings
+    change); 0 plans by rule only."""
+    loop_frames: int = 4
+    """Closed loop: frames measured, spread over the animation, plus a frame for each model that
+    they do not show near its largest (lftools.plan.loop.sample_frames)."""
+    loop_tolerance_db: float = 0.5
+    """Closed loop: stop when the measured mean PSNR is within this of the target."""
 
     @property
     def budget_scale(self) -> float:
@@ -172,8 +210,10 @@ class PlanOptions:
 
     @property
     def samples_per_pixel(self) -> float:
-        # Beyond 2 samples a pixel the image, not the uv grid, limits; below 0.5 it aliases.
-        return float(np.clip(self.uv_samples_per_pixel * self.budget_scale, 0.5, 2.0))
+        # Beyond 2 samples a pixel the image, not the uv grid, limits. Below 0.5 detail aliases,
+        # but a plan that overshoots its target may go there (README "Scene corpus": the
+        # closeup's relief still renders 31.7 dB at 0.5): the floor is 0.25.
+        return float(np.clip(self.uv_samples_per_pixel * self.budget_scale, 0.25, 2.0))
 
     @property
     def parallax_px(self) -> float:
@@ -212,17 +252,28 @@ def _ray_box(o, d, lo, hi):
     return np.minimum(t1, t2).max(axis=1), np.maximum(t1, t2).min(axis=1)
 
 
-def camera_samples(scene: Scene, bounds: dict, *, step_px: int = 4, near_m: float = 0.05) -> dict:
+def camera_samples(scene: Scene, bounds: dict, *, step_px: int = 4, near_m: float = 0.05, meshes: dict | None = None) -> dict:
     """What the camera sees of each model over the animation.
 
     Per model: 'dirs' (N, 3) unit directions of the camera rays that cross an instance's box,
     model frame; 'points' (N, 3) where they enter it (model frame); 'px_per_m' (N,) the
-    screen scale there (f / z, pixels per metre); 'frames' the frame indices in which it is
-    seen; 'px_per_m_unseen' the largest f / distance to the box centre over all frames (the
-    scale it would have in view, for models only the lights see).
+    screen scale there (f / z, pixels per metre); 'on_surface' (N,) bool: the ray hits the
+    mesh (when `meshes` are given: model name → MeshData), and then 'px_per_m' is the scale at
+    the hit, not at the box entry (a camera inside a ring's box sees the ring metres away, not
+    at `near_m`); 'frames' the frame indices in which it is seen; 'per_frame' frame index →
+    camera rays that cross its boxes there; 'px_per_m_unseen' the largest f / distance to
+    the box centre over all frames (the scale it would have in view, for models only the
+    lights see); 'positions' (M, 3) the camera in the model frame, one per instance and frame
+    in which it is seen.
     """
-    out = {m: {"dirs": [], "points": [], "px_per_m": [], "frames": set(), "px_per_m_unseen": 0.0} for m in bounds}
+    out = {m: {"dirs": [], "points": [], "px_per_m": [], "on_surface": [], "positions": [], "frames": set(),
+               "px_per_m_unseen": 0.0, "per_frame": {}} for m in bounds}
     boxes = {m: model_box(*b) for m, b in bounds.items()}
+    casters = {}
+    if meshes:
+        from lftools.fields.bake import cast, raycasting_scene
+
+        casters = {m: raycasting_scene(meshes[m]) for m in bounds if m in meshes}
     for fr in scene.frames:
         cam = fr.camera
         _, dirs = cam.rays()
@@ -252,14 +303,24 @@ def camera_samples(scene: Scene, bounds: dict, *, step_px: int = 4, near_m: floa
             if not hit.any():
                 continue
             te = np.maximum(t0[hit], 0.0)
+            on = np.zeros(int(hit.sum()), bool)
+            if ob.model in casters:
+                th = cast(casters[ob.model], np.broadcast_to(o, (len(te), 3)), dm[hit])["t_hit"].astype(np.float64)
+                on = np.isfinite(th)
+                te = np.where(on, th, te)
             rec["dirs"].append(dm[hit])
-            rec["points"].append(o + te[:, None] * dm[hit])
+            rec["points"].append(o + np.maximum(t0[hit], 0.0)[:, None] * dm[hit])
             rec["px_per_m"].append(f_px / np.maximum(te * (dw[hit] @ fwd), near_m))
+            rec["on_surface"].append(on)
+            rec["positions"].append(o)
             rec["frames"].add(fr.index)
+            rec["per_frame"][fr.index] = rec["per_frame"].get(fr.index, 0) + int(hit.sum())
     for rec in out.values():
         for k in ("dirs", "points"):
             rec[k] = np.concatenate(rec[k]) if rec[k] else np.zeros((0, 3))
         rec["px_per_m"] = np.concatenate(rec["px_per_m"]) if rec["px_per_m"] else np.zeros(0)
+        rec["on_surface"] = np.concatenate(rec["on_surface"]) if rec["on_surface"] else np.zeros(0, bool)
+        rec["positions"] = np.array(rec["positions"]).reshape(-1, 3)
         rec["frames"] = sorted(rec["frames"])
     return out
 
@@ -320,14 +381,82 @@ def _fmt_counts(c: dict) -> str:
     return ", ".join(f"{k} {v}" for k, v in c.items() if v) or "none"
 
 
-def plan_model(name: str, bmin, bmax, cam: dict, lights: dict, options: PlanOptions, *, instances=()) -> dict:
-    """The plan entry of one model (formats/plan.md, models.NAME) from its camera and light samples."""
+def shape_of(vertices, triangles=None) -> dict:
+    """How plane-like a mesh is, whatever its orientation in the model frame.
+
+    The principal axes of its surface (area-weighted second moments of its triangles; of the
+    vertices when no triangles are given): `normal` (3,) the unit axis of least spread,
+    `center` a point of the mid-plane, `thickness_m` the extent of the vertices along the
+    normal, `extent_m` their largest extent along the other two axes, `ratio` = thickness /
+    extent (0 for a plane; 0.0125 for a 4 × 0.05 × 4 m box, turned any way).
+    """
+    v = np.asarray(vertices, np.float64)
+    if triangles is not None and len(triangles):
+        tri = v[np.asarray(triangles)]
+        area = 0.5 * np.linalg.norm(np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0]), axis=1)
+        g = tri.mean(axis=1)
+        w = area / max(float(area.sum()), 1e-300)
+        mu = w @ g
+        dg = g - mu
+        # a uniform triangle's own second moment about its centroid is Σ_k (v_k − g)(v_k − g)ᵀ / 12
+        dv = tri - g[:, None, :]
+        cov = np.einsum("f,fi,fj->ij", w, dg, dg) + np.einsum("f,fki,fkj->ij", w, dv, dv) / 12.0
+    else:
+        mu = v.mean(axis=0)
+        dv = v - mu
+        cov = dv.T @ dv / max(len(v), 1)
+    vals, vecs = np.linalg.eigh(cov)  # ascending
+    n = vecs[:, 0]
+    a = int(np.argmax(np.abs(n)))
+    n = n if n[a] >= 0 else -n
+    thick = float(np.ptp(v @ n))
+    extent = _in_plane_extent(v @ vecs[:, 1:])
+    mid = float((v @ n).max() + (v @ n).min()) / 2
+    center = mu + (mid - float(mu @ n)) * n  # on the mid-plane of the vertices along n
+    return {"normal": [float(x) for x in n], "center": [float(x) for x in center], "thickness_m": thick,
+            "extent_m": extent, "ratio": thick / extent if extent > 0 else 1.0}
+
+
+def _in_plane_extent(p: np.ndarray) -> float:
+    """The longer side of the smallest bounding rectangle (by its longer side) of points (N, 2),
+    over the directions of their convex hull's edges: 4 for a 4 × 4 m square (not its 5.7 m
+    diagonal), whatever way the principal axes of a square happened to fall."""
+    from scipy.spatial import ConvexHull, QhullError
+
+    try:
+        hull = p[ConvexHull(p).vertices]
+    except (QhullError, ValueError):  # collinear or too few points
+        return float(np.ptp(p, axis=0).max())
+    e = np.roll(hull, -1, axis=0) - hull
+    e = e[np.linalg.norm(e, axis=1) > 0]
+    u = e / np.linalg.norm(e, axis=1, keepdims=True)
+    w = np.stack([-u[:, 1], u[:, 0]], axis=1)
+    a, b = hull @ u.T, hull @ w.T  # (H, edges)
+    return float(np.maximum(np.ptp(a, axis=0), np.ptp(b, axis=0)).min())
+
+
+def shape_from_bounds(bmin, bmax) -> dict:
+    """`shape_of` from a bounding box alone: its thinnest axis is the candidate normal."""
+    ext = np.asarray(bmax, np.float64) - np.asarray(bmin, np.float64)
+    a = int(np.argmin(ext))
+    n = np.zeros(3)
+    n[a] = 1.0
+    center = (np.asarray(bmin, np.float64) + np.asarray(bmax, np.float64)) / 2
+    return {"normal": [float(x) for x in n], "center": [float(x) for x in center], "thickness_m": float(ext[a]),
+            "extent_m": float(ext.max()), "ratio": float(ext[a] / ext.max()) if ext.max() > 0 else 1.0}
+
+
+def plan_model(name: str, bmin, bmax, cam: dict, lights: dict, options: PlanOptions, *, instances=(),
+               shape: dict | None = None) -> dict:
+    """The plan entry of one model (formats/plan.md, models.NAME) from its camera and light
+    samples; shape: `shape_of` its mesh (default: `shape_from_bounds`)."""
     o = options
     bmin, bmax = np.asarray(bmin, float), np.asarray(bmax, float)
     raw_half = (bmax - bmin) / 2
     center, half = model_box(bmin, bmax)
-    ext = bmax - bmin
-    flat_axes = [i for i in range(3) if ext[i] <= o.flat_fraction * ext.max()]
+    shape = shape or shape_from_bounds(bmin, bmax)
+    plane = shape["ratio"] <= o.thin_fraction
+    normal = np.asarray(shape["normal"], float)
     seen = len(cam["dirs"]) > 0
     lit = len(lights["dirs"]) > 0
     reasons, measures = {}, {}
@@ -337,22 +466,37 @@ def plan_model(name: str, bmin, bmax, cam: dict, lights: dict, options: PlanOpti
     cam_margin = slab_counts(cam["dirs"], margin=o.slab_margin)
     light_dom = slab_counts(lights["dirs"])
     light_margin = slab_counts(lights["dirs"], margin=o.slab_margin)
+    a = int(np.argmax(np.abs(normal)))
     measures.update(camera_rays=cam_dom, light_rays=light_dom, frames_seen=len(cam["frames"]),
-                    lights=lights["lights"], flat_axis="xyz"[flat_axes[0]] if flat_axes else None)
-    if flat_axes:
-        a = flat_axes[0]
-        sides = []
-        for sign in (1, -1):  # slab '+a' records rays travelling towards -a
-            n_cam = int((-sign * cam["dirs"][:, a] > 0).sum())
-            n_light = int((-sign * lights["dirs"][:, a] > 0).sum())
-            if n_cam or n_light:
-                sides.append(("+" if sign > 0 else "-") + "xyz"[a])
-        if not sides:
-            sides = ["+" + "xyz"[a]]
-        slabs = sides
-        reasons["slabs"] = (f"flat along model {'xyz'[a]}: one slab per side of the plane that a camera or light is on "
-                            f"({', '.join(slabs)}); a ray at any angle crosses the uv plane on the surface")
-        cam_slabs = [s for s in slabs if (-SLAB_AXES[s][1] * cam["dirs"][:, a] > 0).any()] or slabs
+                    lights=lights["lights"], flat_axis="xyz"[a] if plane else None,
+                    thickness_ratio=shape["ratio"], plane_normal=normal if plane else None)
+    if plane:
+        # One slab per side of the plane that a camera or light is on, on the model axis nearest
+        # its normal: every ray that reaches that side is drawn from it, grazing ones included
+        # (the renderer takes the most head-on baked slab, and a pinhole lookup whose own uv
+        # crossing misses starts where the ray enters the box).
+        # A camera or light on the + side of the plane (beyond half its thickness) sees that side
+        # only; slab '+a' records the rays travelling towards -a, which reach the + side.
+        c0 = np.asarray(shape.get("center", center), float)
+        h_t = shape["thickness_m"] / 2
+        cam_s = (np.asarray(cam.get("positions", np.zeros((0, 3)))).reshape(-1, 3) - c0) @ normal
+        lpos = [np.asarray(p).reshape(-1, 3) for p in lights["positions"].values()]
+        light_s = (np.concatenate(lpos) - c0) @ normal if lpos else np.zeros(0)
+        sides, cam_sides = [], []
+        for sign in (1, -1):
+            name_s = ("+" if sign > 0 else "-") + "xyz"[a]
+            on_cam = bool((sign * cam_s > -h_t).any())
+            if on_cam or bool((sign * light_s > -h_t).any()):
+                sides.append(name_s)
+            if on_cam:
+                cam_sides.append(name_s)
+        slabs = sides or ["+" + "xyz"[a]]
+        tilt = math.degrees(math.acos(min(1.0, abs(float(normal[a])))))
+        reasons["slabs"] = (f"plane-like: {shape['thickness_m']:.3g} m thick, {shape['ratio']:.4f} of its "
+                            f"{shape['extent_m']:.3g} m (<= {o.thin_fraction:g}), normal {tilt:.0f}° from model "
+                            f"{'xyz'[a]}: one slab per side of the plane that a camera or light is on "
+                            f"({', '.join(slabs)}); its side faces are not recorded")
+        cam_slabs = [s for s in slabs if s in cam_sides] or slabs
         res_slabs = cam_slabs
     else:
         slabs = [s for s in SLAB_AXES if cam_margin[s] or light_margin[s]]
@@ -373,7 +517,11 @@ def plan_model(name: str, bmin, bmax, cam: dict, lights: dict, options: PlanOpti
     D = next(iter(slab_geo.values())).distance
 
     # -- screen scale and uv -------------------------------------------------------------
-    if seen:
+    on = cam.get("on_surface")
+    if seen and on is not None and on.any():
+        px_per_m = float(cam["px_per_m"][on].max())
+        scale_why = f"largest scale on screen {px_per_m:.0f} px/m (nearest surface point a camera ray hits, over {len(cam['frames'])} frames)"
+    elif seen:
         px_per_m = float(cam["px_per_m"].max())
         scale_why = f"largest scale on screen {px_per_m:.0f} px/m (nearest point of the box a camera ray crosses, over {len(cam['frames'])} frames)"
     else:
@@ -402,7 +550,9 @@ def plan_model(name: str, bmin, bmax, cam: dict, lights: dict, options: PlanOpti
         z = float(raw_half[axis])
         g = slab_geo[s]
         sel = _slab_names(cam["dirs"]) == s if seen else np.zeros(0, bool)
-        if z * px_per_m <= 1e-9:
+        if plane:
+            pinhole_px[s] = 0.0  # the pinhole's depth correction reprojects a plane exactly
+        elif z * px_per_m <= 1e-9:
             pinhole_px[s] = 0.0
         else:
             if sel.any():
@@ -428,9 +578,11 @@ def plan_model(name: str, bmin, bmax, cam: dict, lights: dict, options: PlanOpti
     measures.update(depth_extent_m={s: float(raw_half[SLAB_AXES[s][0]]) for s in res_slabs}, resolution_slabs=res_slabs,
                     pinhole_parallax_px={s: round(v, 3) for s, v in pinhole_px.items()}, parallax_px=par)
     if st == [1, 1]:
-        why = "flat (depth extent 0)" if all(v == 0 for v in pinhole_px.values()) else \
-            f"a single pinhole's parallax is at most {max(pinhole_px.values()):.2f} px"
-        reasons["st"] = f"{why} <= {P:g} px: st 1x1 (depth-corrected pinhole)"
+        why = ("plane-like (flat or thin): a single pinhole reprojects a plane exactly through its depth" if plane else
+               "flat (depth extent 0)" if all(v == 0 for v in pinhole_px.values()) else
+               f"a single pinhole's parallax is at most {max(pinhole_px.values()):.2f} px")
+        reasons["st"] = (f"{why}: st 1x1 (depth-corrected pinhole)" if plane else
+                         f"{why} <= {P:g} px: st 1x1 (depth-corrected pinhole)")
     else:
         worst = max(pinhole_px, key=pinhole_px.get)
         reasons["st"] = (f"a single pinhole would leave {pinhole_px[worst]:.1f} px of parallax ({worst}, depth extent "
@@ -443,7 +595,7 @@ def plan_model(name: str, bmin, bmax, cam: dict, lights: dict, options: PlanOpti
     # surface point displaced by z × w / 2, whose normal differs by about that over the
     # model's smallest radius r. Stored normals come with the view lookup instead.
     moving = any(len(p) > 1 and np.ptp(p, axis=0).max() > 1e-6 * max(1.0, float(half.max())) for p in lights["positions"].values())
-    radius = float(min(x for x in raw_half if x > o.flat_fraction * raw_half.max())) if raw_half.max() > 0 else 1.0
+    radius = float(min(x for x in raw_half if x > MIN_HALF_FRACTION * raw_half.max())) if raw_half.max() > 0 else 1.0
     light_slabs = [s for s in slabs if light_margin[s]] or slabs
     ratio_err = {}
     if st != [1, 1]:
@@ -475,9 +627,37 @@ def plan_model(name: str, bmin, bmax, cam: dict, lights: dict, options: PlanOpti
     bake = {"slabs": slabs, "uv": [int(x) for x in uv], "st": [int(x) for x in st], "diffuse": diffuse,
             "depth_bits": 8, "st_distance": float(o.st_distance)}
     codec, codec_reasons, est = choose_codec(bmin, bmax, bake, o)
+    est.update(estimate_cost(bmin, bmax, bake, o, textured=bool(shape.get("textured", False))))
     reasons.update(codec_reasons)
     return {"instances": list(instances), "bake": bake, "codec": codec, "reasons": reasons,
             "measures": _jsonable(measures), "estimate": est}
+
+
+def estimate_cost(bmin, bmax, bake: dict, options: PlanOptions, *, textured: bool = False) -> dict:
+    """Bake seconds (rays / the bake rate) and the bake's memory for one model: 'kept_mb' its
+    stored fields (held until the container is written), 'transient_mb' what its largest slab
+    takes beyond them while it is baked: its quantisation arrays and one ray batch."""
+    from lftools.fields.bake import BATCH_RAYS
+
+    center, half = model_box(bmin, bmax)
+    slabs = make_slabs(center, half, bake["slabs"], bake["uv"], bake["st"], bake.get("st_distance", 2.0))
+    rays = sum(s.rays for s in slabs.values())
+    bpr = 3 + (1 if bake.get("diffuse", "ratio") == "ratio" else 2) + (1 if bake.get("depth_bits", 8) <= 8 else 2)
+    rate = options.bake_mrays_per_s_textured if textured else options.bake_mrays_per_s
+    biggest = max(s.rays for s in slabs.values())
+    batch = options.bake_batch_bytes_per_ray_textured if textured else options.bake_batch_bytes_per_ray
+    return {"bake_s": rays / (rate * 1e6), "kept_mb": rays * bpr / 1e6,
+            "transient_mb": (biggest * options.bake_quantize_bytes_per_ray + min(biggest, BATCH_RAYS) * batch) / 1e6}
+
+
+def bake_peak_mb(models: dict, options: PlanOptions, key: str = "estimate") -> float:
+    """Peak resident memory of `lftools bake`, MB: the process before its first ray, every
+    model's stored fields (the stage writes the container at the end) and the largest
+    transient of one model's slab."""
+    ests = [m[key] for m in models.values()]
+    if not ests:
+        return options.bake_base_mb
+    return options.bake_base_mb + sum(e["kept_mb"] for e in ests) + max(e["transient_mb"] for e in ests)
 
 
 def slab_parallax_px(raw_half, slab, st, px_per_m: float) -> list:
@@ -553,7 +733,7 @@ def choose_codec(bmin, bmax, bake: dict, options: PlanOptions) -> tuple[dict, di
 def _jsonable(x):
     if isinstance(x, dict):
         return {str(k): _jsonable(v) for k, v in x.items()}
-    if isinstance(x, (list, tuple)):
+    if isinstance(x, (list, tuple, np.ndarray)):
         return [_jsonable(v) for v in x]
     if isinstance(x, (np.floating, float)):
         return round(float(x), 6)
@@ -564,39 +744,137 @@ def _jsonable(x):
     return x
 
 
-def _totals(models: dict, key: str = "estimate") -> dict:
-    keys = ("rays", "raw_mb", "stored_mb", "vq_total_mb")
-    return {k: (int if k == "rays" else float)(sum(m[key].get(k, 0) for m in models.values())) for k in keys}
+TOTAL_KEYS = ("rays", "raw_mb", "stored_mb", "vq_total_mb", "bake_s")
 
 
-def plan_scene(scene: Scene, bounds: dict, *, options: PlanOptions = PlanOptions()) -> dict:
-    """The plan document (formats/plan.md) of a scene: per model its settings, reasons,
-    measures and size estimate, the same estimate for the scene's own settings, and totals.
+def _totals(models: dict, options: PlanOptions, key: str = "estimate") -> dict:
+    out = {k: (int if k == "rays" else float)(sum(m[key].get(k, 0) for m in models.values())) for k in TOTAL_KEYS}
+    out["bake_peak_mb"] = bake_peak_mb(models, options, key)
+    return out
 
-    bounds: model name → (bmin, bmax), model frame, metres (the meshes' bounds).
-    """
-    cams = camera_samples(scene, bounds, step_px=options.ray_step_px, near_m=options.near_m)
-    lights = light_samples(scene, bounds, grid=options.light_grid, spot_margin_deg=options.spot_margin_deg)
+
+def mesh_shape(mesh) -> dict:
+    """`shape_of` a MeshData, plus 'textured' (a texture image: the bake takes the numpy path)."""
+    out = shape_of(mesh.vertices, mesh.triangles)
+    out["textured"] = bool(mesh.texture is not None and mesh.colors is None)
+    return out
+
+
+def survey(scene: Scene, bounds: dict, options: PlanOptions = PlanOptions(), meshes: dict | None = None) -> dict:
+    """What the camera and the lights see of every model over the animation (the expensive
+    part of a plan, kept apart so that the closed loop re-plans without repeating it);
+    meshes (model name → MeshData): the screen scale is taken where camera rays hit them."""
     instances = {}
     for ob in scene.frames[0].objects:
         instances.setdefault(ob.model, []).append(ob.name)
+    return {"cams": camera_samples(scene, bounds, step_px=options.ray_step_px, near_m=options.near_m, meshes=meshes),
+            "lights": light_samples(scene, bounds, grid=options.light_grid, spot_margin_deg=options.spot_margin_deg),
+            "instances": instances}
+
+
+def _given(model) -> dict:
+    b = model.bake
+    return {"slabs": list(b.slabs), "uv": list(b.uv), "st": list(b.st), "diffuse": b.diffuse, "depth_bits": b.depth_bits,
+            "st_distance": b.st_distance}
+
+
+def plan_scene(scene: Scene, bounds: dict, *, options: PlanOptions = PlanOptions(), shapes: dict | None = None,
+               offsets: dict | None = None, seen: dict | None = None) -> dict:
+    """The plan document (formats/plan.md) of a scene: per model its settings, reasons,
+    measures and size estimate, the same estimate for the scene's own settings, and totals.
+
+    bounds: model name → (bmin, bmax), model frame, metres (the meshes' bounds); shapes:
+    model name → `mesh_shape` of its mesh (default: judged from the bounds); offsets: model
+    name → dB added to the target for that model's budgets (the closed loop's refinements,
+    lftools/plan/loop.py); seen: a `survey` of this scene (computed when not given).
+    Rule only: nothing is baked or rendered here.
+    """
+    sv = seen or survey(scene, bounds, options)
+    shapes, offsets = shapes or {}, offsets or {}
     models = {}
     for name in scene.models:
         if name not in bounds:
             continue
-        m = plan_model(name, *bounds[name], cams[name], lights[name], options, instances=instances.get(name, ()))
+        opt = options if not offsets.get(name) else replace(options, target_psnr_db=options.target_psnr_db + offsets[name])
+        m = plan_model(name, *bounds[name], sv["cams"][name], sv["lights"][name], opt, instances=sv["instances"].get(name, ()),
+                       shape=shapes.get(name))
+        m["offset_db"] = round(float(offsets.get(name, 0.0)), 3)
         given = scene.models[name]
-        gb = {"slabs": list(given.bake.slabs), "uv": list(given.bake.uv), "st": list(given.bake.st),
-              "diffuse": given.bake.diffuse, "depth_bits": given.bake.depth_bits, "st_distance": given.bake.st_distance}
+        gb = _given(given)
         m["given"] = {"bake": gb, "codec": {"block": list(given.codec.block), "codewords": int(given.codec.codewords)}}
         m["given"]["estimate"] = estimate_bytes(*bounds[name], gb, m["given"]["codec"])
+        m["given"]["estimate"].update(estimate_cost(*bounds[name], gb, options, textured=bool((shapes.get(name) or {}).get("textured"))))
         m["given"]["measures"] = given_measures(*bounds[name], gb, m["measures"])
         models[name] = m
     return {"format": PLAN_FORMAT, "version": PLAN_VERSION, "scene_name": scene.name,
             "target_psnr_db": options.target_psnr_db, "options": asdict(options),
-            "models": models, "totals": _totals(models),
-            "given_totals": {k: (int if k == "rays" else float)(sum(m["given"]["estimate"].get(k, 0) for m in models.values()))
-                             for k in ("rays", "raw_mb", "stored_mb", "vq_total_mb")}}
+            "models": models, "totals": _totals(models, options),
+            "given_totals": _totals({k: m["given"] for k, m in models.items()}, options)}
+
+
+# ---------------------------------------------------------------------------------------
+# Budgets
+
+
+class BudgetError(ConfigError):
+    """A plan needs more than the budget (--max-mb): one line naming the models that need the
+    most and what they would get at the cap."""
+
+
+def offset_at_cap(plan_at, cap_mb: float, *, lo: float = -40.0, hi: float = 0.0, iters: int = 24) -> float:
+    """The largest common dB offset (≤ hi) whose plan fits `cap_mb` raw MB: bisection on
+    plan_at(offset) → plan, whose raw MB grows with the offset. lo if even that does not fit."""
+    if plan_at(hi)["totals"]["raw_mb"] <= cap_mb:
+        return hi
+    if plan_at(lo)["totals"]["raw_mb"] > cap_mb:
+        return lo
+    for _ in range(iters):
+        mid = (lo + hi) / 2
+        if plan_at(mid)["totals"]["raw_mb"] <= cap_mb:
+            lo = mid
+        else:
+            hi = mid
+    return lo
+
+
+def budget_message(plan: dict, capped: dict | None, cap_mb: float, *, measured_db: float | None = None, top: int = 3) -> str:
+    """One line: the plan's raw MB against the cap, the `top` models needing the most (their
+    uv, st and MB) and what they would get at the cap (the plan `capped`, or nothing fits)."""
+    t = plan["totals"]["raw_mb"]
+    need = sorted(plan["models"].items(), key=lambda kv: -kv[1]["estimate"]["raw_mb"])[:top]
+
+    def fmt(b, mb):
+        return f"uv {b['uv'][0]}x{b['uv'][1]} st {b['st'][0]}x{b['st'][1]} {len(b['slabs'])} slab(s) {mb:.0f} MB"
+
+    parts = []
+    for name, m in need:
+        s = f"{name} {fmt(m['bake'], m['estimate']['raw_mb'])}"
+        if capped is not None:
+            c = capped["models"][name]
+            s += f" -> {fmt(c['bake'], c['estimate']['raw_mb'])}"
+        parts.append(s)
+    at_cap = ("nothing fits the cap" if capped is None else
+              f"at the cap: {capped['totals']['raw_mb']:.0f} MB"
+              + (f", measured {measured_db:.1f} dB" if measured_db is not None else
+                 f", budgets {_common_offset(capped):+.1f} dB"))
+    return (f"plan for {plan['target_psnr_db']:g} dB needs {t:.0f} MB raw > --max-mb {cap_mb:g}; most: "
+            + "; ".join(parts) + f"; {at_cap} (raise --max-mb or lower --target-psnr)")
+
+
+def check_budget(plan: dict, plan_at, cap_mb: float | None) -> None:
+    """Raise BudgetError when `plan` (by rule, unmeasured) is over `cap_mb` raw MB; the message
+    names what the biggest models would get at the cap: plan_at(offset) → the plan with that
+    common dB offset on every model (`offset_at_cap` finds the one that fits)."""
+    if cap_mb is None or plan["totals"]["raw_mb"] <= cap_mb:
+        return
+    d = offset_at_cap(plan_at, cap_mb)
+    capped = plan_at(d)
+    raise BudgetError(budget_message(plan, capped if capped["totals"]["raw_mb"] <= cap_mb else None, cap_mb))
+
+
+def _common_offset(plan: dict) -> float:
+    offs = [m.get("offset_db", 0.0) for m in plan["models"].values()]
+    return float(min(offs)) if offs else 0.0
 
 
 # ---------------------------------------------------------------------------------------
@@ -674,8 +952,9 @@ def read_plan(path) -> dict:
         raise PlanError(f"{name}: not a JSON file: {e}") from None
     if not isinstance(doc, dict) or doc.get("format") != PLAN_FORMAT:
         raise PlanError(f"{name}: not an {PLAN_FORMAT} file (format is {doc.get('format') if isinstance(doc, dict) else None!r})")
-    if doc.get("version") != PLAN_VERSION:
-        raise PlanError(f"{name}: {PLAN_FORMAT} version {doc.get('version')} is not supported (this lftools reads {PLAN_VERSION})")
+    if doc.get("version") not in READABLE_VERSIONS:
+        raise PlanError(f"{name}: {PLAN_FORMAT} version {doc.get('version')} is not supported "
+                        f"(this lftools reads {', '.join(map(str, READABLE_VERSIONS))})")
     for m, entry in doc.get("models", {}).items():
         for key in ("bake", "codec", "reasons", "estimate"):
             if key not in entry:

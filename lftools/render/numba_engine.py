@@ -28,7 +28,7 @@ MODES = {name: i for i, name in enumerate(INTERPOLATORS)}
 NEAREST, BILINEAR_UV, QUADRILINEAR, DEPTH_CORRECTED = range(4)
 # slab parameter columns
 (P_CX, P_CY, P_CZ, P_AXIS, P_SIGN, P_DIST, P_UH0, P_UH1, P_SH0, P_SH1, P_NS, P_NT, P_NU, P_NV,
- P_OFF, P_DOFF, P_DSCALE, P_MISS, P_CELL, P_PIN, P_FLAT, P_NCOL) = range(22)
+ P_OFF, P_DOFF, P_DSCALE, P_MISS, P_CELL, P_PIN, P_FLAT, P_HX, P_HY, P_HZ, P_NCOL) = range(25)
 SLAB_ORDER = ("+x", "-x", "+y", "-y", "+z", "-z")
 
 
@@ -59,7 +59,7 @@ class FastRenderer:
                 slab_of[mi, SLAB_ORDER.index(sname)] = len(params)
                 params.append([*s.center, s.axis, s.sign, s.distance, *s.uv_half, *s.st_half, ns, nt, nu, nv, off,
                                sf.depth_offset, sf.depth_scale, sf.depth_miss, cell, float(is_pinhole(sf, cell, self.options)),
-                               float(is_flat(sf, cell, self.options))])
+                               float(is_flat(sf, cell, self.options)), *s.half])
                 c = np.zeros((s.rays, 5), np.uint8)
                 c[:, :3] = sf.ambient.reshape(-1, 3)
                 c[:, 3:3 + (1 if kinds[mi] == 0 else 2)] = sf.diffuse.reshape(s.rays, -1)
@@ -308,9 +308,33 @@ def _dc_residual(wst4, hk, err, tol):
 
 
 @njit(cache=True)
+def _slab_box_entry(p, si, o3, d3):
+    """Ray parameter (>= 0) where o + t d enters the model box of slab si, inf if it misses."""
+    t_in, t_out = -np.inf, np.inf
+    for k in range(3):
+        lo = p[si, P_CX + k] - p[si, P_HX + k]
+        hi = p[si, P_CX + k] + p[si, P_HX + k]
+        if d3[k] == 0.0:
+            if o3[k] < lo or o3[k] > hi:
+                return np.inf
+            continue
+        t1, t2 = (lo - o3[k]) / d3[k], (hi - o3[k]) / d3[k]
+        t_in = max(t_in, min(t1, t2))
+        t_out = min(t_out, max(t1, t2))
+    t_in = max(t_in, 0.0)
+    return t_in if t_out >= t_in else np.inf
+
+
+@njit(cache=True)
 def _depth_corrected(p, chan, depth, si, o3, d3, lam, ist4, wst4, z0, cov0, pinhole, opts, out, tmp):
     tol = opts[4] * p[si, P_CELL] + 2 * p[si, P_DSCALE]
     started = cov0 > 0
+    if pinhole and not started:
+        # as the reference: a ray whose own uv crossing reads MISS starts where it enters the box
+        t_in = _slab_box_entry(p, si, o3, d3)
+        if t_in < np.inf:
+            z0 = t_in - lam
+            started = True
     cols = np.empty((4, 5))
     hk = np.zeros(4, np.bool_)
     err = np.zeros(4)

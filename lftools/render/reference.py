@@ -94,11 +94,15 @@ class _Model:
 
 
 def is_flat(sf, cell: float, options: RenderOptions) -> bool:
-    """Every hit of the slab lies on its uv plane, within the agreement tolerance (a wall,
-    a floor): lookups there need no depth correction and the surface cannot shadow itself."""
+    """Every hit of the slab lies on its uv plane, within two depth steps (a wall, a floor
+    modelled as a plane): lookups there need no depth correction and the surface cannot
+    shadow itself."""
     hits = sf.depth[sf.hit]
-    span = float(hits.max() - hits.min()) * sf.depth_scale if hits.size else 0.0
-    return span <= options.consistency_cells * cell + 2 * sf.depth_scale
+    # The distance from the uv plane counts, not the spread, and not in uv cells: a thin box's
+    # top face lies flat 2.5 cm above its uv plane, and a plain lookup reads the point beside
+    # the hit by that depth over tan(elevation): 14 cm for a ray 10° above the floor.
+    far = float(np.abs(sf.depth_offset + sf.depth_scale * hits.astype(np.float64)).max()) if hits.size else 0.0
+    return far <= 2 * sf.depth_scale
 
 
 def is_pinhole(sf, cell: float, options: RenderOptions) -> bool:
@@ -237,6 +241,14 @@ def _depth_corrected(lut: _Lut, o, d, lam, st_idx, st_w, z0, cov0, chan0, option
     sp[..., b1] = c[b1] + ts_all[st_idx % nt]
     tol = options.consistency_cells * lut.cell + 2 * lut.step
     started = cov0 > 0
+    if lut.pinhole:
+        # A ray whose own uv crossing reads MISS may still hit what the pinhole saw: a grazing
+        # ray on a thin model (a box floor) or a ray from a camera close to the model crosses
+        # the uv plane beyond the surface it hits. It starts where it enters the model's box.
+        t_in, t_out = _box_hits(o, d, c - np.asarray(s.half), c + np.asarray(s.half), pad=0.0)
+        late = ~started & (t_out >= np.maximum(t_in, 0.0))
+        z0 = np.where(late, np.maximum(t_in, 0.0) - lam, z0)
+        started = started | late
 
     def evaluate(z, want):
         """Per st neighbour: hit, error (its depth minus P's along its ray), values."""

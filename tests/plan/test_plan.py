@@ -193,9 +193,10 @@ def test_the_frozen_example_plan_still_reads_and_has_todays_fields(tmp_path):
                    lights={"key": {"type": "point", "position": [0.5, 1.0, 3.0], "color": [1, 1, 1]}},
                    frames=[{"camera": {"position": [x, 0.5, 4.0]}} for x in (-1.0, 0.0, 1.0)])
     new = plan_of(doc, {"ball": sphere_bounds()})
-    assert set(new["models"]["ball"]) <= set(old["models"]["ball"]) | {"given"}
-    bad = dict(old, version=2)
+    # version 2 added each model's offset_db (the closed loop's refinement, formats/plan.md)
+    assert set(new["models"]["ball"]) <= set(old["models"]["ball"]) | {"given", "offset_db"}
+    bad = dict(old, version=PLAN_VERSION + 1)
     p = tmp_path / "plan.json"
     p.write_text(json.dumps(bad))
-    with pytest.raises(PlanError, match="version 2"):
+    with pytest.raises(PlanError, match=f"version {PLAN_VERSION + 1}"):
         read_plan(p)
