@@ -236,7 +236,7 @@ def write_chart(results: dict, path: Path) -> None:
 
     from lftools.atomic import atomic_path
 
-    fig, ax = plt.subplots(figsize=(8.5, 5.2), dpi=110)
+    fig, ax = plt.subplots(figsize=(9.5, 5.2), dpi=110)
     cmap = plt.get_cmap("tab10")
     for i, (name, r) in enumerate(results["scenes"].items()):
         c = cmap(i % 10)
@@ -252,9 +252,9 @@ def write_chart(results: dict, path: Path) -> None:
     ax.set_xscale("log")
     ax.set_xlabel("raw MB (5 B a ray)")
     ax.set_ylabel("mean rendered PSNR, dB (every frame, vs ground truth)")
-    ax.set_title("Scene corpus: the scene's own settings (open) → the plan (filled); shaded: target ± 1 dB")
+    ax.set_title("Scene corpus: the scene's own settings (open) → the plan (filled); shaded: target ± 1 dB", fontsize=10)
     ax.grid(True, which="both", alpha=0.3)
-    ax.legend(fontsize=8, loc="lower right")
+    ax.legend(fontsize=8, loc="upper left", bbox_to_anchor=(1.01, 1.0), borderaxespad=0.0)
     fig.tight_layout()
     with atomic_path(path) as tmp:
         fig.savefig(tmp, format="png")

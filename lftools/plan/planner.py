@@ -13,8 +13,12 @@ lights and poses) and chooses, for every model, with the reason for each choice:
   for every slab whose axis is within a factor 1 + `slab_margin` of the dominant one: a ray
   that sits on the 45° edge between two slabs keeps both, so that rays between the sampled
   ones and the surface points between the box samples stay covered. Shadows count as much as
-  the view: an overhead light reads the slab that faces up (DESIGN.md §2). A flat model
-  keeps only the side(s) of its plane that a camera or light is ever on.
+  the view: an overhead light reads the slab that faces up (DESIGN.md §2). A plane-like model
+  (`shape_of`: its thickness along its thinnest principal axis at most `thin_fraction` of its
+  extent, whatever the axis: a plane, a 4 × 0.05 × 4 m box floor, a tilted board) keeps one
+  slab per side of its plane that a camera or light is ever on, on the model axis nearest its
+  normal, with st 1×1: the renderer's depth-corrected pinhole reprojects a plane exactly, and
+  draws its grazing rays from that slab.
 - **uv**: samples along each uv axis = `uv_samples_per_pixel` × the axis's length in
   metres × the model's largest scale on screen (pixels per metre, f / z at the nearest point
   of its box that a camera ray crosses, over all frames), rounded up to `uv_multiple`.
@@ -47,8 +51,14 @@ rendered PSNR of `reference_psnr_db`; another target scales them (uv density up,
 budget down) by 10^((target − reference) / `psnr_db_per_decade`), a slope measured on the
 benchmark between targets 30 and 33.9 dB (README "Planning"); it is a fit to one scene.
 
-Compute only: no file I/O. The stage (pipelines/plan.py) loads the scene and the meshes'
-bounds, and writes the plan and the derived scene file (`planned_document`).
+Every plan carries its cost: raw and stored MB, bake seconds and the peak memory of `lftools
+bake` (`estimate_cost`, `bake_peak_mb`, constants fitted to measured bakes). `max_mb` caps
+it: `check_budget` (rule only) and the closed loop (lftools/plan/loop.py: propose by rule,
+measure, refine) raise `BudgetError`, one line naming the models that need the most and what
+they would get at the cap, instead of a plan that would not fit.
+
+Compute only: no file I/O. The stage (pipelines/plan.py) loads the scene and the meshes,
+and writes the plan and the derived scene file (`planned_document`).
 """
 from __future__ import annotations
 

@@ -200,3 +200,18 @@ def test_the_frozen_example_plan_still_reads_and_has_todays_fields(tmp_path):
     p.write_text(json.dumps(bad))
     with pytest.raises(PlanError, match=f"version {PLAN_VERSION + 1}"):
         read_plan(p)
+
+
+def test_the_version_2_example_plan_reads_with_its_steps():
+    from pathlib import Path
+
+    from lftools.plan.planner import read_plan
+
+    path = Path(__file__).resolve().parents[2] / "formats" / "examples" / "plan_v2.json"
+    p = read_plan(path)  # a ball on a floor (tests/plan/test_loop.py tiny_doc), lftools plan --target-psnr 30
+    assert p["version"] == 2 and p["steps"] and p["loop"]["chosen_round"] < len(p["steps"])
+    chosen = p["steps"][p["loop"]["chosen_round"]]
+    for m, entry in p["models"].items():  # the plan carries the chosen step's settings
+        b = entry["bake"]
+        assert chosen["settings"][m].startswith(f"{','.join(b['slabs'])} uv {b['uv'][0]}x{b['uv'][1]} st {b['st'][0]}x{b['st'][1]}")
+    assert p["totals"]["bake_peak_mb"] > 0 and all("offset_db" in m for m in p["models"].values())
