@@ -20,7 +20,7 @@ ifeq ($(PLAN),1)
 override SCENE := $(PLANNED)
 endif
 
-.PHONY: setup demo test scene bake truth render verify compress table bench stability plan export clean
+.PHONY: setup demo test scene bake truth render verify compress table bench stability plan export corpus clean
 
 setup: $(STAMP)
 
@@ -87,6 +87,9 @@ bench: setup
 
 stability: setup
 	$(LF) stability -o out/stability
+
+corpus: setup
+	$(LF) corpus -o out/corpus
 
 clean:
 	rm -rf out

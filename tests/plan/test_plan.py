@@ -193,9 +193,25 @@ def test_the_frozen_example_plan_still_reads_and_has_todays_fields(tmp_path):
                    lights={"key": {"type": "point", "position": [0.5, 1.0, 3.0], "color": [1, 1, 1]}},
                    frames=[{"camera": {"position": [x, 0.5, 4.0]}} for x in (-1.0, 0.0, 1.0)])
     new = plan_of(doc, {"ball": sphere_bounds()})
-    assert set(new["models"]["ball"]) <= set(old["models"]["ball"]) | {"given"}
-    bad = dict(old, version=2)
+    # version 2 added each model's offset_db (the closed loop's refinement, formats/plan.md)
+    assert set(new["models"]["ball"]) <= set(old["models"]["ball"]) | {"given", "offset_db"}
+    bad = dict(old, version=PLAN_VERSION + 1)
     p = tmp_path / "plan.json"
     p.write_text(json.dumps(bad))
-    with pytest.raises(PlanError, match="version 2"):
+    with pytest.raises(PlanError, match=f"version {PLAN_VERSION + 1}"):
         read_plan(p)
+
+
+def test_the_version_2_example_plan_reads_with_its_steps():
+    from pathlib import Path
+
+    from lftools.plan.planner import read_plan
+
+    path = Path(__file__).resolve().parents[2] / "formats" / "examples" / "plan_v2.json"
+    p = read_plan(path)  # a ball on a floor (tests/plan/test_loop.py tiny_doc), lftools plan --target-psnr 30
+    assert p["version"] == 2 and p["steps"] and p["loop"]["chosen_round"] < len(p["steps"])
+    chosen = p["steps"][p["loop"]["chosen_round"]]
+    for m, entry in p["models"].items():  # the plan carries the chosen step's settings
+        b = entry["bake"]
+        assert chosen["settings"][m].startswith(f"{','.join(b['slabs'])} uv {b['uv'][0]}x{b['uv'][1]} st {b['st'][0]}x{b['st'][1]}")
+    assert p["totals"]["bake_peak_mb"] > 0 and all("offset_db" in m for m in p["models"].values())
