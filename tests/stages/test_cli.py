@@ -147,6 +147,7 @@ MAKEFILE = {  # every `$(LF) ...` recipe of the Makefile → what it parses to (
     "stability -o out/stability": config("stability", output=P("out/stability")),
     "export $(EXPORT_INPUT) -o out/export --models head wall":
         config("export", input=P("out/fields.h5"), output=P("out/export"), models=["head", "wall"]),
+    "corpus -o out/corpus": config("corpus", output=P("out/corpus")),
 }
 MAKE_VARS = {"$(dir $(SCENE))": "out/scenes/benchmark/", "$(dir $(PLAN_INPUT))": "out/scenes/benchmark/", "$(SCENE)": S,
              "$(PLAN_INPUT)": S, "$(PLANNED)": "out/scenes/planned/scene.toml", "$(TARGET_PSNR)": "33.9",
@@ -228,7 +229,7 @@ CONFIG_KEYS = {  # the keys of each stage's saved *.config.json "config" (commit
     "verify": ["scene", "fields", "compressed", "output", "interp", "engine", "frames", "sheets", "table", "page", "charts"],
     "compress": ["fields", "output", "table", "scene", "models", "block", "codewords", "quantizer", "search", "coder",
                  "depth_weight", "train_size", "beam", "seed", "workers"],
-    "plan": ["scene", "output", "scene_out", "target_psnr"],
+    "plan": ["scene", "output", "scene_out", "target_psnr", "max_mb", "rounds"],
     "stability": ["output", "sweeps", "resolution", "engine"],
     "bench": ["output", "scene", "fields", "compressed", "work", "sections", "frames", "repeat", "rd_sweep", "rd_codewords",
               "rd_full_max", "train_size", "zstd_levels", "zstd_drop_bits", "webp_qualities", "scales", "interps",
@@ -247,7 +248,7 @@ def test_saved_config_values(tmp_path):
 
     save_config(parse_args(["scene", "benchmark", "-o", "out/scenes/benchmark"])[2], tmp_path / "a.json")
     assert json.loads((tmp_path / "a.json").read_text())["config"] == {
-        "name": "benchmark", "output": "out/scenes/benchmark", "frames": 24, "resolution": [320, 240]}
+        "name": "benchmark", "output": "out/scenes/benchmark", "frames": None, "resolution": None}
     save_config(parse_args(["compress", "out/fields.h5", "--table", ""])[2], tmp_path / "b.json")
     doc = json.loads((tmp_path / "b.json").read_text())
     assert doc["stage"] == "compress" and doc["config"]["table"] is None and doc["config"]["fields"] == "out/fields.h5"
