@@ -58,8 +58,14 @@ class EdgeOptions:
     lookup's depth, only where the plain lookup has coverage) or 'march' (`pinhole_march`)."""
     pinhole_fallback: bool = False
     """Look rays that miss in a 1x1 st slab up in the model's other slabs."""
+    grazing_ratio: bool = False
+    """Self-shadow lookups of 'ratio' models read cos θ from the samples that hit even where
+    the line misses: P lies on the model, so a miss there is a silhouette placed a little
+    off, and the light grazes P (the classic reading, 0, draws P in shadow)."""
     march_steps: int = 24
     """pinhole 'march': samples along the ray's part inside the model box."""
+    march_tol_cells: float = 1.5
+    """pinhole 'march': agreement tolerance, uv cells (plus two depth steps)."""
     march_refine: int = 6
     """pinhole 'march': bisection steps on the first crossing."""
 
@@ -213,7 +219,7 @@ class EdgeRenderer(LightFieldRenderer):
             chan = np.zeros((len(o), lut.chan.shape[1])) if want_chan else None
             sel = np.flatnonzero(ok)
             if sel.size:
-                tol = self.options.consistency_cells * lut.cell + 2 * lut.step
+                tol = self.edge.march_tol_cells * lut.cell + 2 * lut.step
                 h_, t_, c_ = pinhole_march(lut, o[sel], d[sel], t0[sel], t1[sel], steps=self.edge.march_steps,
                                            refine=self.edge.march_refine, tol=tol, want_chan=want_chan)
                 hit[sel], t[sel] = h_, t_
@@ -284,7 +290,7 @@ class EdgeRenderer(LightFieldRenderer):
         org = np.broadcast_to(lm, pm.shape)
         hit, t_surf, chan, used, names = self._slab_lookup(m, org, wd, want_chan=normals is None, skip=skip)
         if normals is None:
-            cos = np.where(hit, chan[:, 3], 0.0)
+            cos = chan[:, 3] if self.edge.grazing_ratio else np.where(hit, chan[:, 3], 0.0)
         else:
             cos = np.where(used >= 0, np.clip(-(normals * wd).sum(axis=1), 0, None), 0.0)
         step = np.array([m.luts[nm].step for nm in names])[np.maximum(used, 0)]
@@ -351,22 +357,27 @@ def share_of(split_acc: dict) -> dict:
 # Boundary data of a whole fields container (prototype storage: one HDF5 file beside it)
 
 
-def bake_fields_boundary(scene, fields, *, factor: int = BOUNDARY_FACTOR, radius_cells: float = 8.0, progress=None) -> dict:
-    """{model: {slab: sdf}} for every slab of `fields` that is neither flat nor a pinhole
-    (those keep the classic lookup), re-casting the models' meshes from `scene`."""
+def bake_fields_boundary(scene, fields, *, factor: int = BOUNDARY_FACTOR, radius_cells: float = 8.0, progress=None,
+                         models=None) -> dict:
+    """{model: {slab: sdf}} for every slab of `fields` (of `models`, default all) but the
+    pinholes (1x1 st and not flat: their silhouette depends on the viewpoint, which one image
+    cannot give; they keep their own lookup), re-casting the models' meshes from `scene`.
+    A flat slab's silhouette is the same from every viewpoint: its one view's distance serves."""
     from lftools.fields.bake import raycasting_scene
     from lftools.fields.boundary import bake_boundary
-    from lftools.render.reference import is_flat, is_pinhole
+    from lftools.render.reference import is_pinhole
     from lftools.scene.meshes import load_mesh
 
     opts = RenderOptions()
     out = {}
     for mname, mf in fields.models.items():
+        if models is not None and mname not in models:
+            continue
         rscene = None
         for sname, sf in mf.slabs.items():
             s = sf.slab
             cell = float(max(2 * s.uv_half[0] / s.uv_res[0], 2 * s.uv_half[1] / s.uv_res[1]))
-            if is_flat(sf, cell, opts) or is_pinhole(sf, cell, opts):
+            if is_pinhole(sf, cell, opts):
                 continue
             if rscene is None:
                 rscene = raycasting_scene(load_mesh(scene.models[mname]))
@@ -402,3 +413,201 @@ def read_boundary(path) -> dict:
             for sname, h in g["slabs"].items():
                 out.setdefault(mname, {})[sname] = h["sdf"][()].astype(np.float32)
     return out
+
+
+# ---------------------------------------------------------------------------------------
+# The study: every variant against the ground truth, paired timings, one table
+
+SCENE = Path("/work/main/out/scenes/benchmark/scene.toml")
+FIELDS = Path("/work/main/out/fields.h5")
+COMPRESSED = Path("/work/main/out/compressed.h5")
+WORK = Path("/tmp/edges")
+MARCH = dict(pinhole="march", pinhole_fallback=True)
+
+VARIANTS = {
+    # name: (EdgeOptions, interp, needs baked boundary data)
+    "classic": (EdgeOptions(), "quadrilinear", False),
+    "depth-corrected": (EdgeOptions(), "depth-corrected", False),
+    "pinhole march": (EdgeOptions(**MARCH), "quadrilinear", False),
+    "coarse sdf + march": (EdgeOptions(coverage="coarse-sdf", **MARCH), "quadrilinear", False),
+    "sdf 4 bit + march": (EdgeOptions(coverage="sdf", bits=4, radius_cells=2.0, **MARCH), "quadrilinear", True),
+    "sdf 8 bit + march": (EdgeOptions(coverage="sdf", bits=8, radius_cells=4.0, **MARCH), "quadrilinear", True),
+    "sdf 8 bit + march + grazing": (EdgeOptions(coverage="sdf", bits=8, radius_cells=4.0, grazing_ratio=True, **MARCH),
+                                    "quadrilinear", True),
+}
+
+
+@dataclass
+class StudyConfig:
+    frames: list = field(default_factory=lambda: list(range(24)))
+    """Frame indices of the benchmark animation."""
+    variants: list = field(default_factory=lambda: list(VARIANTS))
+    """Names from VARIANTS; the first is the timing reference."""
+    factor: int = BOUNDARY_FACTOR
+    """Sub-rays per band cell per axis for the boundary bake."""
+    compressed: bool = False
+    """Also render the compressed container (classic and the last variant), boundary data lossless."""
+    work: Path = WORK
+    """Scratch folder: cached ground truth, boundary data, results.json."""
+
+
+def truth_frames(scene, frame_ids, work: Path) -> dict:
+    """Ground-truth RenderResults of `frame_ids`, rendered once and cached in `work`."""
+    from lftools.render.result import RenderResult
+    from lftools.render.truth import TruthRenderer
+    from lftools.scene.meshes import load_mesh
+
+    out, tr = {}, None
+    for i in frame_ids:
+        p = work / f"truth_{i:04d}.npz"
+        if not p.exists():
+            if tr is None:
+                tr = TruthRenderer(scene, {n: load_mesh(m) for n, m in scene.models.items()})
+            r = tr.render(scene.frames[i])
+            np.savez_compressed(p, rgb=r.rgb, object_id=r.object_id, shadow=r.shadow, cast_shadow=r.extra["cast_shadow"],
+                                seconds=r.seconds)
+        z = np.load(p)
+        out[i] = RenderResult(rgb=z["rgb"], object_id=z["object_id"], shadow=z["shadow"], seconds=float(z["seconds"]),
+                              extra={"cast_shadow": z["cast_shadow"]})
+    return out
+
+
+def boundary_bytes(fields, variant: EdgeOptions) -> int:
+    """Bytes of the new per-ray data: bits/8 per ray of every slab that carries it."""
+    if variant.coverage != "sdf":
+        return 0
+    from lftools.render.reference import is_pinhole
+
+    n = 0
+    for mf in fields.models.values():
+        for sf in mf.slabs.values():
+            s = sf.slab
+            cell = float(max(2 * s.uv_half[0] / s.uv_res[0], 2 * s.uv_half[1] / s.uv_res[1]))
+            if not is_pinhole(sf, cell, RenderOptions()):
+                n += s.rays
+    return int(np.ceil(n * variant.bits / 8))
+
+
+def evaluate(renderers: dict, scene, truths: dict, frame_ids) -> dict:
+    """Render every frame with every renderer, the order rotating per frame (a change of the
+    machine's load hits all alike); figures from pipelines/verify.py plus error_split."""
+    from pipelines.verify import compare, per_model_psnr, summarize, _psnr_from
+
+    names = list(renderers)
+    rows = {n: [] for n in names}
+    models = {n: {} for n in names}
+    split = {n: {} for n in names}
+    for j, i in enumerate(frame_ids):
+        fr, truth = scene.frames[i], truths[i]
+        for n in names[j % len(names):] + names[:j % len(names)]:
+            lf = renderers[n].render(fr)
+            rows[n].append({"frame": i, **compare(truth, lf, fr.lights), "gt_ms": 1000 * truth.seconds})
+            for m, acc in per_model_psnr(truth, lf, fr).items():
+                tot = models[n].setdefault(m, [0.0, 0])
+                tot[0] += acc[0]
+                tot[1] += acc[1]
+            for k, v in error_split(truth, lf).items():
+                acc = split[n].setdefault(k, [0.0, 0])
+                acc[0] += v[0]
+                acc[1] += v[1]
+    ref = [r["ms"] for r in rows[names[0]]]
+    out = {}
+    for n in names:
+        s = summarize(rows[n], [r["gt_ms"] for r in rows[n]])
+        s["ms_ratio"] = float(np.median([r["ms"] / b for r, b in zip(rows[n], ref)]))
+        out[n] = {"summary": s, "frames": rows[n], "per_model_psnr_db": {m: _psnr_from(a) for m, a in models[n].items()},
+                  "error_share": share_of(split[n])}
+    return out
+
+
+def markdown_table(results: dict, raw_mb: dict) -> str:
+    lines = ["| variant | mean dB | worst dB | IoU lamp | IoU spot | silhouette px | raw MB | ms ratio |",
+             "|---|---:|---:|---:|---:|---:|---:|---:|"]
+    for n, r in results.items():
+        s = r["summary"]
+        lines.append(f"| {n} | {s['mean_psnr_db']:.2f} | {s['min_psnr_db']:.2f} | {s['shadow_iou'].get('lamp', 1):.3f} | "
+                     f"{s['shadow_iou'].get('spot', 1):.3f} | {s['coverage_diff_px_mean']:.0f} | {raw_mb[n]:.1f} | {s['ms_ratio']:.2f} |")
+    lines += ["", "| variant | silhouette: px / SE | shadow: px / SE | rest: px / SE |", "|---|---:|---:|---:|"]
+    for n, r in results.items():
+        e = r["error_share"]
+        lines.append(f"| {n} | " + " | ".join(f"{100 * e[k]['px']:.2f}% / {100 * e[k]['se']:.1f}%"
+                                              for k in ("silhouette", "shadow", "rest")) + " |")
+    models = sorted(next(iter(results.values()))["per_model_psnr_db"])
+    lines += ["", "| model | " + " | ".join(results) + " |", "|---|" + "---:|" * len(results)]
+    for m in models:
+        lines.append(f"| {m} | " + " | ".join(f"{r['per_model_psnr_db'].get(m, float('nan')):.1f}" for r in results.values()) + " |")
+    return "\n".join(lines)
+
+
+def run_study(cfg: StudyConfig, progress=print) -> dict:
+    from lftools.fields.container import read_fields
+    from lftools.scene.model import read_scene
+
+    cfg.work.mkdir(parents=True, exist_ok=True)
+    scene = read_scene(SCENE)
+    fields = read_fields(FIELDS)
+    truths = truth_frames(scene, cfg.frames, cfg.work)
+    bpath = cfg.work / f"boundary_f{cfg.factor}.h5"
+    boundary = None
+    if any(VARIANTS[n][2] for n in cfg.variants):
+        if not bpath.exists():
+            t0 = time.perf_counter()
+            b = bake_fields_boundary(scene, fields, factor=cfg.factor, radius_cells=8.0)
+            write_boundary(bpath, b, {"factor": cfg.factor, "radius_cells": 8.0})
+            progress(f"boundary bake: {time.perf_counter() - t0:.1f} s")
+        boundary = read_boundary(bpath)
+    base = None
+    renderers, raw_mb = {}, {}
+    base_bytes = 5 * sum(mf.rays for mf in fields.models.values())
+    for n in cfg.variants:
+        eo, interp, _ = VARIANTS[n]
+        opts = RenderOptions(interp=interp)
+        if base is None:
+            base = EdgeRenderer(fields, scene.object_models, scene.ambient, opts, edge=eo, boundary=boundary)
+            renderers[n] = base
+        else:
+            renderers[n] = EdgeRenderer(fields, scene.object_models, scene.ambient, opts, edge=eo, boundary=boundary, share=base)
+        raw_mb[n] = (base_bytes + boundary_bytes(fields, eo)) / 1e6
+    for r in renderers.values():  # untimed warm-up
+        r.render(scene.frames[cfg.frames[0]])
+    results = evaluate(renderers, scene, truths, cfg.frames)
+    out = {"frames": cfg.frames, "raw_mb": raw_mb, "fields": results}
+    if cfg.compressed and COMPRESSED.exists():
+        from lftools.codec.container import decode_compressed
+
+        dec = decode_compressed(COMPRESSED)
+        pick = [cfg.variants[0], cfg.variants[-1]]
+        cr, cbase = {}, None
+        for n in pick:
+            eo, interp, _ = VARIANTS[n]
+            kw = dict(edge=eo, boundary=boundary)
+            cr[n] = cbase = EdgeRenderer(dec, scene.object_models, scene.ambient, RenderOptions(interp=interp),
+                                         **kw, share=cbase) if cbase else \
+                EdgeRenderer(dec, scene.object_models, scene.ambient, RenderOptions(interp=interp), **kw)
+        out["compressed"] = evaluate(cr, scene, truths, cfg.frames)
+    return out
+
+
+def main(argv=None) -> int:
+    p = argparse.ArgumentParser(prog="python -m lftools.experiments.edges", description=__doc__.splitlines()[0])
+    p.add_argument("--frames", type=int, nargs="+", default=StudyConfig().frames)
+    p.add_argument("--variants", nargs="+", default=list(VARIANTS), choices=list(VARIANTS))
+    p.add_argument("--factor", type=int, default=BOUNDARY_FACTOR)
+    p.add_argument("--compressed", action="store_true")
+    p.add_argument("--work", type=Path, default=WORK)
+    ns = p.parse_args(argv)
+    cfg = StudyConfig(frames=ns.frames, variants=ns.variants, factor=ns.factor, compressed=ns.compressed, work=ns.work)
+    np.random.seed(0)  # nothing here draws random numbers; seeded so that it stays so
+    t0 = time.perf_counter()
+    out = run_study(cfg)
+    (cfg.work / "results.json").write_text(json.dumps(out, indent=1, default=float) + "\n")
+    print(f"frames {cfg.frames} ({time.perf_counter() - t0:.0f} s)\n")
+    print(markdown_table(out["fields"], out["raw_mb"]))
+    if "compressed" in out:
+        print("\nFrom the compressed container (boundary data lossless):\n")
+        print(markdown_table(out["compressed"], {n: float("nan") for n in out["compressed"]}))
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

@@ -1,0 +1,73 @@
+"""The baked signed distance to the silhouette (lftools.fields.boundary) against analytic answers."""
+import numpy as np
+import pytest
+
+from lftools.fields.bake import cast, raycasting_scene
+from lftools.fields.boundary import band_cells, bake_boundary, dequantize_boundary, quantize_boundary
+from lftools.fields.slabs import make_slabs, model_box
+from lftools.scene.meshes import load_mesh
+from lftools.scene.model import Model
+
+R = 0.5
+
+
+def sphere_slab(st=(1, 1), uv=(32, 32)):
+    model = Model(name="ball", procedural={"kind": "sphere", "radius": R, "resolution": 160})
+    mesh = load_mesh(model)
+    c, h = model_box(*mesh.bounds)
+    slab = make_slabs(c, h, ["+z"], uv, st, 2.0)["+z"]
+    scene = raycasting_scene(mesh)
+    o, d, _ = slab.grid_rays()
+    hit = np.isfinite(cast(scene, o.reshape(-1, 3), d.reshape(-1, 3))["t_hit"]).reshape(slab.shape)
+    return scene, slab, hit
+
+
+def test_sphere_silhouette_distance_matches_the_analytic_circle():
+    # From an st point S on the slab axis at distance D, a sphere of radius r around the uv
+    # plane's centre has a circular silhouette in the uv plane of radius rho = r D / sqrt(D² - r²).
+    scene, slab, hit = sphere_slab()
+    sdf = bake_boundary(scene, slab, hit, factor=5, radius_cells=4.0)[0, 0]
+    us, vs = slab.sample_coords("uv")
+    cell = max(2 * slab.uv_half / np.asarray(slab.uv_res))
+    D = slab.distance
+    rho = R * D / np.sqrt(D * D - R * R)
+    exact = (rho - np.hypot(us[:, None], vs[None, :])) / cell
+    near = np.abs(exact) < 3
+    assert near.sum() > 100
+    # 1/(2·factor) of a cell from the sub-rays, plus the polygonal sphere (160 segments: 1e-4 r)
+    assert np.abs(sdf[near] - exact[near]).max() < 0.15
+
+
+def test_sign_is_the_baked_hit_flag_and_the_clamp_holds():
+    scene, slab, hit = sphere_slab(st=(4, 4), uv=(24, 24))
+    sdf = bake_boundary(scene, slab, hit, factor=3, radius_cells=2.0)
+    np.testing.assert_array_equal(sdf > 0, hit)
+    assert np.abs(sdf).max() <= 2.0
+    assert (sdf != 0).all()
+
+
+def test_factor_must_be_odd():
+    scene, slab, hit = sphere_slab(uv=(8, 8))
+    with pytest.raises(ValueError):
+        bake_boundary(scene, slab, hit, factor=4)
+
+
+def test_band_is_the_cells_next_to_a_change():
+    hit = np.zeros((1, 1, 5, 5), bool)
+    hit[0, 0, 2, 2] = True
+    band = band_cells(hit)[0, 0]
+    want = np.zeros((5, 5), bool)
+    want[2, 2] = want[1, 2] = want[3, 2] = want[2, 1] = want[2, 3] = True
+    np.testing.assert_array_equal(band, want)
+
+
+@pytest.mark.parametrize("bits,radius", [(1, 2.0), (4, 2.0), (8, 4.0)])
+def test_quantisation_keeps_the_sign_and_rounds_within_half_a_step(bits, radius):
+    rng = np.random.default_rng(7)  # the values drawn depend on the seed; the bounds do not
+    x = rng.uniform(-1.5 * radius, 1.5 * radius, 10_000).astype(np.float32)
+    x[x == 0] = 1e-3
+    back = dequantize_boundary(quantize_boundary(x, bits=bits, radius_cells=radius), bits=bits, radius_cells=radius)
+    np.testing.assert_array_equal(back > 0, x > 0)
+    step = 2 * radius / ((1 << bits) - 1)
+    inside = (np.abs(x) <= radius) & (np.abs(x) >= step / 2)
+    assert np.abs(back[inside] - x[inside]).max() <= step / 2 + 1e-6
