@@ -58,10 +58,16 @@ class EdgeOptions:
     lookup's depth, only where the plain lookup has coverage) or 'march' (`pinhole_march`)."""
     pinhole_fallback: bool = False
     """Look rays that miss in a 1x1 st slab up in the model's other slabs."""
-    grazing_ratio: bool = False
-    """Self-shadow lookups of 'ratio' models read cos θ from the samples that hit even where
-    the line misses: P lies on the model, so a miss there is a silhouette placed a little
-    off, and the light grazes P (the classic reading, 0, draws P in shadow)."""
+    grazing_cells: float = 0.0
+    """Self-shadow lookups of 'ratio' models: where the line from the light misses the model
+    by less than this many uv cells (interpolated distance; classic: 2 × (coverage - 1/2)),
+    P is taken as lit at grazing incidence, cos θ = `grazing_cos`, instead of unlit (the
+    classic reading, cos θ = 0). P lies on the model, so a near miss is the light's
+    silhouette (the terminator) placed a little off. 0: off."""
+    grazing_cos: float = 1e-3
+    """cos θ of a grazing point (see grazing_cells): lit for the shadow mask, dark in colour.
+    Not the samples' ratio: near a curved silhouette cos θ rises like the square root of the
+    distance from it, so the samples inside read far more than P gets (a light leak)."""
     march_steps: int = 24
     """pinhole 'march': samples along the ray's part inside the model box."""
     march_tol_cells: float = 1.5
@@ -113,7 +119,7 @@ def sdf_lookup(lut, table: np.ndarray, codes: np.ndarray, origins, dirs, *, mode
     return hit, lam + depth, chan, sdf
 
 
-def pinhole_march(lut, o, d, t0, t1, *, steps: int, refine: int, tol: float, want_chan: bool):
+def pinhole_march(lut, o, d, t0, t1, *, steps: int, refine: int, tol: float, want_chan: bool, table=None, codes=None):
     """Ray-march a line through a 1x1 st slab's depth image (reprojection by depth).
 
     Points P(λ) = o + λ d, λ from t0 to t1 (N,) (the line's part inside the model box), are
@@ -123,7 +129,8 @@ def pinhole_march(lut, o, d, t0, t1, *, steps: int, refine: int, tol: float, wan
     behind is refined by bisection; the line hits when the surface there agrees with P
     (|z - |P - S|| <= tol). A line that goes behind a surface S sees in front of P (a part
     of the model S never sees, or the space behind it) does not agree: it misses in this
-    slab, and `EdgeRenderer` asks the model's other slabs.
+    slab, and `EdgeRenderer` asks the model's other slabs. With the slab's boundary codes
+    (and their table), the image's own silhouette is the interpolated distance's zero.
 
     Returns hit (N,), t (N,) ray parameter of the surface, chan (N, C) or None.
     """
@@ -144,7 +151,10 @@ def pinhole_march(lut, o, d, t0, t1, *, steps: int, refine: int, tol: float, wan
         gu = (S[b0] + lam_k * k[:, b0] - c[b0] + s.uv_half[0]) / (2 * s.uv_half[0]) * nu - 0.5
         gv = (S[b1] + lam_k * k[:, b1] - c[b1] + s.uv_half[1]) / (2 * s.uv_half[1]) * nv - 0.5
         idx, w, inside = _uv_corners(lut, gu, gv, "linear")
-        hk, dep, chan, _ = _blend(lut, idx, w, np.broadcast_to(inside[:, None], idx.shape), want)
+        valid = np.broadcast_to(inside[:, None], idx.shape)
+        hk, dep, chan, cov = _blend(lut, idx, w, valid, want)
+        if codes is not None:
+            hk = ((w * np.where(valid, table[codes[idx]], table[0])).sum(axis=1) > 0) & (cov > 0)
         err = np.where(hk, lam_k + dep - length, np.inf)  # > 0: P in front of the surface S sees
         return hk & (err <= 0), err, chan
 
@@ -221,28 +231,30 @@ class EdgeRenderer(LightFieldRenderer):
             if sel.size:
                 tol = self.edge.march_tol_cells * lut.cell + 2 * lut.step
                 h_, t_, c_ = pinhole_march(lut, o[sel], d[sel], t0[sel], t1[sel], steps=self.edge.march_steps,
-                                           refine=self.edge.march_refine, tol=tol, want_chan=want_chan)
+                                           refine=self.edge.march_refine, tol=tol, want_chan=want_chan, table=self.table,
+                                           codes=self.codes.get((m.name, name)))
                 hit[sel], t[sel] = h_, t_
                 if want_chan:
                     chan[sel] = c_
-            return hit, t, chan
+            return hit, t, chan, np.where(hit, 1.0, -np.inf)
         codes = self.codes.get((m.name, name))
         if codes is not None and not lut.pinhole:
-            hit, t, chan, _ = sdf_lookup(lut, self.table, codes, o, d, mode=self.options.interp, want_chan=want_chan)
-            return hit, t, chan
-        hit, t, chan, _ = lookup(lut, o, d, mode=self.options.interp, want_chan=want_chan, options=self.options)
-        return hit, t, chan
+            return sdf_lookup(lut, self.table, codes, o, d, mode=self.options.interp, want_chan=want_chan)
+        hit, t, chan, cov = lookup(lut, o, d, mode=self.options.interp, want_chan=want_chan, options=self.options)
+        return hit, t, chan, 2 * (cov - 0.5)
 
     def _slab_lookup(self, m, o, d, *, want_chan: bool, skip=None):
         """Lookup of model-frame lines (unit d) in the slab chosen per ray, then, for rays that
         miss in a pinhole slab, in the other slabs best facing first (`pinhole_fallback`).
 
         skip: optional (n_slabs,) bool, slabs whose rays are not looked up (their caller
-        handles them). Returns hit, t, chan (N, C) or None, used (N,) slab index (-1: none), names.
+        handles them). Returns hit, t, chan (N, C) or None, used (N,) slab index (-1: none), names,
+        margin (N,): how far inside the silhouette, uv cells (see EdgeOptions.grazing_cells).
         """
         n = len(o)
         idx, names = choose_slab(d, m.slabs)
         hit = np.zeros(n, bool)
+        margin = np.full(n, -np.inf)
         t = np.full(n, np.inf)
         nc = 5 if m.kind == "normal" else 4
         chan = np.zeros((n, nc)) if want_chan else None
@@ -251,8 +263,8 @@ class EdgeRenderer(LightFieldRenderer):
             sel = np.flatnonzero(idx == k)
             if sel.size == 0 or (skip is not None and skip[k]):
                 continue
-            h_, t_, c_ = self._lookup_one(m, name, o[sel], d[sel], want_chan)
-            hit[sel], t[sel] = h_, t_
+            h_, t_, c_, g_ = self._lookup_one(m, name, o[sel], d[sel], want_chan)
+            hit[sel], t[sel], margin[sel] = h_, t_, g_
             if want_chan:
                 chan[sel] = c_
         pin = np.array([m.luts[nm].pinhole for nm in names])
@@ -266,18 +278,18 @@ class EdgeRenderer(LightFieldRenderer):
                 ok = todo & (scores[np.arange(n), alt] > FALLBACK_MIN_SCORE) & pin[alt]
                 for k in np.unique(alt[ok]):
                     sel = np.flatnonzero(ok & (alt == k))
-                    h_, t_, c_ = self._lookup_one(m, names[k], o[sel], d[sel], want_chan)
+                    h_, t_, c_, g_ = self._lookup_one(m, names[k], o[sel], d[sel], want_chan)
                     got = sel[h_]
-                    hit[got], t[got], used[got] = True, t_[h_], k
+                    hit[got], t[got], used[got], margin[got] = True, t_[h_], k, g_[h_]
                     if want_chan:
                         chan[got] = c_[h_]
                     todo[got] = False
-        return hit, t, chan, used, names
+        return hit, t, chan, used, names, margin
 
     # -- the reference's three callers, through _slab_lookup --------------------------------
 
     def _view_lookup(self, m, o, d):
-        hit, t, chan, _, _ = self._slab_lookup(m, o, d, want_chan=True)
+        hit, t, chan, _, _, _ = self._slab_lookup(m, o, d, want_chan=True)
         return hit, t, chan
 
     def _light_lookup(self, m, lm, pm, normals):
@@ -288,9 +300,10 @@ class EdgeRenderer(LightFieldRenderer):
         # A flat surface cannot shadow itself: cos θ from its stored normal, no lookup.
         skip = np.array([normals is not None and m.luts[nm].flat for nm in names])
         org = np.broadcast_to(lm, pm.shape)
-        hit, t_surf, chan, used, names = self._slab_lookup(m, org, wd, want_chan=normals is None, skip=skip)
+        hit, t_surf, chan, used, names, margin = self._slab_lookup(m, org, wd, want_chan=normals is None, skip=skip)
         if normals is None:
-            cos = chan[:, 3] if self.edge.grazing_ratio else np.where(hit, chan[:, 3], 0.0)
+            graze = ~hit & (used >= 0) & (margin > -self.edge.grazing_cells)
+            cos = np.where(hit, chan[:, 3], np.where(graze, self.edge.grazing_cos, 0.0))
         else:
             cos = np.where(used >= 0, np.clip(-(normals * wd).sum(axis=1), 0, None), 0.0)
         step = np.array([m.luts[nm].step for nm in names])[np.maximum(used, 0)]
@@ -322,7 +335,7 @@ class EdgeRenderer(LightFieldRenderer):
             cand = np.flatnonzero((tmax >= np.maximum(tmin, 0)) & (tmin < dist))
             if cand.size == 0:
                 continue
-            hit, t_surf, _, used, names = self._slab_lookup(m, np.broadcast_to(lm, (cand.size, 3)), wd[cand], want_chan=False)
+            hit, t_surf, _, used, names, _ = self._slab_lookup(m, np.broadcast_to(lm, (cand.size, 3)), wd[cand], want_chan=False)
             gap = self.options.occluder_bias_cells * np.array([m.luts[nm].cell for nm in names])[np.maximum(used, 0)]
             blocked = hit & (used >= 0) & (t_surf > 0) & (t_surf < dist[cand] - gap)
             vis[px[todo[cand[blocked]]]] = False
@@ -359,16 +372,14 @@ def share_of(split_acc: dict) -> dict:
 
 def bake_fields_boundary(scene, fields, *, factor: int = BOUNDARY_FACTOR, radius_cells: float = 8.0, progress=None,
                          models=None) -> dict:
-    """{model: {slab: sdf}} for every slab of `fields` (of `models`, default all) but the
-    pinholes (1x1 st and not flat: their silhouette depends on the viewpoint, which one image
-    cannot give; they keep their own lookup), re-casting the models' meshes from `scene`.
-    A flat slab's silhouette is the same from every viewpoint: its one view's distance serves."""
+    """{model: {slab: sdf}} for every slab of `fields` (of `models`, default all), re-casting
+    the models' meshes from `scene`. A flat 1x1 slab's silhouette is the same from every
+    viewpoint, so its one view's distance serves every lookup; a pinhole's (1x1, not flat)
+    is its single viewpoint's only, which is what its ray-march reads (`pinhole_march`)."""
     from lftools.fields.bake import raycasting_scene
     from lftools.fields.boundary import bake_boundary
-    from lftools.render.reference import is_pinhole
     from lftools.scene.meshes import load_mesh
 
-    opts = RenderOptions()
     out = {}
     for mname, mf in fields.models.items():
         if models is not None and mname not in models:
@@ -376,9 +387,6 @@ def bake_fields_boundary(scene, fields, *, factor: int = BOUNDARY_FACTOR, radius
         rscene = None
         for sname, sf in mf.slabs.items():
             s = sf.slab
-            cell = float(max(2 * s.uv_half[0] / s.uv_res[0], 2 * s.uv_half[1] / s.uv_res[1]))
-            if is_pinhole(sf, cell, opts):
-                continue
             if rscene is None:
                 rscene = raycasting_scene(load_mesh(scene.models[mname]))
             t0 = time.perf_counter()
@@ -431,8 +439,9 @@ VARIANTS = {
     "pinhole march": (EdgeOptions(**MARCH), "quadrilinear", False),
     "coarse sdf + march": (EdgeOptions(coverage="coarse-sdf", **MARCH), "quadrilinear", False),
     "sdf 4 bit + march": (EdgeOptions(coverage="sdf", bits=4, radius_cells=2.0, **MARCH), "quadrilinear", True),
-    "sdf 8 bit + march": (EdgeOptions(coverage="sdf", bits=8, radius_cells=4.0, **MARCH), "quadrilinear", True),
-    "sdf 8 bit + march + grazing": (EdgeOptions(coverage="sdf", bits=8, radius_cells=4.0, grazing_ratio=True, **MARCH),
+    "sdf 6 bit + march": (EdgeOptions(coverage="sdf", bits=6, radius_cells=2.0, **MARCH), "quadrilinear", True),
+    "sdf 8 bit + march": (EdgeOptions(coverage="sdf", bits=8, radius_cells=2.0, **MARCH), "quadrilinear", True),
+    "sdf 8 bit + march + grazing": (EdgeOptions(coverage="sdf", bits=8, radius_cells=2.0, grazing_cells=np.inf, **MARCH),
                                     "quadrilinear", True),
 }
 
@@ -476,16 +485,25 @@ def boundary_bytes(fields, variant: EdgeOptions) -> int:
     """Bytes of the new per-ray data: bits/8 per ray of every slab that carries it."""
     if variant.coverage != "sdf":
         return 0
-    from lftools.render.reference import is_pinhole
+    return int(np.ceil(sum(mf.rays for mf in fields.models.values()) * variant.bits / 8))
 
-    n = 0
-    for mf in fields.models.values():
-        for sf in mf.slabs.values():
-            s = sf.slab
-            cell = float(max(2 * s.uv_half[0] / s.uv_res[0], 2 * s.uv_half[1] / s.uv_res[1]))
-            if not is_pinhole(sf, cell, RenderOptions()):
-                n += s.rays
-    return int(np.ceil(n * variant.bits / 8))
+
+def boundary_stream_bytes(boundary: dict, variant: EdgeOptions, level: int = 9) -> dict:
+    """Lossless size of the quantised boundary codes: zstd at `level` per slab, and their
+    order-0 entropy; {"zstd": bytes, "entropy": bytes, "rays": n}."""
+    import zstandard
+
+    z = e = n = 0
+    cctx = zstandard.ZstdCompressor(level=level)
+    for slabs in boundary.values():
+        for sdf in slabs.values():
+            q = quantize_boundary(sdf, bits=variant.bits, radius_cells=variant.radius_cells)
+            z += len(cctx.compress(np.ascontiguousarray(q).tobytes()))
+            p = np.bincount(q.ravel(), minlength=1 << variant.bits) / q.size
+            p = p[p > 0]
+            e += float(-(p * np.log2(p)).sum()) * q.size / 8
+            n += q.size
+    return {"zstd": z, "entropy": e, "rays": n}
 
 
 def evaluate(renderers: dict, scene, truths: dict, frame_ids) -> dict:
@@ -572,6 +590,9 @@ def run_study(cfg: StudyConfig, progress=print) -> dict:
         r.render(scene.frames[cfg.frames[0]])
     results = evaluate(renderers, scene, truths, cfg.frames)
     out = {"frames": cfg.frames, "raw_mb": raw_mb, "fields": results}
+    if boundary is not None:
+        last = VARIANTS[cfg.variants[-1]][0]
+        out["boundary_stream"] = boundary_stream_bytes(boundary, last) if last.coverage == "sdf" else None
     if cfg.compressed and COMPRESSED.exists():
         from lftools.codec.container import decode_compressed
 
@@ -603,6 +624,10 @@ def main(argv=None) -> int:
     (cfg.work / "results.json").write_text(json.dumps(out, indent=1, default=float) + "\n")
     print(f"frames {cfg.frames} ({time.perf_counter() - t0:.0f} s)\n")
     print(markdown_table(out["fields"], out["raw_mb"]))
+    if out.get("boundary_stream"):
+        b = out["boundary_stream"]
+        print(f"\nboundary codes of '{cfg.variants[-1]}': {b['rays']} rays, zstd-9 {b['zstd'] / 1e6:.2f} MB "
+              f"({8 * b['zstd'] / b['rays']:.3f} bits/ray), order-0 entropy {b['entropy'] / 1e6:.2f} MB")
     if "compressed" in out:
         print("\nFrom the compressed container (boundary data lossless):\n")
         print(markdown_table(out["compressed"], {n: float("nan") for n in out["compressed"]}))

@@ -38,6 +38,13 @@ neighbouring st views (parallax), or the interpolated zero crossing moves toward
 clamped side; measured on the benchmark in docs/edges-study.md."""
 BOUNDARY_BITS = 8
 """Bits of the quantised distance per ray (1 B/ray at 8)."""
+BOUNDARY_REFINE_STEPS = 6
+"""Bisection casts that refine the distance of every sample within `BOUNDARY_REFINE_CELLS`
+of the boundary, along the segment to its nearest sub-ray of the other kind: the sub-ray
+grid alone places the boundary to ±1/(2 factor) of a cell, which opens cracks where two
+models meet edge to edge (a room's walls); 6 steps: ±1/64 of that segment. 0: off."""
+BOUNDARY_REFINE_CELLS = 1.5
+"""Samples refined by bisection: those closer than this to the boundary, cells."""
 BATCH_RAYS = 1 << 21
 """Sub-rays per cast_rays call."""
 
@@ -71,7 +78,8 @@ def _sub_rays(slab: Slab, cells: np.ndarray, factor: int) -> tuple[np.ndarray, n
 
 
 def bake_boundary(scene, slab: Slab, hit: np.ndarray, *, factor: int = BOUNDARY_FACTOR,
-                  radius_cells: float = BOUNDARY_RADIUS_CELLS) -> np.ndarray:
+                  radius_cells: float = BOUNDARY_RADIUS_CELLS, refine_steps: int = BOUNDARY_REFINE_STEPS,
+                  refine_cells: float = BOUNDARY_REFINE_CELLS) -> np.ndarray:
     """Signed distance to the silhouette per ray of one slab.
 
     scene: open3d RaycastingScene of the model alone (lftools.fields.bake.raycasting_scene);
@@ -104,6 +112,7 @@ def bake_boundary(scene, slab: Slab, hit: np.ndarray, *, factor: int = BOUNDARY_
     bounds = np.flatnonzero(np.diff(view[order])) + 1
     margin = int(np.ceil(radius_cells)) + 1
     half = factor // 2
+    ref = []  # per view: (s, t, u, v, offset u, offset v in metres) of the samples to refine
     for grp in np.split(order, bounds):
         if grp.size == 0:
             continue
@@ -126,7 +135,58 @@ def bake_boundary(scene, slab: Slab, hit: np.ndarray, *, factor: int = BOUNDARY_
         # The boundary is at least half a sub-cell away from a sample of known state.
         val = np.where(h, np.maximum(val, sub_half), np.minimum(val, -sub_half))
         sdf[s, t, u0:u1, v0:v1] = np.clip(val, -radius_cells, radius_cells)
+        if refine_steps > 0:
+            # Bisect along the normal of the boundary, the gradient of the distance.
+            ci, cj = np.nonzero(np.abs(val) < refine_cells)
+            gu, gv = np.gradient(val) if min(val.shape) > 1 else (np.zeros_like(val), np.zeros_like(val))
+            nu_m, nv_m = gu[ci, cj] / (cell_u / cell), gv[ci, cj] / (cell_v / cell)  # d(cells)/d(cells), metric
+            norm = np.hypot(nu_m, nv_m)
+            ok = norm > 1e-6
+            ci, cj, nu_m, nv_m, norm = ci[ok], cj[ok], nu_m[ok], nv_m[ok], norm[ok]
+            length = (np.abs(val[ci, cj]) + 0.5) * cell  # metres: past the boundary
+            step = -np.sign(val[ci, cj]) * length / norm
+            ref.append(np.stack([np.full(len(ci), s), np.full(len(ci), t), ci + u0, cj + v0,
+                                 step * nu_m, step * nv_m], axis=1))
+    if refine_steps > 0 and ref:
+        _refine(scene, slab, hit, sdf, np.concatenate(ref), refine_steps, cell, radius_cells)
     return sdf
+
+
+def _refine(scene, slab: Slab, hit, sdf, rows, steps: int, cell: float, radius_cells: float) -> None:
+    """Bisect, for each row (s, t, u, v, du, dv), the segment from sample (u, v) of view
+    (s, t) to the uv point du, dv metres away (along the boundary's normal, past it) for the
+    hit/miss change, and write the distance to it (cells, signed) into sdf. Rows whose far
+    end is not of the other kind keep the value they have."""
+    from lftools.fields.bake import cast
+
+    us, vs = slab.sample_coords("uv")
+    ss, ts = slab.sample_coords("st")
+    s, t, u, v = (rows[:, i].astype(np.int64) for i in range(4))
+    off = rows[:, 4:6]
+    state = hit[s, t, u, v]
+    st = slab.plane_point("st", ss[s], ts[t])
+    base = np.stack([us[u], vs[v]], axis=1)
+
+    def probe(lam):
+        p = base + lam[:, None] * off
+        uv = slab.plane_point("uv", p[:, 0], p[:, 1])
+        got = np.empty(len(lam), bool)
+        for c0 in range(0, len(lam), BATCH_RAYS):
+            d = uv[c0:c0 + BATCH_RAYS] - st[c0:c0 + BATCH_RAYS]
+            d /= np.linalg.norm(d, axis=1, keepdims=True)
+            got[c0:c0 + BATCH_RAYS] = np.isfinite(cast(scene, st[c0:c0 + BATCH_RAYS], d)["t_hit"])
+        return got
+
+    crosses = probe(np.ones(len(rows))) != state
+    lo, hi = np.zeros(len(rows)), np.ones(len(rows))
+    for _ in range(steps):
+        mid = 0.5 * (lo + hi)
+        same = probe(mid) == state
+        lo, hi = np.where(same, mid, lo), np.where(same, hi, mid)
+    dist = 0.5 * (lo + hi) * np.linalg.norm(off, axis=1) / cell
+    dist = np.clip(np.maximum(dist, 1e-3), 0, radius_cells)
+    sel = crosses
+    sdf[s[sel], t[sel], u[sel], v[sel]] = np.where(state[sel], dist[sel], -dist[sel])
 
 
 def quantize_boundary(sdf: np.ndarray, *, bits: int = BOUNDARY_BITS, radius_cells: float = BOUNDARY_RADIUS_CELLS) -> np.ndarray:

@@ -32,10 +32,13 @@ def test_sphere_silhouette_distance_matches_the_analytic_circle():
     D = slab.distance
     rho = R * D / np.sqrt(D * D - R * R)
     exact = (rho - np.hypot(us[:, None], vs[None, :])) / cell
-    near = np.abs(exact) < 3
-    assert near.sum() > 100
-    # 1/(2·factor) of a cell from the sub-rays, plus the polygonal sphere (160 segments: 1e-4 r)
-    assert np.abs(sdf[near] - exact[near]).max() < 0.15
+    near, far = np.abs(exact) < 1.4, (np.abs(exact) >= 1.4) & (np.abs(exact) < 3.5)
+    assert near.sum() > 100 and far.sum() > 100
+    # Within BOUNDARY_REFINE_CELLS: bisected along the normal to 1/64 of ~2 cells; the
+    # polygonal sphere (160 segments) is within 2e-4 r of the analytic one.
+    assert np.abs(sdf[near] - exact[near]).max() < 0.05
+    # Farther: the distance to the nearest sub-ray of the other kind, ±√2/(2 factor) of a cell.
+    assert np.abs(sdf[far] - exact[far]).max() < 0.15
 
 
 def test_sign_is_the_baked_hit_flag_and_the_clamp_holds():
@@ -61,13 +64,26 @@ def test_band_is_the_cells_next_to_a_change():
     np.testing.assert_array_equal(band, want)
 
 
-@pytest.mark.parametrize("bits,radius", [(1, 2.0), (4, 2.0), (8, 4.0)])
-def test_quantisation_keeps_the_sign_and_rounds_within_half_a_step(bits, radius):
+def draws(radius):
     rng = np.random.default_rng(7)  # the values drawn depend on the seed; the bounds do not
     x = rng.uniform(-1.5 * radius, 1.5 * radius, 10_000).astype(np.float32)
     x[x == 0] = 1e-3
+    return x
+
+
+@pytest.mark.parametrize("bits,radius", [(1, 2.0), (4, 2.0), (8, 4.0)])
+def test_quantisation_keeps_the_sign(bits, radius):
+    x = draws(radius)
     back = dequantize_boundary(quantize_boundary(x, bits=bits, radius_cells=radius), bits=bits, radius_cells=radius)
     np.testing.assert_array_equal(back > 0, x > 0)
+
+
+@pytest.mark.parametrize("bits,radius", [(4, 2.0), (8, 4.0)])
+def test_quantisation_rounds_within_half_a_step_inside_the_clamp(bits, radius):
+    x = draws(radius)
+    back = dequantize_boundary(quantize_boundary(x, bits=bits, radius_cells=radius), bits=bits, radius_cells=radius)
     step = 2 * radius / ((1 << bits) - 1)
-    inside = (np.abs(x) <= radius) & (np.abs(x) >= step / 2)
+    inside = (np.abs(x) <= radius) & (np.abs(x) >= step / 2)  # nearer 0 the sign wins over rounding
+    assert inside.sum() > 1000
     assert np.abs(back[inside] - x[inside]).max() <= step / 2 + 1e-6
+    np.testing.assert_allclose(np.abs(back[np.abs(x) > radius]), radius, rtol=1e-6)  # the end codes are ±radius
