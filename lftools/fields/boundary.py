@@ -32,10 +32,11 @@ from lftools.fields.slabs import Slab
 BOUNDARY_FACTOR = 5
 """Sub-rays per band cell along each uv axis (odd). 5 places the boundary to ~0.1 cell;
 the band is ~7% of the benchmark's rays, so the extra casts are ~1.8x the bake's rays."""
-BOUNDARY_RADIUS_CELLS = 4.0
+BOUNDARY_RADIUS_CELLS = 2.0
 """Clamp of the stored distance, uv cells. It must exceed the silhouette's shift between
 neighbouring st views (parallax), or the interpolated zero crossing moves towards the
-clamped side; measured on the benchmark in docs/edges-study.md."""
+clamped side. Benchmark, frames 0/8/16/23, 8 bits (docs/edges-study.md): 2 cells 34.84 dB,
+4 cells 34.77, 8 cells 34.83, unquantised (12 bits, 8 cells) 34.88: 2 keeps the finest step."""
 BOUNDARY_BITS = 8
 """Bits of the quantised distance per ray (1 B/ray at 8)."""
 BOUNDARY_REFINE_STEPS = 6
