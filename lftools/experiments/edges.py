@@ -16,6 +16,10 @@ Coverage reconstructions (`EdgeOptions.coverage`):
 - ``coarse-sdf``: the same, with the distance computed from the baked hit flags alone (no
   new data; isolates interpolating a distance from knowing where the edge is).
 
+`EdgeOptions.pinhole` = 'march': a 1x1 st slab (not flat) is ray-marched through its one
+depth image (`pinhole_march`), reading that image's silhouette from its boundary data when
+there is some, instead of the reference's depth correction.
+
 `EdgeOptions.pinhole_fallback`: a 1x1 st slab is one perspective image; a ray that misses
 in the slab chosen for its direction is looked up in the model's other slabs, best facing
 first (reprojection by depth into the other pinholes: the surface the chosen one never sees).
@@ -36,7 +40,7 @@ import numpy as np
 
 from lftools.fields.boundary import (BOUNDARY_BITS, BOUNDARY_FACTOR, BOUNDARY_RADIUS_CELLS, band_cells,
                                      dequantize_boundary, quantize_boundary)
-from lftools.fields.slabs import choose_slab, oct_decode
+from lftools.fields.slabs import choose_slab
 from lftools.render.reference import (LightFieldRenderer, RenderOptions, _axis_corners, _blend, _box_hits, _combine,
                                       _uv_corners, lookup, view_order)
 
@@ -181,7 +185,9 @@ class EdgeRenderer(LightFieldRenderer):
     """The reference renderer with a switchable coverage reconstruction (EdgeOptions).
 
     boundary: {model: {slab: (Ns, Nt, Nu, Nv) float32 signed distance, cells}} for
-    coverage 'sdf' (slabs without one, and pinhole slabs, use the classic lookup).
+    coverage 'sdf', quantised here by `edge.bits` / `edge.radius_cells` (slabs without one
+    use the classic lookup; a pinhole's is read by its ray-march, pinhole='march').
+    coverage 'coarse-sdf' derives the distance of every slab but the 1x1 ones from the hit flags.
     share: another LightFieldRenderer of the same fields whose prepared models are reused
     (the prepared arrays are ~25 B/ray; one copy serves every variant).
     """
@@ -373,6 +379,8 @@ def share_of(split_acc: dict) -> dict:
 def bake_fields_boundary(scene, fields, *, factor: int = BOUNDARY_FACTOR, radius_cells: float = 8.0, progress=None,
                          models=None) -> dict:
     """{model: {slab: sdf}} for every slab of `fields` (of `models`, default all), re-casting
+    (radius_cells: the clamp of what is kept, wider than any the study quantises with, so
+    that one bake serves the sweep over clamps)
     the models' meshes from `scene`. A flat 1x1 slab's silhouette is the same from every
     viewpoint, so its one view's distance serves every lookup; a pinhole's (1x1, not flat)
     is its single viewpoint's only, which is what its ray-march reads (`pinhole_march`)."""
@@ -426,9 +434,9 @@ def read_boundary(path) -> dict:
 # ---------------------------------------------------------------------------------------
 # The study: every variant against the ground truth, paired timings, one table
 
-SCENE = Path("/work/main/out/scenes/benchmark/scene.toml")
-FIELDS = Path("/work/main/out/fields.h5")
-COMPRESSED = Path("/work/main/out/compressed.h5")
+SCENE = Path("out/scenes/benchmark/scene.toml")
+FIELDS = Path("out/fields.h5")
+COMPRESSED = Path("out/compressed.h5")
 WORK = Path("/tmp/edges")
 MARCH = dict(pinhole="march", pinhole_fallback=True)
 
@@ -456,6 +464,12 @@ class StudyConfig:
     """Sub-rays per band cell per axis for the boundary bake."""
     compressed: bool = False
     """Also render the compressed container (classic and the last variant), boundary data lossless."""
+    scene: Path = SCENE
+    """The benchmark's scene file (`lftools scene benchmark`)."""
+    fields: Path = FIELDS
+    """Its fields container (`lftools bake`)."""
+    compressed_file: Path = COMPRESSED
+    """Its compressed container (`lftools compress`)."""
     work: Path = WORK
     """Scratch folder: cached ground truth, boundary data, results.json."""
 
@@ -562,8 +576,8 @@ def run_study(cfg: StudyConfig, progress=print) -> dict:
     from lftools.scene.model import read_scene
 
     cfg.work.mkdir(parents=True, exist_ok=True)
-    scene = read_scene(SCENE)
-    fields = read_fields(FIELDS)
+    scene = read_scene(cfg.scene)
+    fields = read_fields(cfg.fields)
     truths = truth_frames(scene, cfg.frames, cfg.work)
     bpath = cfg.work / f"boundary_f{cfg.factor}.h5"
     boundary = None
@@ -593,10 +607,10 @@ def run_study(cfg: StudyConfig, progress=print) -> dict:
     if boundary is not None:
         last = VARIANTS[cfg.variants[-1]][0]
         out["boundary_stream"] = boundary_stream_bytes(boundary, last) if last.coverage == "sdf" else None
-    if cfg.compressed and COMPRESSED.exists():
+    if cfg.compressed and cfg.compressed_file.exists():
         from lftools.codec.container import decode_compressed
 
-        dec = decode_compressed(COMPRESSED)
+        dec = decode_compressed(cfg.compressed_file)
         pick = [cfg.variants[0], cfg.variants[-1]]
         cr, cbase = {}, None
         for n in pick:
@@ -614,10 +628,14 @@ def main(argv=None) -> int:
     p.add_argument("--frames", type=int, nargs="+", default=StudyConfig().frames)
     p.add_argument("--variants", nargs="+", default=list(VARIANTS), choices=list(VARIANTS))
     p.add_argument("--factor", type=int, default=BOUNDARY_FACTOR)
-    p.add_argument("--compressed", action="store_true")
-    p.add_argument("--work", type=Path, default=WORK)
+    p.add_argument("--compressed", action="store_true", help="also render the compressed container")
+    p.add_argument("--scene", type=Path, default=SCENE)
+    p.add_argument("--fields", type=Path, default=FIELDS)
+    p.add_argument("--compressed-file", type=Path, default=COMPRESSED)
+    p.add_argument("--work", type=Path, default=WORK, help="cache of ground truth and boundary data, results.json")
     ns = p.parse_args(argv)
-    cfg = StudyConfig(frames=ns.frames, variants=ns.variants, factor=ns.factor, compressed=ns.compressed, work=ns.work)
+    cfg = StudyConfig(frames=ns.frames, variants=ns.variants, factor=ns.factor, compressed=ns.compressed, scene=ns.scene,
+                      fields=ns.fields, compressed_file=ns.compressed_file, work=ns.work)
     np.random.seed(0)  # nothing here draws random numbers; seeded so that it stays so
     t0 = time.perf_counter()
     out = run_study(cfg)
