@@ -42,6 +42,7 @@ from lftools.fields.boundary import (BOUNDARY_BITS, BOUNDARY_FACTOR, BOUNDARY_RA
                                      dequantize_boundary, quantize_boundary)
 from lftools.fields.slabs import choose_slab
 from lftools.render.reference import (LightFieldRenderer, RenderOptions, _axis_corners, _blend, _box_hits, _combine,
+                                      check_render_inputs,
                                       _uv_corners, lookup, view_order)
 
 COVERAGES = ("classic", "sdf", "coarse-sdf")
@@ -198,7 +199,7 @@ class EdgeRenderer(LightFieldRenderer):
             super().__init__(fields, object_models, ambient, options)
         else:
             self.options = options or share.options
-            self._check(fields, object_models, self.options)
+            check_render_inputs(fields, object_models, self.options)
             self.models, self.object_models, self.ambient = share.models, share.object_models, share.ambient
         if edge.coverage not in COVERAGES:
             raise ValueError(f"unknown coverage {edge.coverage!r}; choose from {', '.join(COVERAGES)}")
@@ -348,7 +349,7 @@ class EdgeRenderer(LightFieldRenderer):
 
 
 # ---------------------------------------------------------------------------------------
-# Metrics (the split of the squared error; every other figure is pipelines/verify.py's)
+# Metrics (the split of the squared error; every other figure is lftools.eval's)
 
 
 def error_split(truth, lf) -> dict:
@@ -522,32 +523,30 @@ def boundary_stream_bytes(boundary: dict, variant: EdgeOptions, level: int = 9) 
 
 def evaluate(renderers: dict, scene, truths: dict, frame_ids) -> dict:
     """Render every frame with every renderer, the order rotating per frame (a change of the
-    machine's load hits all alike); figures from pipelines/verify.py plus error_split."""
-    from pipelines.verify import compare, per_model_psnr, summarize, _psnr_from
+    machine's load hits all alike); the figures of `lftools verify` (lftools.eval.compare and
+    lftools.eval.verify.summary) plus error_split."""
+    from lftools.eval.compare import compare_frame, pool_frames
+    from lftools.eval.verify import frame_row, summary
 
     names = list(renderers)
-    rows = {n: [] for n in names}
-    models = {n: {} for n in names}
+    comps = {n: [] for n in names}
     split = {n: {} for n in names}
     for j, i in enumerate(frame_ids):
         fr, truth = scene.frames[i], truths[i]
         for n in names[j % len(names):] + names[:j % len(names)]:
             lf = renderers[n].render(fr)
-            rows[n].append({"frame": i, **compare(truth, lf, fr.lights), "gt_ms": 1000 * truth.seconds})
-            for m, acc in per_model_psnr(truth, lf, fr).items():
-                tot = models[n].setdefault(m, [0.0, 0])
-                tot[0] += acc[0]
-                tot[1] += acc[1]
+            comps[n].append(compare_frame(truth, lf, fr))
             for k, v in error_split(truth, lf).items():
                 acc = split[n].setdefault(k, [0.0, 0])
                 acc[0] += v[0]
                 acc[1] += v[1]
-    ref = [r["ms"] for r in rows[names[0]]]
+    ref = [c.lf_ms for c in comps[names[0]]]
     out = {}
     for n in names:
-        s = summarize(rows[n], [r["gt_ms"] for r in rows[n]])
-        s["ms_ratio"] = float(np.median([r["ms"] / b for r, b in zip(rows[n], ref)]))
-        out[n] = {"summary": s, "frames": rows[n], "per_model_psnr_db": {m: _psnr_from(a) for m, a in models[n].items()},
+        pooled = pool_frames(comps[n])
+        s = summary(pooled)
+        s["ms_ratio"] = float(np.median([c.lf_ms / b for c, b in zip(comps[n], ref)]))
+        out[n] = {"summary": s, "frames": [frame_row(c) for c in comps[n]], "per_model_psnr_db": pooled.model_psnr_db,
                   "error_share": share_of(split[n])}
     return out
 

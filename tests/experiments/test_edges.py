@@ -1,7 +1,7 @@
 """The boundary reconstructions of lftools.experiments.edges against the reference renderer and the ground truth."""
 import numpy as np
 
-from conftest import bake_doc
+from lftools.scene.tiny import bake_doc
 from lftools.experiments.edges import EdgeOptions, EdgeRenderer, bake_fields_boundary, error_split
 from lftools.render.frames import to_srgb8
 from lftools.render.reference import LightFieldRenderer
