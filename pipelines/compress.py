@@ -1,7 +1,9 @@
 """Stage `compress`: fields container → compressed container + the paper's Table 1.
 
 ``lftools compress out/fields.h5 -o out/compressed.h5 --table out/table1`` writes
-out/compressed.h5, out/table1.md, out/table1.csv and out/compressed.config.json.
+out/compressed.h5, out/table1.md, out/table1.csv and out/compressed.config.json (the
+resolved config, and the run's timings: ``stats.models.NAME.train_s`` / ``encode_s`` /
+``decode_s``, which the container does not store).
 Per-model block shape and codewords come from the scene file's [models.NAME.codec]
 (`--scene`, default: the fields container's `scene_file` attribute); `--block` and
 `--codewords` override them per model. Models run in `--workers` (2) forked processes with
@@ -171,7 +173,7 @@ def main(cfg: Config) -> int:
     import json
 
     from lftools.atomic import atomic_write_text
-    from lftools.codec.container import compress_model, CompressedFields, write_compressed
+    from lftools.codec.container import RUN_STATS, compress_model, CompressedFields, write_compressed
     from lftools.errors import ConfigError
     from lftools.fields.container import read_fields
     from lftools.codec.table import COLUMNS, TABLE_NOTES, container_table, format_csv, format_markdown
@@ -206,8 +208,11 @@ def main(cfg: Config) -> int:
                                                                   notes=TABLE_NOTES))
     seconds = time.perf_counter() - t0
     tot = rows[-1]
+    # The container holds no wall-clock seconds (the same input gives the same bytes): each
+    # model's train/encode/decode seconds are kept here, beside it.
+    timings = {n: {k: cm.stats[k] for k in RUN_STATS if k in cm.stats} for n, cm in out.items()}
     save_config(cfg, cfg.output.with_suffix(".config.json"), codec_source=source,
-                codecs={n: c.to_dict() for n, c in codecs.items()}, stats={"seconds": seconds, "total": tot})
+                codecs={n: c.to_dict() for n, c in codecs.items()}, stats={"seconds": seconds, "total": tot, "models": timings})
     print(json.dumps({"output": str(cfg.output), "seconds": round(seconds, 1), "raw_mb": round(tot["raw_mb"], 2),
                       "total_mb": round(tot["total_mb"], 3), "rate": round(tot["rate"], 1),
                       "total_coded_mb": round(tot["total_coded_mb"], 3), "rate_coded": round(tot["rate_coded"], 1)}))

@@ -198,6 +198,13 @@ def write_rendered_table(compressed: Path, stem: Path, rendered: dict) -> None:
     from lftools.codec.table import COLUMNS, TABLE_NOTES, container_table, format_csv, format_markdown
 
     cf = read_compressed(compressed)
+    # The container stores no wall-clock seconds (formats/compressed.md v2); the compress
+    # stage wrote them into its config sidecar beside it.
+    side = Path(compressed).with_suffix(".config.json")
+    if side.is_file():
+        for n, t in json.loads(side.read_text()).get("stats", {}).get("models", {}).items():
+            if n in cf.models and isinstance(t, dict):
+                cf.models[n].stats.update(t)
     rows = container_table(cf, rendered_psnr=rendered)
     stem = Path(stem)
     atomic_write_text(stem.with_suffix(".csv"), format_csv(rows, COLUMNS))

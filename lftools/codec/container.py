@@ -23,15 +23,25 @@ import numpy as np
 
 from lftools import __version__
 from lftools.atomic import atomic_path
+from lftools.containers import brief as brief_error
 from lftools.codec.blocks import (DEPTH_TOP, MISS_THRESHOLD, BlockSpec, block_spec, channel_weights, empty_vector,
                      enforce_coverage, from_blocks, slab_to_blocks)
-from lftools.codec.entropy import (entropy_bits, get_coder, pack_array, pack_counts, symbol_counts, unpack_array, unpack_counts,
-                      zstd_compress, zstd_decompress)
-from lftools.fields.container import (FIELDS_FORMAT, FIELDS_VERSION, ContainerError, Fields, ModelFields, SlabFields, open_container,
-                     read_model_meta, read_slab_meta, write_model_meta, write_slab_meta)
+from lftools.codec.entropy import (BYTE_CODERS, CODERS, entropy_bits, get_coder, pack_array, pack_counts, symbol_counts,
+                                   unpack_array, unpack_counts, zstd_compress, zstd_decompress)
+from lftools.containers import READ_ERRORS, check_allocation, open_container, read_container  # noqa: F401 - open_container: public name
+from lftools.errors import ContainerError
+from lftools.fields.container import (FIELDS_FORMAT, FIELDS_VERSION, Fields, ModelFields, SlabFields, read_model_meta,
+                                      read_slab_arrays, read_slab_meta, write_model_meta, write_slab_meta)
 
 COMPRESSED_FORMAT = "lftools-compressed"
-COMPRESSED_VERSION = 1
+COMPRESSED_VERSION = 2
+"""The newest version written (2: no wall-clock seconds in the file); read_compressed reads
+every version from 1 to it."""
+
+RUN_STATS = ("train_s", "encode_s", "decode_s")
+"""Keys of CompressedModel.stats that differ from run to run (wall-clock seconds): kept in
+memory and in the compress stage's ``*.config.json``, never written into the container, so
+that the same fields and codecs give the same bytes."""
 
 
 @dataclass(frozen=True)
@@ -149,8 +159,9 @@ def compress_model(mf: ModelFields, codec: Codec = Codec(), *, progress=None, fi
     `fitted`: a quantizer already fitted on this model's vectors with this codec (e.g. the
     ``.quantizer`` of an earlier result), reused instead of training; sweeps over
     `codec.search` or `codec.coder` then train once.
-    Returns a CompressedModel whose ``stats`` holds timings (train_s, encode_s, decode_s),
-    counts (vectors, empty_blocks, coverage repair) and per-channel PSNR over hit rays.
+    Returns a CompressedModel whose ``stats`` holds timings (train_s, encode_s, decode_s;
+    in memory only, see RUN_STATS), counts (vectors, empty_blocks, coverage repair) and
+    per-channel PSNR over hit rays.
     """
     from lftools.registry import make_quantizer
 
@@ -236,31 +247,79 @@ def canonical_codebook(codebook: np.ndarray, spec: BlockSpec, kind: str) -> np.n
     return cb
 
 
+def block_grid(shape: tuple, spec: BlockSpec) -> tuple:
+    """Blocks along (s, t, u, v) of a slab of `shape` (Ns, Nt, Nu, Nv): ceil(N / b)."""
+    bu, bv, bs, bt = spec.shape
+    return tuple(-(-int(n) // b) for n, b in zip(shape, (bs, bt, bu, bv)))
+
+
+class DecodeError(ValueError):
+    """A model's stream does not decode to what the model says; the message starts with the
+    stream's path inside the model group (``slabs/+z/index: ...``)."""
+
+
+def _stream(where: str, decode, *args):
+    """Run a stream decoder (or check); its ValueError becomes a DecodeError naming `where`."""
+    try:
+        return decode(*args)
+    except ValueError as e:
+        raise DecodeError(f"{where}: {e}") from None
+
+
 def decode_model(cm: CompressedModel) -> ModelFields:
-    """The model's (quantised) fields, as lftools.fields.container.ModelFields."""
+    """The model's (quantised) fields, as lftools.fields.container.ModelFields.
+
+    Every size is checked before it is used: a slab's grid, block and empty-block counts
+    against its shape and its skip map, the symbols of every index stream against the
+    frequency table (which must be the streams' own symbol counts), every decoded length
+    against what it must be, every stream consumed exactly (lftools.codec.entropy). A
+    mismatch raises DecodeError naming the stream (``slabs/+z/index: ...``)."""
     mf = replace(cm.meta, slabs={})
     if cm.raw:
         for n, cs in cm.slabs.items():
             mf.slabs[n] = cs.fields
         return mf
     spec, kind = cm.codec.block, cm.meta.diffuse_kind
-    counts = unpack_counts(cm.counts_blob, len(cm.codebook))
+    K, dim = cm.codebook.shape
+    if dim != spec.dim(kind):
+        raise DecodeError(f"codebook: vectors of {dim} bytes, the codec's block makes {spec.dim(kind)}")
+    coded = sum(cs.coded for cs in cm.slabs.values())
+    counts = _stream("index_model", unpack_counts, cm.counts_blob, K)
+    if int(counts.sum()) != coded:
+        raise DecodeError(f"index_model: counts {int(counts.sum())} symbols, the slabs code {coded} blocks")
     coder = get_coder(cm.codec.coder)
+    seen = np.zeros(K, np.int64)
     for n, cs in cm.slabs.items():
-        sf = cs.fields
-        empty = np.unpackbits(np.frombuffer(zstd_decompress(cs.skip), np.uint8), count=cs.blocks).astype(bool)
-        idx = coder.decode(cs.index, cs.coded, counts)
-        if len(idx) and idx.max() >= len(cm.codebook):
-            raise ValueError(f"slab {n}: index {idx.max()} outside the codebook ({len(cm.codebook)})")
-        vec = np.empty((cs.blocks, cm.codebook.shape[1]), np.uint8)
+        sf, where = cs.fields, f"slabs/{n}"
+        grid = block_grid(sf.slab.shape, spec)
+        if tuple(cs.grid) != grid or cs.blocks != int(np.prod(grid)) or not 0 <= cs.empty <= cs.blocks:
+            raise DecodeError(f"{where}: grid {tuple(cs.grid)}, {cs.blocks} blocks, {cs.empty} empty; the slab's "
+                             f"shape and the block make grid {grid}, {int(np.prod(grid))} blocks")
+        item = 1 if sf.depth_bits <= 8 else 2
+        _stream(where, check_allocation, cs.blocks * dim, "block vectors")
+        _stream(where, check_allocation, sf.slab.rays * 3, "decoded ambient")
+        bits = np.unpackbits(np.frombuffer(_stream(f"{where}/skip", zstd_decompress, cs.skip, (cs.blocks + 7) // 8), np.uint8))
+        if bits[cs.blocks:].any():
+            raise DecodeError(f"{where}/skip: bits set past its {cs.blocks} blocks")
+        empty = bits[:cs.blocks].astype(bool)
+        if int(empty.sum()) != cs.empty:
+            raise DecodeError(f"{where}/skip: {int(empty.sum())} empty blocks, the slab says {cs.empty}")
+        idx = _stream(f"{where}/index", coder.decode, cs.index, cs.coded, counts)
+        if len(idx) and (idx.min() < 0 or idx.max() >= K):
+            raise DecodeError(f"{where}/index: index {idx.max()} outside the codebook ({K})")
+        seen += np.bincount(idx, minlength=K)
+        vec = np.empty((cs.blocks, dim), np.uint8)
         vec[empty] = empty_vector(spec, kind)
         vec[~empty] = cm.codebook[idx]
         side = None
         if spec.depth == "side":
-            dt = np.uint8 if sf.depth_bits <= 8 else np.uint16
-            side = np.frombuffer(zstd_decompress(cs.side_depth), dt).reshape(sf.slab.shape).copy()
+            raw = _stream(f"{where}/side_depth", zstd_decompress, cs.side_depth, sf.slab.rays * item)
+            side = np.frombuffer(raw, "<u1" if item == 1 else "<u2").reshape(sf.slab.shape).astype(
+                np.uint8 if item == 1 else np.uint16)
         a, d, z = from_blocks(vec, cs.grid, sf.slab.shape, spec, kind, sf.depth_miss, side_depth=side)
         mf.slabs[n] = _shell(sf, (a, d, z))
+    if (seen != counts).any():
+        raise DecodeError("index_model: the frequency table is not the symbol counts of the index streams")
     return mf
 
 
@@ -305,20 +364,12 @@ def compress_fields(fields: Fields, codecs: dict, *, progress=None) -> Compresse
 
 
 def _blob(g, name: str, data: bytes, codec: str, **attrs):
-    ds = g.create_dataset(name, data=np.frombuffer(data, np.uint8))
+    ds = g.create_dataset(name, data=np.frombuffer(data, np.uint8), track_times=False)
     ds.attrs["codec"] = codec
     ds.attrs["crc32"] = zlib.crc32(data)
     for k, v in attrs.items():
         ds.attrs[k] = v
     return ds
-
-
-def _read_blob(g, name: str, where: str) -> bytes:
-    ds = g[name]
-    data = ds[()].tobytes()
-    if zlib.crc32(data) != int(ds.attrs["crc32"]):
-        raise ContainerError(f"{where}/{name}: checksum mismatch (damaged file)")
-    return data
 
 
 def write_compressed(path, cf: CompressedFields) -> None:
@@ -344,7 +395,7 @@ def write_compressed(path, cf: CompressedFields) -> None:
                 g.attrs["storage"] = "raw" if cm.raw else "vq"
                 g.attrs["codewords"] = cm.codewords
                 g.attrs["dim"] = cm.dim
-                g.attrs["stats"] = json.dumps(cm.stats)
+                g.attrs["stats"] = json.dumps({k: v for k, v in cm.stats.items() if k not in RUN_STATS})
                 if not cm.raw:
                     _blob(g, "codebook", cm.codebook_blob, cm.codec.codebook_coder, rows=cm.codewords, cols=cm.dim,
                           axes="codeword, component (s,t,u,v,c order within the block)", units="vector-space uint8")
@@ -359,7 +410,7 @@ def write_compressed(path, cf: CompressedFields) -> None:
                     if cm.raw:
                         for key in ("ambient", "diffuse", "depth"):
                             arr = getattr(cs.fields, key)
-                            ds = h.create_dataset(key, data=arr)
+                            ds = h.create_dataset(key, data=arr, track_times=False)
                             ds.attrs["axes"] = "s,t,u,v" + (",c" if arr.ndim == 5 else "")
                             ds.attrs["codec"] = "raw"
                         continue
@@ -374,51 +425,73 @@ def write_compressed(path, cf: CompressedFields) -> None:
                               axes="s,t,u,v")
 
 
-def read_compressed(path) -> CompressedFields:
-    """Read a compressed container (no decoding); raises ContainerError with a one-line message."""
-    name = Path(path).name
-    f = open_container(path, COMPRESSED_FORMAT, COMPRESSED_VERSION)
+def read_codec(r, g) -> Codec:
+    """The ``codec`` attribute of a model group, checked: a valid Codec whose coders this
+    lftools has and whose depth map is the one it decodes."""
+    where = r.path(g)
+    d = r.json_attr(g, "codec", dict)
     try:
+        codec = Codec.from_dict(d)
+    except (KeyError, TypeError, ValueError) as e:
+        raise r.error(where, f"attribute codec: {brief_error(e)}") from None
+    if codec.coder not in CODERS or codec.codebook_coder not in BYTE_CODERS:
+        raise r.error(where, f"attribute codec: unknown coder {codec.coder!r} or {codec.codebook_coder!r}")
+    for k, v in (("depth_top", DEPTH_TOP), ("miss_threshold", MISS_THRESHOLD)):
+        if d.get(k, v) != v:
+            raise r.error(where, f"attribute codec: {k} {d[k]!r}, this lftools decodes {v} only")
+    return codec
+
+
+def read_compressed(path) -> CompressedFields:
+    """Read a compressed container (versions 1 … COMPRESSED_VERSION; no decoding, but every
+    stream's CRC and every size checked); raises ContainerError with a one-line message
+    ``FILE: WHERE: WHAT`` (lftools.containers), the same checks and words as read_fields."""
+    with read_container(path, COMPRESSED_FORMAT, COMPRESSED_VERSION) as r:
         models = {}
-        for mname, g in f["models"].items():
-            where = f"{name}: models/{mname}"
-            meta = read_model_meta(g, mname)
-            codec = Codec.from_dict(json.loads(g.attrs["codec"]))
-            raw = str(g.attrs["storage"]) == "raw"
-            cm = CompressedModel(meta, codec, {}, stats=json.loads(g.attrs["stats"]))
+        for mname, g in r.groups(r.f, "models"):
+            meta = read_model_meta(r, g, mname)
+            codec = read_codec(r, g)
+            raw = r.attr(g, "storage", str, choices=("raw", "vq")) == "raw"
+            cm = CompressedModel(meta, codec, {}, stats=r.json_attr(g, "stats", dict))
             if not raw:
-                cm.codebook_blob = _read_blob(g, "codebook", where)
-                cm.tree_blob = _read_blob(g, "tree_shape", where)
-                cm.counts_blob = _read_blob(g, "index_model", where)
-                cm.codebook = unpack_array(cm.codebook_blob, codec.codebook_coder)
-                if cm.codebook.shape != (int(g.attrs["codewords"]), int(g.attrs["dim"])):
-                    raise ContainerError(f"{where}/codebook: shape {cm.codebook.shape} disagrees with the model attributes")
-            for sname, h in g["slabs"].items():
-                slab, depth = read_slab_meta(h, sname, meta)
+                k, dim = r.attr(g, "codewords", int, lo=0), r.attr(g, "dim", int, lo=1)
+                if dim != codec.block.dim(meta.diffuse_kind):
+                    raise r.error(r.path(g), f"attribute dim: {dim}, the codec's block makes {codec.block.dim(meta.diffuse_kind)}")
+                cm.codebook_blob, _ = r.blob(g, "codebook")
+                cm.tree_blob, _ = r.blob(g, "tree_shape")
+                cm.counts_blob, _ = r.blob(g, "index_model")
+                with r.at(r.path(g, "codebook")):
+                    check_allocation(k * dim, "codebook")
+                    try:
+                        cm.codebook = unpack_array(cm.codebook_blob, codec.codebook_coder, shape=(k, dim))
+                    except ValueError as e:
+                        raise r.error(r.path(g, "codebook"), f"{e} (disagrees with the model attributes or damaged)") from None
+            for sname, h in r.groups(g, "slabs"):
+                slab, depth = read_slab_meta(r, h, sname, meta)
                 if raw:
-                    arrs = tuple(h[k][()] for k in ("ambient", "diffuse", "depth"))
-                    want = (slab.shape + (3,), slab.shape if meta.diffuse_kind == "ratio" else slab.shape + (2,), slab.shape)
-                    for k, a, s in zip(("ambient", "diffuse", "depth"), arrs, want):
-                        if a.shape != s:
-                            raise ContainerError(f"{where}/slabs/{sname}/{k}: shape {a.shape}, expected {s}")
-                    cm.slabs[sname] = CompressedSlab(SlabFields(slab, *arrs, **depth))
+                    arrs = read_slab_arrays(r, h, slab, meta.diffuse_kind, depth["depth_bits"])
+                    cm.slabs[sname] = CompressedSlab(SlabFields(slab, arrs["ambient"], arrs["diffuse"], arrs["depth"], **depth))
                     continue
-                cs = CompressedSlab(SlabFields(slab, None, None, None, **depth), tuple(int(x) for x in h.attrs["grid"]),
-                                    int(h.attrs["blocks"]), int(h.attrs["empty_blocks"]),
-                                    _read_blob(h, "skip", f"{where}/slabs/{sname}"), _read_blob(h, "index", f"{where}/slabs/{sname}"))
+                grid = r.attr(h, "grid", int, shape=(4,), lo=1)
+                want = block_grid(slab.shape, codec.block)
+                blocks = r.attr(h, "blocks", int, lo=1)
+                if grid != want or blocks != int(np.prod(grid)):
+                    raise r.error(r.path(h), f"attributes grid {grid} and blocks {blocks}: the slab's shape and the block "
+                                             f"make grid {want}, {int(np.prod(want))} blocks")
+                empty = r.attr(h, "empty_blocks", int, lo=0, hi=blocks)
+                skip, skip_ds = r.blob(h, "skip")
+                index, index_ds = r.blob(h, "index")
+                for ds, key, want_n in ((skip_ds, "count", blocks), (index_ds, "symbols", blocks - empty)):
+                    got = r.attr(ds, key, int, optional=True, default=want_n)
+                    if got != want_n:
+                        raise r.error(r.path(ds), f"attribute {key}: {got}, the slab's blocks make {want_n}")
+                cs = CompressedSlab(SlabFields(slab, None, None, None, **depth), grid, blocks, empty, skip, index)
                 if codec.block.depth == "side":
-                    cs.side_depth = _read_blob(h, "side_depth", f"{where}/slabs/{sname}")
+                    cs.side_depth, _ = r.blob(h, "side_depth")
                 cm.slabs[sname] = cs
             models[mname] = cm
-        attrs = {k: (v.decode() if isinstance(v, bytes) else v) for k, v in f.attrs.items()}
-        scene = str(attrs.pop("scene", ""))
-        return CompressedFields(models, scene, attrs)
-    except ContainerError:
-        raise
-    except (KeyError, OSError, ValueError, TypeError, json.JSONDecodeError) as e:
-        raise ContainerError(f"{name}: damaged compressed container: {type(e).__name__}: {str(e).splitlines()[0] if str(e) else ''}") from None
-    finally:
-        f.close()
+        scene = r.attr(r.f, "scene", str, optional=True, default="")
+        return CompressedFields(models, scene, r.plain_attrs(r.f, skip=("scene",)))
 
 
 def decode_fields(cf: CompressedFields) -> Fields:
@@ -433,7 +506,14 @@ def decode_compressed(path) -> Fields:
     quantised values; ``attrs`` keeps this container's format/version/tool plus every other
     root attribute of the source (ambient, scene_file, …)."""
     cf = path if isinstance(path, CompressedFields) else read_compressed(path)
-    try:
-        return decode_fields(cf)
-    except (ValueError, OSError) as e:
-        raise ContainerError(f"{Path(str(path)).name}: cannot decode: {str(e).splitlines()[0]}") from None
+    name = "(in memory)" if isinstance(path, CompressedFields) else Path(path).name
+    models = {}
+    for n, cm in cf.models.items():
+        try:
+            models[n] = decode_model(cm)
+        except DecodeError as e:
+            raise ContainerError(f"{name}: models/{n}/{str(e).splitlines()[0]}") from None
+        except READ_ERRORS as e:
+            raise ContainerError(f"{name}: models/{n}: cannot decode ({brief_error(e)})") from None
+    attrs = {k: v for k, v in cf.attrs.items() if k not in ("source_format", "source_version")}
+    return Fields(models=models, scene_name=cf.scene_name, attrs=attrs)

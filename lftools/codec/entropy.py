@@ -26,6 +26,15 @@ lzma 441 KB, after MISS samples' don't-care bytes are zeroed (lftools.codec.cont
 codeword repeats its rays' bytes (flat colour, MISS runs), which only an LZ coder exploits.
 
 Every coded blob is ``bytes``; ``len(blob)`` is what is stored.
+
+Every decoder here checks that its stream was consumed exactly: a zstd frame declares its
+content size, which must be the size expected and the frame must end the data; an LZMA2
+stream must end (end marker) exactly after the bytes expected; a varint table must end
+with its last value; an ANS stack must be back in its initial state after the symbols
+expected (`AnsCoder.is_empty`); a range-coded stream must be the one its decoded symbols
+encode to (constriction's RangeDecoder cannot tell trailing words). A stream that ends
+early, or goes on past its content, is a ValueError, never a silently different result;
+so is a declared size beyond what the caller expects or can allocate.
 """
 from __future__ import annotations
 
@@ -57,16 +66,22 @@ def varint_bytes(values: np.ndarray) -> bytes:
     return groups[k < nb[:, None]].tobytes()
 
 
-def varint_values(data: bytes, count: int) -> np.ndarray:
-    """Inverse of `varint_bytes`: the first `count` varints of `data` as int64."""
+def varint_values(data: bytes, count: int, *, exact: bool = True) -> np.ndarray:
+    """Inverse of `varint_bytes`: the first `count` varints of `data` as int64; with
+    `exact`, the data must end with the last of them."""
     b = np.frombuffer(data, np.uint8)
     ends = np.flatnonzero(b < 0x80)
     if len(ends) < count:
         raise ValueError(f"varint table truncated: {len(ends)} of {count} values")
     ends = ends[:count]
+    used = int(ends[-1]) + 1 if count else 0
+    if exact and used != len(b):
+        raise ValueError(f"varint table has {len(b) - used} bytes after its {count} values")
     starts = np.r_[0, ends[:-1] + 1] if count else np.zeros(0, np.int64)
     out = np.zeros(count, np.int64)
     width = int((ends - starts).max()) + 1 if count else 0
+    if width > 9:  # 9 groups of 7 bits = 63 bits: what an int64 count holds
+        raise ValueError(f"varint of {width} bytes: a count beyond 63 bits")
     for k in range(width):
         pos = starts + k
         ok = pos <= ends
@@ -80,14 +95,33 @@ def zstd_compress(data: bytes, level: int = ZSTD_LEVEL) -> bytes:
     return zstandard.ZstdCompressor(level=level).compress(data)
 
 
-def zstd_decompress(data: bytes) -> bytes:
-    """zstd frame → bytes; a damaged or truncated frame raises ValueError."""
+def zstd_decompress(data: bytes, size: int | None = None, *, limit: int | None = None) -> bytes:
+    """One zstd frame → bytes. The frame must declare its content size (zstd_compress
+    writes it), equal to `size` when given and at most `limit` (default: what
+    lftools.containers.check_allocation allows), checked before anything is allocated; the
+    frame must end the data. A damaged, truncated or padded frame raises ValueError."""
     import zstandard
 
+    from lftools.containers import check_allocation
+
     try:
-        return zstandard.ZstdDecompressor().decompress(data)
+        declared = zstandard.frame_content_size(data)
+    except zstandard.ZstdError as e:
+        raise ValueError(f"zstd: not a zstd frame ({e})") from None
+    if declared < 0:
+        raise ValueError("zstd: the frame does not declare its content size")
+    if size is not None and declared != size:
+        raise ValueError(f"zstd: the frame holds {declared} bytes, expected {size}")
+    if limit is not None and declared > limit:
+        raise ValueError(f"zstd: the frame holds {declared} bytes, at most {limit} expected")
+    check_allocation(declared, "zstd frame")
+    try:
+        out = zstandard.ZstdDecompressor().decompress(data, max_output_size=declared, allow_extra_data=False)
     except zstandard.ZstdError as e:
         raise ValueError(f"zstd: {e}") from None
+    if len(out) != declared:
+        raise ValueError(f"zstd: the frame decodes to {len(out)} bytes, it declares {declared}")
+    return out
 
 
 def pack_counts(counts: np.ndarray) -> bytes:
@@ -96,8 +130,9 @@ def pack_counts(counts: np.ndarray) -> bytes:
 
 
 def unpack_counts(data: bytes, alphabet: int) -> np.ndarray:
-    """Inverse of `pack_counts` for a table of `alphabet` entries."""
-    return varint_values(zstd_decompress(data), alphabet)
+    """Inverse of `pack_counts` for a table of exactly `alphabet` entries."""
+    # A count below 2**63 takes 1 to 9 varint bytes: the bounds of the table's size.
+    return varint_values(zstd_decompress(data, limit=9 * alphabet), alphabet)
 
 
 # ---------------------------------------------------------------------------------------
@@ -143,6 +178,20 @@ def _words(data: bytes) -> np.ndarray:
     return np.frombuffer(data, "<u4").astype(np.uint32)
 
 
+def _decode_start(name: str, data: bytes, n: int) -> bool:
+    """Checks before decoding `n` symbols; False when there is nothing to decode."""
+    from lftools.containers import check_allocation
+
+    if n < 0:
+        raise ValueError(f"{name} stream: {n} symbols")
+    if n == 0:
+        if data:
+            raise ValueError(f"{name} stream: {len(data)} bytes for no symbol")
+        return False
+    check_allocation(8 * n, f"{name} stream of {n} symbols")
+    return True
+
+
 class AnsCoder:
     """constriction's ANS stack coder with a static categorical model."""
 
@@ -160,10 +209,18 @@ class AnsCoder:
     def decode(self, data: bytes, n: int, counts: np.ndarray) -> np.ndarray:
         import constriction
 
-        if n == 0:
+        if not _decode_start("ans", data, int(n)):
             return np.zeros(0, np.int64)
-        dec = constriction.stream.stack.AnsCoder(_words(data))
-        return dec.decode(_model(counts), int(n)).astype(np.int64)
+        try:
+            dec = constriction.stream.stack.AnsCoder(_words(data))
+            out = dec.decode(_model(counts), int(n)).astype(np.int64)
+        except (ValueError, RuntimeError, TypeError) as e:
+            raise ValueError(f"ans stream: {e}") from None
+        # The encoder starts from an empty stack, so the stream of exactly these symbols
+        # leaves it empty again; a cut or padded stream does not.
+        if not dec.is_empty():
+            raise ValueError(f"ans stream: does not end with its {n} symbols (cut, padded or not this stream)")
+        return out
 
 
 class RangeCoder:
@@ -183,10 +240,18 @@ class RangeCoder:
     def decode(self, data: bytes, n: int, counts: np.ndarray) -> np.ndarray:
         import constriction
 
-        if n == 0:
+        if not _decode_start("range", data, int(n)):
             return np.zeros(0, np.int64)
-        dec = constriction.stream.queue.RangeDecoder(_words(data))
-        return dec.decode(_model(counts), int(n)).astype(np.int64)
+        try:
+            dec = constriction.stream.queue.RangeDecoder(_words(data))
+            out = dec.decode(_model(counts), int(n)).astype(np.int64)
+        except (ValueError, RuntimeError, TypeError) as e:
+            raise ValueError(f"range stream: {e}") from None
+        # RangeDecoder.maybe_exhausted() misses trailing words: the stream must be the one
+        # its symbols encode to (encoding is ~5x faster than decoding).
+        if self.encode(out, counts) != bytes(data):
+            raise ValueError(f"range stream: does not end with its {n} symbols (cut, padded or not this stream)")
+        return out
 
 
 CODERS = {"ans": AnsCoder, "range": RangeCoder}
@@ -280,14 +345,28 @@ def lzma_compress(data: bytes) -> bytes:
     return lzma.compress(data, format=lzma.FORMAT_RAW, filters=_lzma_filters())
 
 
-def lzma_decompress(data: bytes) -> bytes:
-    """LZMA2 raw stream → bytes; a damaged or truncated stream raises ValueError."""
+def lzma_decompress(data: bytes, size: int) -> bytes:
+    """LZMA2 raw stream of exactly `size` bytes → bytes (at most `size` are ever allocated);
+    a damaged, truncated, longer or padded stream raises ValueError."""
     import lzma
 
+    from lftools.containers import check_allocation
+
+    check_allocation(size, "lzma stream")
+    d = lzma.LZMADecompressor(format=lzma.FORMAT_RAW, filters=_lzma_filters())
     try:
-        return lzma.decompress(data, format=lzma.FORMAT_RAW, filters=_lzma_filters())
+        out = d.decompress(data, max_length=size)
+        if not d.eof and d.decompress(b"", max_length=1):
+            raise ValueError(f"lzma: the stream holds more than {size} bytes")
     except lzma.LZMAError as e:
         raise ValueError(f"lzma: {e}") from None
+    if not d.eof:
+        raise ValueError(f"lzma: the stream ends early ({len(out)} of {size} bytes, no end marker)")
+    if d.unused_data:
+        raise ValueError(f"lzma: {len(d.unused_data)} bytes after the end of the stream")
+    if len(out) != size:
+        raise ValueError(f"lzma: the stream holds {len(out)} bytes, expected {size}")
+    return out
 
 
 def pack_array(a: np.ndarray, coder: str = "lzma", *, groups: int = 1) -> bytes:
@@ -304,19 +383,28 @@ def pack_array(a: np.ndarray, coder: str = "lzma", *, groups: int = 1) -> bytes:
     raise ValueError(f"unknown byte coder {coder!r} (known: {', '.join(BYTE_CODERS)})")
 
 
-def unpack_array(blob: bytes, coder: str = "lzma") -> np.ndarray:
-    """Inverse of `pack_array`."""
-    if coder == "ans-bytes":
-        return unpack_bytes(blob)
+def array_header(blob: bytes) -> tuple[int, int, int]:
+    """(rows, cols, groups) of a `pack_array` / `pack_bytes` blob, read before decoding."""
     if len(blob) < 12:
         raise ValueError("coded array shorter than its header")
-    rows, cols, _ = (int(x) for x in np.frombuffer(blob[:12], "<u4"))
-    body = {"lzma": lzma_decompress, "zstd": zstd_decompress}
-    if coder not in body:
+    rows, cols, groups = (int(x) for x in np.frombuffer(blob[:12], "<u4"))
+    return rows, cols, groups
+
+
+def unpack_array(blob: bytes, coder: str = "lzma", *, shape: tuple | None = None) -> np.ndarray:
+    """Inverse of `pack_array`. `shape`: the (rows, cols) expected, checked against the
+    header before anything is decoded."""
+    rows, cols, _ = array_header(blob)
+    if shape is not None and (rows, cols) != tuple(shape):
+        raise ValueError(f"coded array is {rows} x {cols}, expected {shape[0]} x {shape[1]}")
+    if coder == "ans-bytes":
+        return unpack_bytes(blob)
+    if coder == "lzma":
+        raw = lzma_decompress(blob[12:], rows * cols)
+    elif coder == "zstd":
+        raw = zstd_decompress(blob[12:], rows * cols)
+    else:
         raise ValueError(f"unknown byte coder {coder!r} (known: {', '.join(BYTE_CODERS)})")
-    raw = body[coder](blob[12:])
-    if len(raw) != rows * cols:
-        raise ValueError(f"coded array holds {len(raw)} bytes, header says {rows} x {cols}")
     return np.frombuffer(raw, np.uint8).reshape(rows, cols).copy()
 
 
@@ -325,15 +413,28 @@ BYTE_CODERS = ("lzma", "zstd", "ans-bytes")
 
 def unpack_bytes(blob: bytes, *, coder: str = "ans") -> np.ndarray:
     """Inverse of `pack_bytes`: the (rows, cols) uint8 array."""
-    rows, cols, groups = (int(x) for x in np.frombuffer(blob[:12], "<u4"))
+    from lftools.containers import check_allocation
+
+    rows, cols, groups = array_header(blob)
+    if not 1 <= groups <= max(cols, 1):
+        raise ValueError(f"byte stream: {groups} column groups for {cols} columns")
+    check_allocation(rows * cols, "byte stream")
     pos = 12
+
+    def take(n: int) -> bytes:
+        nonlocal pos
+        if pos + n > len(blob):
+            raise ValueError(f"byte stream ends early: {n} bytes wanted at {pos} of {len(blob)}")
+        pos += n
+        return blob[pos - n:pos]
+
     a = np.zeros((rows, cols), np.uint8)
     for g in range(groups):
         ncol = len(range(g, cols, groups))
-        lt = int(np.frombuffer(blob[pos:pos + 4], "<u4")[0]); pos += 4
-        counts = unpack_counts(blob[pos:pos + lt], 256); pos += lt
-        lp = int(np.frombuffer(blob[pos:pos + 4], "<u4")[0]); pos += 4
-        sym = get_coder(coder).decode(blob[pos:pos + lp], rows * ncol, counts); pos += lp
+        lt = int(np.frombuffer(take(4), "<u4")[0])
+        counts = unpack_counts(take(lt), 256)
+        lp = int(np.frombuffer(take(4), "<u4")[0])
+        sym = get_coder(coder).decode(take(lp), rows * ncol, counts)
         a[:, g::groups] = sym.reshape(rows, ncol)
     if pos != len(blob):
         raise ValueError(f"byte stream has {len(blob) - pos} trailing bytes")

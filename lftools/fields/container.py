@@ -18,14 +18,15 @@ import numpy as np
 
 from lftools import __version__
 from lftools.atomic import atomic_path
-from lftools.fields.slabs import Slab
-from lftools.errors import ContainerError
+from lftools.containers import open_container, read_container  # noqa: F401 - open_container: public name
+from lftools.errors import ContainerError  # noqa: F401 - public name of this module
+from lftools.fields.slabs import SLAB_AXES, Slab
 
 FIELDS_FORMAT = "lftools-fields"
 FIELDS_VERSION = 1
+"""The newest version written; read_fields reads every version from 1 to it."""
 
-
-
+DIFFUSE_KINDS = ("ratio", "normal")
 
 @dataclass
 class SlabFields:
@@ -152,93 +153,64 @@ def write_slab_meta(h, sf: SlabFields) -> None:
     h.attrs["depth_miss"] = sf.depth_miss
 
 
-def open_container(path, fmt: str, version: int):
-    """Open an HDF5 container read-only and check its format name and version."""
-    import h5py
-
-    from pathlib import Path
-
-    name = Path(path).name
-    try:
-        f = h5py.File(path, "r")
-    except FileNotFoundError:
-        raise ContainerError(f"{name}: no such file") from None
-    except OSError as e:
-        raise ContainerError(f"{name}: not a readable HDF5 file (truncated or another kind): {str(e).split('(')[0].strip()}") from None
-    try:
-        got = f.attrs.get("format")
-        if isinstance(got, bytes):
-            got = got.decode()
-        ver = f.attrs.get("version") if got == fmt else None
-        ver_ok = ver is not None and int(ver) == version
-    except Exception as e:  # a damaged attribute: h5py raises OSError, RuntimeError, TypeError, ...
-        f.close()
-        raise ContainerError(f"{name}: damaged HDF5 attributes: {type(e).__name__}: {str(e).splitlines()[0] if str(e) else ''}") from None
-    if got != fmt:
-        f.close()
-        raise ContainerError(f"{name}: not an {fmt} container (format attribute is {got!r})")
-    if not ver_ok:
-        f.close()
-        raise ContainerError(f"{name}: {fmt} version {ver} is not supported (this lftools reads version {version})")
-    return f
+def read_model_meta(r, g, name: str) -> ModelFields:
+    """The model attributes of a container group (formats/fields.md, shared by the
+    compressed container), checked; `r` is the lftools.containers.ContainerReader."""
+    vec = {k: r.attr(g, k, float, shape=(3,)) for k in ("bounds_min", "bounds_max", "center", "half_extents")}
+    if min(vec["half_extents"]) <= 0:
+        raise r.error(r.path(g), f"attribute half_extents: {vec['half_extents']} must be positive")
+    return ModelFields(name=name, bounds_min=np.array(vec["bounds_min"]), bounds_max=np.array(vec["bounds_max"]),
+                       center=np.array(vec["center"]), half=np.array(vec["half_extents"]),
+                       diffuse_kind=r.attr(g, "diffuse_kind", str, choices=DIFFUSE_KINDS), bake=r.json_attr(g, "bake", dict))
 
 
-def read_model_meta(g, name: str) -> ModelFields:
-    return ModelFields(name=name, bounds_min=np.asarray(g.attrs["bounds_min"]), bounds_max=np.asarray(g.attrs["bounds_max"]),
-                       center=np.asarray(g.attrs["center"]), half=np.asarray(g.attrs["half_extents"]),
-                       diffuse_kind=str(g.attrs["diffuse_kind"]), bake=json.loads(g.attrs["bake"]))
-
-
-def read_slab_meta(h, sname: str, mf: ModelFields) -> tuple[Slab, dict]:
-    slab = Slab(sname, tuple(map(float, mf.center)), tuple(map(float, mf.half)), float(h.attrs["distance"]),
-                tuple(int(x) for x in h.attrs["uv_res"]), tuple(int(x) for x in h.attrs["st_res"]))
-    if slab.axis != int(h.attrs["axis"]) or slab.sign != int(h.attrs["sign"]):
-        raise ContainerError(f"slab {sname}: axis/sign attributes disagree with its name")
-    depth = dict(depth_offset=float(h.attrs["depth_offset"]), depth_scale=float(h.attrs["depth_scale"]),
-                 depth_bits=int(h.attrs["depth_bits"]))
+def read_slab_meta(r, h, sname: str, mf: ModelFields) -> tuple[Slab, dict]:
+    """(Slab, depth attributes) of a slab group, checked against each other and the slab's
+    name; shared by the compressed container."""
+    where = r.path(h)
+    if sname not in SLAB_AXES:
+        raise r.error(where, f"slab name {sname!r} is not one of {' '.join(SLAB_AXES)}")
+    slab = Slab(sname, tuple(map(float, mf.center)), tuple(map(float, mf.half)), r.attr(h, "distance", float),
+                r.attr(h, "uv_res", int, shape=(2,), lo=1), r.attr(h, "st_res", int, shape=(2,), lo=1))
+    if slab.distance <= 0:
+        raise r.error(where, f"attribute distance: {slab.distance} must be positive")
+    axis, sign = r.attr(h, "axis", int), r.attr(h, "sign", int)
+    if (slab.axis, slab.sign) != (axis, sign):
+        raise r.error(where, f"axis/sign attributes disagree with its name {sname} (axis {axis}, sign {sign})")
+    depth = dict(depth_offset=r.attr(h, "depth_offset", float), depth_scale=r.attr(h, "depth_scale", float),
+                 depth_bits=r.attr(h, "depth_bits", int, lo=1, hi=16))
+    miss = r.attr(h, "depth_miss", int)
+    if miss != (1 << depth["depth_bits"]) - 1:
+        raise r.error(where, f"attribute depth_miss: {miss}, but depth_bits {depth['depth_bits']} make it {(1 << depth['depth_bits']) - 1}")
     return slab, depth
 
 
-def read_fields(path) -> Fields:
-    """Read a fields container; raises ContainerError with a one-line message."""
-    from pathlib import Path
+def slab_arrays_spec(slab: Slab, diffuse_kind: str, depth_bits: int) -> dict:
+    """{name: (dtype, shape)} of a slab's ambient, diffuse and depth arrays (formats/fields.md)."""
+    return {"ambient": (np.uint8, slab.shape + (3,)),
+            "diffuse": (np.uint8, slab.shape if diffuse_kind == "ratio" else slab.shape + (2,)),
+            "depth": (np.uint8 if depth_bits <= 8 else np.uint16, slab.shape)}
 
-    name = Path(path).name
-    f = open_container(path, FIELDS_FORMAT, FIELDS_VERSION)
-    try:
+
+def read_slab_arrays(r, h, slab: Slab, diffuse_kind: str, depth_bits: int) -> dict:
+    """The slab's ambient, diffuse and depth arrays, each checked for dtype, shape and stored
+    size before it is read (an object dataset never becomes an array); shared by the raw
+    models of the compressed container."""
+    return {k: r.dataset(h, k, dt, shp) for k, (dt, shp) in slab_arrays_spec(slab, diffuse_kind, depth_bits).items()}
+
+
+def read_fields(path) -> Fields:
+    """Read a fields container (versions 1 … FIELDS_VERSION); raises ContainerError with a
+    one-line message ``FILE: WHERE: WHAT`` (lftools.containers)."""
+    with read_container(path, FIELDS_FORMAT, FIELDS_VERSION) as r:
         models = {}
-        for mname, g in f["models"].items():
-            mf = read_model_meta(g, mname)
-            for sname, h in g["slabs"].items():
-                slab, depth = read_slab_meta(h, sname, mf)
-                # Check dtypes before reading: an object (vlen) dataset must never become an array.
-                check_dtypes(h, depth["depth_bits"], f"{name}: models/{mname}/slabs/{sname}")
-                arrs = {k: h[k][()] for k in ("ambient", "diffuse", "depth")}
-                want = {"ambient": slab.shape + (3,), "depth": slab.shape,
-                        "diffuse": slab.shape if mf.diffuse_kind == "ratio" else slab.shape + (2,)}
-                for k, shp in want.items():
-                    if arrs[k].shape != shp:
-                        raise ContainerError(f"{name}: models/{mname}/slabs/{sname}/{k}: shape {arrs[k].shape}, expected {shp}")
+        for mname, g in r.groups(r.f, "models"):
+            mf = read_model_meta(r, g, mname)
+            for sname, h in r.groups(g, "slabs"):
+                slab, depth = read_slab_meta(r, h, sname, mf)
+                arrs = read_slab_arrays(r, h, slab, mf.diffuse_kind, depth["depth_bits"])
                 mf.slabs[sname] = SlabFields(slab, arrs["ambient"], arrs["diffuse"], arrs["depth"], **depth)
             models[mname] = mf
-        attrs = {k: (v.decode() if isinstance(v, bytes) else v) for k, v in f.attrs.items()}
-        return Fields(models=models, scene_name=str(attrs.pop("scene", "")), attrs=attrs)
-    except ContainerError as e:
-        msg = str(e)
-        raise ContainerError(msg if msg.startswith(f"{name}:") else f"{name}: {msg}") from None
-    except Exception as e:  # whatever h5py or numpy raise on a damaged file, the reader says "damaged"
-        raise ContainerError(f"{name}: damaged fields container: {type(e).__name__}: {str(e).splitlines()[0] if str(e) else ''}") from None
-    finally:
-        f.close()
-
-
-def check_dtypes(h, depth_bits: int, where: str) -> None:
-    """Refuse a slab group whose datasets are not the documented dtypes (formats/fields.md):
-    ambient and diffuse uint8, depth uint8 (uint16 above 8 bits), depth_bits in 1..16."""
-    if not 1 <= depth_bits <= 16:
-        raise ContainerError(f"{where}: depth_bits {depth_bits} outside 1..16")
-    want = {"ambient": np.uint8, "diffuse": np.uint8, "depth": np.uint8 if depth_bits <= 8 else np.uint16}
-    for k, dt in want.items():
-        got = h[k].dtype
-        if got != np.dtype(dt):
-            raise ContainerError(f"{where}/{k}: dtype {got}, expected {np.dtype(dt)}")
+        scene = r.attr(r.f, "scene", str, optional=True, default="")
+        attrs = r.plain_attrs(r.f, skip=("scene",))
+        return Fields(models=models, scene_name=scene, attrs=attrs)

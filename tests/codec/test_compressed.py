@@ -11,7 +11,7 @@ import pytest
 
 from lftools.fields.bake import bake_model
 from lftools.codec.blocks import BlockSpec
-from lftools.codec.container import (COMPRESSED_FORMAT, Codec, compress_fields, compress_model, decode_compressed,
+from lftools.codec.container import (COMPRESSED_FORMAT, COMPRESSED_VERSION, Codec, compress_fields, compress_model, decode_compressed,
                                 decode_model, read_compressed, write_compressed)
 from lftools.fields.container import ContainerError, Fields, read_fields, write_fields
 from lftools.scene.meshes import load_mesh
@@ -168,11 +168,11 @@ def test_wrong_kind_version_and_truncation_are_one_line_errors(container, scene_
     write_fields(fields_path, scene_fields)
     with pytest.raises(ContainerError, match="not an lftools-compressed container"):
         read_compressed(fields_path)
-    bumped = tmp_path / "v2.h5"
+    bumped = tmp_path / "newer.h5"
     bumped.write_bytes(path.read_bytes())
     with h5py.File(bumped, "r+") as f:
-        f.attrs["version"] = 2
-    with pytest.raises(ContainerError, match="version 2 is not supported"):
+        f.attrs["version"] = COMPRESSED_VERSION + 1
+    with pytest.raises(ContainerError, match=f"version {COMPRESSED_VERSION + 1} is not supported"):
         decode_compressed(bumped)
     data = path.read_bytes()
     for cut in (len(data) // 2, len(data) - 100, 64):
@@ -198,14 +198,17 @@ def test_a_damaged_stream_is_detected(container, tmp_path):
         read_compressed(bad)
 
 
-def test_frozen_version_1_file_still_opens_and_decodes_the_same():
-    """tests/data/compressed_v1.h5: a 2-model file (sphere, 4×4 uv, 2×2 st; K = 8 and raw)
-    written by this version; the digest of its decoded arrays was recorded when it was made."""
+@pytest.mark.parametrize("version", range(1, COMPRESSED_VERSION + 1))
+def test_frozen_file_of_every_version_still_opens_and_decodes_the_same(version):
+    """tests/data/compressed_vN.h5: a 2-model file (sphere, 4×4 uv, 2×2 st; K = 8 and raw)
+    written by version N (tests/data/make_golden.py); the digest of its decoded arrays was
+    recorded when version 1 was made, and version 2 (the same recipe) decodes to it too."""
     import hashlib
     from pathlib import Path
 
-    path = Path(__file__).resolve().parents[1] / "data" / "compressed_v1.h5"
+    path = Path(__file__).resolve().parents[1] / "data" / f"compressed_v{version}.h5"
     f = decode_compressed(path)
+    assert f.attrs["version"] == version
     assert f.scene_name == "golden" and f.attrs["scene_file"] == "golden.toml"
     assert {n: list(m.slabs) for n, m in f.models.items()} == {"Ball": ["+x", "-z"], "Raw": ["+y"]}
     h = hashlib.sha256()

@@ -101,3 +101,108 @@ def test_corrupt_stream_lengths_are_errors():
         decode_indices(CodedIndices(c.payload[:-1], c.model, c.n, c.alphabet))
     with pytest.raises(ValueError):
         unpack_array(pack_array(np.ones((4, 4), np.uint8))[:-2])
+
+
+# ---------------------------------------------------------------------------------------
+# Every decoder consumes its stream exactly: a stream cut short, or padded, is an error even
+# where its bytes would still decode to something (the container's CRC-32 covers damage on
+# disk, not a writer that stored the wrong length).
+
+
+@pytest.mark.parametrize("coder", sorted(CODERS))
+def test_an_index_stream_cut_or_padded_by_one_word_is_an_error(coder):
+    s = np.random.default_rng(3).integers(0, 16, 1000)
+    c = encode_indices(s, 16, coder=coder)
+    np.testing.assert_array_equal(decode_indices(c), s)
+    for payload in (c.payload[:-4], c.payload[4:], c.payload + b"\x07\x00\x00\x00", b"\x07\x00\x00\x00" + c.payload):
+        with pytest.raises(ValueError, match="does not end with its 1000 symbols"):
+            decode_indices(CodedIndices(payload, c.model, c.n, c.alphabet, coder))
+    # the same words read as a stream of fewer symbols: not this stream either
+    with pytest.raises(ValueError, match="does not end with its 999 symbols"):
+        decode_indices(CodedIndices(c.payload, c.model, 999, c.alphabet, coder))
+    with pytest.raises(ValueError, match="bytes for no symbol"):
+        decode_indices(CodedIndices(c.payload, c.model, 0, c.alphabet, coder))
+
+
+def test_zstd_frames_must_declare_and_hold_exactly_the_size_expected(monkeypatch):
+    import zstandard
+
+    import lftools.containers as C
+    from lftools.codec.entropy import zstd_compress, zstd_decompress
+
+    data = bytes(range(256)) * 4
+    frame = zstd_compress(data)
+    assert zstd_decompress(frame, len(data)) == data
+    with pytest.raises(ValueError, match="holds 1024 bytes, expected 1000"):
+        zstd_decompress(frame, 1000)
+    with pytest.raises(ValueError, match="unused data"):
+        zstd_decompress(frame + b"\x00", len(data))
+    with pytest.raises(ValueError, match="zstd"):
+        zstd_decompress(frame[:-3], len(data))
+    with pytest.raises(ValueError, match="does not declare its content size"):
+        zstd_decompress(zstandard.ZstdCompressor(write_content_size=False).compress(data))
+    # The declared size is what is checked, before anything is allocated: a frame of 1 GB of
+    # zeros (a few hundred bytes) is refused when the limit is below it.
+    bomb = zstandard.ZstdCompressor(level=1).compress(bytes(1 << 24))
+    assert len(bomb) < 2000
+    monkeypatch.setattr(C, "ARRAY_LIMIT_BYTES", 1 << 20)
+    with pytest.raises(ValueError, match="more than this machine can hold"):
+        zstd_decompress(bomb)
+    with pytest.raises(ValueError, match="at most 100 expected"):
+        zstd_decompress(frame, limit=100)
+
+
+@pytest.mark.parametrize("coder", ["lzma", "zstd"])
+def test_a_coded_array_holds_exactly_its_header_s_bytes(coder):
+    from lftools.codec.entropy import array_header
+
+    a = np.random.default_rng(4).integers(0, 4, (16, 10), dtype=np.uint8)
+    blob = pack_array(a, coder)
+    assert array_header(blob) == (16, 10, 1)
+    np.testing.assert_array_equal(unpack_array(blob, coder, shape=(16, 10)), a)
+    with pytest.raises(ValueError, match="expected 8 x 10"):
+        unpack_array(blob, coder, shape=(8, 10))
+    head = np.array([8, 10, 1], "<u4").tobytes()  # a header that under-states the body
+    with pytest.raises(ValueError, match="more than 80 bytes|expected 80"):
+        unpack_array(head + blob[12:], coder)
+    head = np.array([32, 10, 1], "<u4").tobytes()  # one that over-states it
+    with pytest.raises(ValueError, match="ends early|expected 320"):
+        unpack_array(head + blob[12:], coder)
+    with pytest.raises(ValueError, match="after the end of the stream|unused data"):
+        unpack_array(blob + b"\x00\x00", coder)
+
+
+def test_an_lzma_stream_without_its_end_is_an_error():
+    from lftools.codec.entropy import lzma_compress, lzma_decompress
+
+    data = bytes(range(200)) * 5
+    s = lzma_compress(data)
+    assert lzma_decompress(s, len(data)) == data
+    with pytest.raises(ValueError, match="ends early"):
+        lzma_decompress(s[:-1], len(data))  # everything but the end marker
+
+
+def test_a_varint_table_ends_with_its_last_count():
+    counts = np.array([3, 0, 200, 1 << 40])
+    b = varint_bytes(counts)
+    np.testing.assert_array_equal(varint_values(b, 4), counts)
+    with pytest.raises(ValueError, match="1 bytes after its 4 values"):
+        varint_values(b + b"\x05", 4)
+    with pytest.raises(ValueError, match="beyond 63 bits"):
+        varint_values(b"\xff" * 9 + b"\x01", 1)
+    with pytest.raises(ValueError, match="after its"):
+        unpack_counts(pack_counts(counts), 3)
+
+
+def test_ans_byte_arrays_check_their_inner_lengths():
+    from lftools.codec.entropy import pack_bytes, unpack_bytes
+
+    a = np.random.default_rng(5).integers(0, 8, (20, 6), dtype=np.uint8)
+    blob = pack_bytes(a, groups=3)
+    np.testing.assert_array_equal(unpack_bytes(blob), a)
+    with pytest.raises(ValueError, match="ends early"):
+        unpack_bytes(blob[:-5])
+    with pytest.raises(ValueError, match="trailing"):
+        unpack_bytes(blob + b"\x00")
+    with pytest.raises(ValueError, match="column groups"):
+        unpack_bytes(np.array([20, 6, 0], "<u4").tobytes() + blob[12:])

@@ -43,19 +43,6 @@ BAD = Path(__file__).resolve().parents[1] / "data" / "bad"
 MANIFEST = json.loads((BAD / "MANIFEST.json").read_text())
 ERRORS = {"scene": SceneError, "mesh": MeshError, "fields": ContainerError, "compressed": ContainerError}
 
-# Real defects in the compression engineer's lftools/compressed.py, documented, not hidden.
-KNOWN = {
-    "compressed_raw_object_dtype.h5": "read_compressed reads a raw-stored model's datasets without a dtype check: an "
-                                      "object (vlen string) dataset of the right shape is accepted and reaches the "
-                                      "renderer (lftools.fields.container.check_dtypes is the check it needs)",
-    "compressed_axis_mismatch.h5": "read_compressed re-raises read_slab_meta's ContainerError as is: the message "
-                                   "('slab +z: axis/sign attributes disagree ...') does not name the file",
-    "compressed_damaged_links.h5": "read_compressed catches KeyError/OSError/ValueError/TypeError only: h5py's "
-                                   "RuntimeError on damaged metadata ('Unable to get group info (addr overflow ...)') "
-                                   "escapes as a traceback",
-}
-
-
 RENDERABLE = {"fields_is_compressed.h5", "compressed_is_fields.h5"}
 """Valid containers of the other kind: wrong for that one reader, but `lftools render` reads both."""
 
@@ -65,8 +52,7 @@ def cases(reader=None):
     for c in MANIFEST["bad"]:
         if reader is not None and c["reader"] not in reader:
             continue
-        marks = [pytest.mark.xfail(strict=True, reason=KNOWN[c["file"]])] if c["file"] in KNOWN else []
-        out.append(pytest.param(c, id=c["file"], marks=marks))
+        out.append(pytest.param(c, id=c["file"]))
     return out
 
 

@@ -1,7 +1,7 @@
 """Determinism and safety of outputs.
 
 - The same inputs and seed give byte-identical containers: the fields container (bake), and
-  the compressed container (compress; it stores its timings today, see the xfail below).
+  the compressed container (compress; its timings go to compressed.config.json).
   HDF5 stores no timestamps in them (h5py's default ``track_times=False``; checked by writing
   twice more than a second apart).
 - A bake or compress killed with SIGKILL at a random moment (seeded; half of the kills at a
@@ -146,12 +146,14 @@ def test_compress_twice_gives_the_same_container_up_to_its_timings(compressed_tw
         assert a[k] == b[k], k
 
 
-@pytest.mark.xfail(strict=True, reason="lftools/compressed.py stores each model's train/encode/decode wall-clock seconds "
-                   "in the container (models/<m>@stats), so two identical compressions differ in bytes; they belong in "
-                   "compressed.config.json (which already carries stats)")
 def test_compress_twice_gives_byte_identical_containers(compressed_twice):
+    """The wall-clock seconds live in the stage's config sidecar, not in the container
+    (formats/compressed.md, version 2)."""
     first, second = compressed_twice
     assert first.read_bytes() == second.read_bytes()
+    for p in compressed_twice:
+        side = json.loads(p.with_suffix(".config.json").read_text())
+        assert set(side["stats"]["models"]["ball"]) == set(TIMING_KEYS)
 
 
 def _decoded(path):

@@ -193,8 +193,8 @@ def containers(manifest: list) -> None:
     import h5py
 
     from lftools.fields.bake import bake_model
-    from lftools.codec.container import Codec, CompressedFields, compress_model, write_compressed
-    from lftools.fields.container import Fields, write_fields
+    from lftools.codec.container import COMPRESSED_VERSION, Codec, CompressedFields, compress_model, write_compressed
+    from lftools.fields.container import FIELDS_VERSION, Fields, write_fields
     from lftools.scene.meshes import load_mesh
     from lftools.scene.model import BakeSettings, Model
 
@@ -276,7 +276,8 @@ def containers(manifest: list) -> None:
     raw_bytes("fields_random.h5", bytes(np.random.default_rng(2).integers(0, 256, 4096, dtype=np.uint8)),
               "not a readable HDF5 file", "random bytes", "fields")
     raw_bytes("fields_text.h5", b"format = 'lftools-fields'\n", "not a readable HDF5 file", "a text file", "fields")
-    variant(ok_f, "fields_newer_version.h5", set_attr("/", "version", 2), "lftools-fields version 2 is not supported",
+    variant(ok_f, "fields_newer_version.h5", set_attr("/", "version", FIELDS_VERSION + 1),
+            f"lftools-fields version {FIELDS_VERSION + 1} is not supported",
             "a newer version", "fields")
     variant(ok_f, "fields_other_kind.h5", set_attr("/", "format", "something-else"), "not an lftools-fields container",
             "another kind of HDF5 file", "fields")
@@ -288,32 +289,33 @@ def containers(manifest: list) -> None:
             "a compressed container given to a fields reader", "fields")
     variant(ok_f, "fields_wrong_shape.h5", reshape, "shape (2, 2, 4, 3, 3), expected (2, 2, 4, 4, 3)",
             "a dataset of the wrong shape", "fields")
-    variant(ok_f, "fields_missing_dataset.h5", delete(f"{slab}/depth"), "damaged fields container",
+    variant(ok_f, "fields_missing_dataset.h5", delete(f"{slab}/depth"), f"{slab}/depth: missing",
             "a dataset missing", "fields")
     variant(ok_f, "fields_object_dtype.h5", object_dtype, "depth: dtype object, expected uint8",
             "a dataset of object (string) dtype", "fields")
     variant(ok_f, "fields_float_dtype.h5", float_dtype, "ambient: dtype float64, expected uint8",
             "a dataset of the wrong dtype", "fields")
-    variant(ok_f, "fields_bad_attr.h5", set_attr(slab, "depth_bits", "eight"), "damaged fields container",
+    variant(ok_f, "fields_bad_attr.h5", set_attr(slab, "depth_bits", "eight"),
+            "attribute depth_bits: expected an integer, got 'eight'",
             "a numeric attribute that is a string", "fields")
-    variant(ok_f, "fields_depth_bits_range.h5", set_attr(slab, "depth_bits", 40), "depth_bits 40 outside 1..16",
+    variant(ok_f, "fields_depth_bits_range.h5", set_attr(slab, "depth_bits", 40), "attribute depth_bits: 40 outside 1..16",
             "depth bits out of range", "fields")
     variant(ok_f, "fields_axis_mismatch.h5", set_attr(slab, "axis", 0), "axis/sign attributes disagree",
             "slab attributes that contradict its name", "fields")
-    variant(ok_f, "fields_bad_bake_json.h5", set_attr("models/ball", "bake", "{not json"), "damaged fields container",
+    variant(ok_f, "fields_bad_bake_json.h5", set_attr("models/ball", "bake", "{not json"), "attribute bake: not valid JSON",
             "provenance JSON that does not parse", "fields")
     # compressed containers
     raw_bytes("compressed_truncated.h5", cb[: len(cb) // 2], "not a readable HDF5 file", "cut in half", "compressed")
-    variant(ok_c, "compressed_newer_version.h5", set_attr("/", "version", 2),
-            "lftools-compressed version 2 is not supported", "a newer version", "compressed")
+    variant(ok_c, "compressed_newer_version.h5", set_attr("/", "version", COMPRESSED_VERSION + 1),
+            f"lftools-compressed version {COMPRESSED_VERSION + 1} is not supported", "a newer version", "compressed")
     variant(ok_f, "compressed_is_fields.h5", None, "not an lftools-compressed container",
             "a fields container given to the compressed reader", "compressed")
     variant(ok_c, "compressed_checksum.h5", flip_index, "checksum mismatch", "a damaged index stream", "compressed")
     variant(ok_c, "compressed_codebook_shape.h5", set_attr("models/ball", "codewords", 3),
             "disagrees with the model attributes", "codebook shape disagrees with its attributes", "compressed")
-    variant(ok_c, "compressed_missing_blob.h5", delete(f"{slab}/skip"), "damaged compressed container",
+    variant(ok_c, "compressed_missing_blob.h5", delete(f"{slab}/skip"), f"{slab}/skip: missing",
             "a stream missing", "compressed")
-    variant(ok_c, "compressed_bad_codec_json.h5", set_attr("models/ball", "codec", "[1, 2"), "damaged compressed container",
+    variant(ok_c, "compressed_bad_codec_json.h5", set_attr("models/ball", "codec", "[1, 2"), "attribute codec: not valid JSON",
             "codec JSON that does not parse", "compressed")
     variant(ok_c, "compressed_object_blob.h5", object_blob, "models/ball/slabs/+z/index",
             "a coded stream of object (string) dtype", "compressed")
@@ -355,49 +357,20 @@ def probe(path: Path) -> str:
     return f"signal {os.WTERMSIG(status)}" if os.WIFSIGNALED(status) else got
 
 
-def first_flip(src: Path, want, limit: int = 4000) -> tuple[int, bytes] | None:
-    """The first byte position whose XOR 0xFF makes `probe` say something `want` accepts."""
+def first_flip(src: Path, want, limit: int = 4000, mask: int = 0xFF) -> tuple[int, bytes] | None:
+    """The first byte position whose XOR `mask` makes `probe` say something `want` accepts."""
     data = src.read_bytes()
     tmp = HERE / ".probe.h5"
     try:
         for i in range(min(limit, len(data))):
             b = bytearray(data)
-            b[i] ^= 0xFF
+            b[i] ^= mask
             tmp.write_bytes(bytes(b))
             if want(probe(tmp)):
                 return i, bytes(b)
     finally:
         tmp.unlink(missing_ok=True)
     return None
-
-
-def reader_outcome(path: Path, kind: str) -> str:
-    """'ok', 'user error' or the class name of any other exception of lftools' own reader, in
-    a forked child (see `probe`)."""
-    import os
-
-    r, w = os.pipe()
-    pid = os.fork()
-    if pid == 0:
-        os.close(r)
-        out = "ok"
-        try:
-            from lftools.codec.container import decode_compressed
-            from lftools.errors import USER_ERRORS
-            from lftools.fields.container import read_fields
-
-            (read_fields if kind == "fields" else decode_compressed)(path)
-        except USER_ERRORS:
-            out = "user error"
-        except Exception as e:  # noqa: BLE001
-            out = type(e).__name__
-        os.write(w, out.encode())
-        os._exit(0)
-    os.close(w)
-    _, status = os.waitpid(pid, 0)
-    got = os.read(r, 200).decode()
-    os.close(r)
-    return f"signal {os.WTERMSIG(status)}" if os.WIFSIGNALED(status) else got
 
 
 def damaged(manifest: list, crashes: list) -> None:
@@ -412,22 +385,14 @@ def damaged(manifest: list, crashes: list) -> None:
             write(name, hit[1])
             manifest.append({"file": name, "reader": kind, "expect": f"damaged {kind} container" if kind == "compressed"
                              else "damaged", "what": f"byte {hit[0]} of the metadata flipped (h5py raises RuntimeError)"})
-        # A flip of the lowest bit that lftools' own reader lets escape as a non-user error
-        # (found for the compressed reader: RuntimeError 'Link iteration failed').
-        data = src.read_bytes()
-        tmp = HERE / ".probe.h5"
-        for i in range(len(data) if kind == "compressed" else 0):  # the fields reader lets nothing escape
-            b = bytearray(data)
-            b[i] ^= 0x01
-            tmp.write_bytes(bytes(b))
-            got = reader_outcome(tmp, kind)
-            if got not in ("ok", "user error") and not got.startswith("signal"):
-                name = f"{kind}_damaged_links.h5"
-                write(name, bytes(b))
-                manifest.append({"file": name, "reader": kind, "expect": "damaged",
-                                 "what": f"lowest bit of byte {i} flipped (the reader let {got} escape when generated)"})
-                break
-        tmp.unlink(missing_ok=True)
+        # A flip of the lowest bit on which h5py raises RuntimeError (for the compressed
+        # container: 'Link iteration failed'), which the reader of lftools 0.1.0 let escape.
+        hit = first_flip(src, lambda r: r == "RuntimeError", mask=0x01) if kind == "compressed" else None
+        if hit is not None:
+            name = f"{kind}_damaged_links.h5"
+            write(name, hit[1])
+            manifest.append({"file": name, "reader": kind, "expect": "damaged",
+                             "what": f"lowest bit of byte {hit[0]} flipped (h5py raises RuntimeError)"})
         hit = first_flip(src, lambda r: r.startswith("signal"))
         if hit is not None:
             name = f"crash_{kind}.h5"

@@ -1,0 +1,375 @@
+"""What the fields and the compressed container share on read (formats/fields.md,
+formats/compressed.md): one checked way into an HDF5 container.
+
+Both readers open their file with `read_container` and take every group, attribute and
+dataset through the `ContainerReader` it yields, so that both make the same checks and say
+the same thing. Every failure is one `ContainerError` line ``FILE: WHERE: WHAT``, WHERE the
+HDF5 path of the group or dataset (absent for the file itself), whatever h5py, the HDF5
+library, numpy or json raised underneath:
+
+- the file: present, a regular readable file, HDF5 (empty, cut, text, random bytes: "not a
+  readable HDF5 file (...)");
+- root attributes ``format`` (which kind of container; another kind is refused) and
+  ``version`` (every version from 1 to the newest this lftools writes is read; a newer one is
+  refused);
+- members: hard links inside the file only (a soft or external link could open another
+  file), of the expected kind (group or dataset);
+- attributes (`attr`, `json_attr`): type, shape, range or choices, checked before a value is
+  used; an attribute's stored size is checked before it is read;
+- datasets (`dataset`): dtype, shape, and the bytes the shape declares against the bytes
+  the file stores for it (all of its chunks or its contiguous block; no HDF5 filters, no
+  external or virtual storage), all before an array is allocated, so a damaged size cannot
+  make the reader allocate what the file does not hold;
+- coded streams (`blob`): 1-D uint8 datasets carrying the CRC-32 of their bytes.
+
+A size that only the file's numbers state (a coded stream's decoded length, a grid of
+blocks) is bounded by `check_allocation` before anything is allocated for it.
+"""
+from __future__ import annotations
+
+import contextlib
+import json
+import math
+import os
+import zlib
+from pathlib import Path
+
+import numpy as np
+
+from lftools.errors import ContainerError
+
+ARRAY_LIMIT_BYTES: int | None = None
+"""The largest array a reader allocates from sizes that only the file's own numbers state
+(decoded streams, block grids); None: the machine's physical memory. A damaged size is
+usually astronomically large; a real one that exceeds physical memory could not be decoded
+here anyway. The benchmark's largest decoded array is 63 MB (the head's ambient field)."""
+
+READ_ERRORS = (OSError, KeyError, RuntimeError, ValueError, TypeError, IndexError, OverflowError, MemoryError)
+"""What h5py, the HDF5 library, numpy, json and the stream decoders raise on a damaged file;
+the readers turn each into a one-line ContainerError."""
+
+
+def brief(e: BaseException) -> str:
+    """``Type: first line of the message`` of an exception, for a one-line error."""
+    msg = str(e).strip().splitlines()
+    return f"{type(e).__name__}: {msg[0]}" if msg else type(e).__name__
+
+
+def array_limit() -> int:
+    """ARRAY_LIMIT_BYTES, or the machine's physical memory."""
+    if ARRAY_LIMIT_BYTES is not None:
+        return int(ARRAY_LIMIT_BYTES)
+    try:
+        return os.sysconf("SC_PHYS_PAGES") * os.sysconf("SC_PAGE_SIZE")
+    except (ValueError, OSError, AttributeError):  # no sysconf: a generous fixed bound
+        return 1 << 36
+
+
+def check_allocation(nbytes: int, what: str) -> None:
+    """Raise ValueError if an array of `nbytes` (a size read from a file) exceeds array_limit()."""
+    if nbytes < 0 or nbytes > array_limit():
+        raise ValueError(f"{what}: {nbytes} bytes, more than this machine can hold ({array_limit()} B)")
+
+
+def _str(v) -> str:
+    if isinstance(v, bytes):
+        return v.decode("utf-8")
+    if isinstance(v, np.ndarray) and v.shape == () and v.dtype.kind in "OSU":
+        return _str(v[()])
+    if isinstance(v, str):
+        return v
+    raise TypeError(f"expected a string, got {type(v).__name__}")
+
+
+def _show(v) -> str:
+    """A short description of a value of the wrong kind, for a message."""
+    if isinstance(v, (str, bytes)):
+        t = v.decode("utf-8", "replace") if isinstance(v, bytes) else v
+        return repr(t if len(t) <= 40 else t[:40] + "...")
+    return f"dtype {np.asarray(v).dtype}" if isinstance(v, (np.ndarray, np.generic)) else type(v).__name__
+
+
+class ContainerReader:
+    """An open container, read only through checks; see the module docstring.
+
+    f: the h5py.File; name: the file's name (what every message starts with); kind: the
+    container's kind in words ("fields container"); version: the file's format version;
+    file_bytes: the file's size, the bound on anything stored in it."""
+
+    def __init__(self, f, name: str, kind: str, version: int, file_bytes: int):
+        self.f, self.name, self.kind, self.version, self.file_bytes = f, name, kind, version, file_bytes
+
+    # -- messages ------------------------------------------------------------------------
+
+    def error(self, where: str, what: str) -> ContainerError:
+        """The one-line error ``FILE: WHERE: WHAT`` (WHERE left out when empty)."""
+        return ContainerError(": ".join(p for p in (self.name, where, what) if p))
+
+    @contextlib.contextmanager
+    def at(self, where: str):
+        """Errors raised inside become ``FILE: WHERE: damaged KIND (Type: message)``."""
+        try:
+            yield
+        except ContainerError:
+            raise
+        except READ_ERRORS as e:
+            raise self.error(where, f"damaged {self.kind} ({brief(e)})") from None
+
+    @staticmethod
+    def path(obj, key: str = "") -> str:
+        """The HDF5 path of `obj` (and its member `key`) without the leading '/'."""
+        base = obj.name.strip("/") if obj.name else ""
+        return f"{base}/{key}" if base and key else (base or key)
+
+    # -- structure -----------------------------------------------------------------------
+
+    def has(self, parent, key: str) -> bool:
+        with self.at(self.path(parent)):
+            return parent.get(key, getlink=True) is not None
+
+    def node(self, parent, key: str, kind: str = "group"):
+        """The member `key` of `parent`: a hard link to a 'group' or a 'dataset'."""
+        import h5py
+
+        where = self.path(parent, key)
+        with self.at(where):
+            link = parent.get(key, getlink=True)
+            if link is None:
+                raise self.error(where, "missing")
+            if not isinstance(link, h5py.HardLink):
+                raise self.error(where, f"a {type(link).__name__} (only members stored in this file are read)")
+            obj = parent[key]
+            want = h5py.Group if kind == "group" else h5py.Dataset
+            if not isinstance(obj, want):
+                raise self.error(where, f"expected a {kind}, got a {type(obj).__name__.lower()}")
+            return obj
+
+    def groups(self, parent, key: str) -> list:
+        """[(name, group)] of the members of the group `parent/key`, in stored (name) order."""
+        g = self.node(parent, key, "group")
+        with self.at(self.path(g)):
+            names = list(g.keys())
+        for n in names:
+            if not isinstance(n, str) or not n or "/" in n:
+                raise self.error(self.path(g), f"member {n!r}: not a name")
+        return [(n, self.node(g, n, "group")) for n in names]
+
+    # -- attributes ----------------------------------------------------------------------
+
+    def _raw_attr(self, obj, key: str, where: str, max_elements: int):
+        import h5py
+
+        if key not in obj.attrs:
+            raise self.error(where, f"attribute {key}: missing")
+        aid = h5py.h5a.open(obj.id, key.encode() if isinstance(key, str) else key)
+        n = math.prod(aid.shape) if aid.shape is not None else 0
+        if n > max_elements or aid.get_storage_size() > self.file_bytes:
+            raise self.error(where, f"attribute {key}: {n} elements stored, at most {max_elements} expected")
+        return obj.attrs[key]
+
+    def attr(self, obj, key: str, kind: type, *, shape: tuple = (), lo=None, hi=None, choices=None,
+             default=None, optional: bool = False):
+        """The attribute `key` of `obj` as a checked Python value.
+
+        kind int, float, str or bool; shape () for a scalar (returns int / float / str) or
+        (n,) for a vector (returns a tuple); lo / hi: inclusive bounds of every element;
+        choices: the allowed values; floats must be finite. optional: a missing attribute
+        gives `default`."""
+        where = self.path(obj)
+        with self.at(where):
+            if optional and not key in obj.attrs:
+                return default
+            v = self._raw_attr(obj, key, where, max(1, math.prod(shape)))
+            if kind is str:
+                try:
+                    out = _str(v)
+                except (TypeError, UnicodeDecodeError) as e:
+                    raise self.error(where, f"attribute {key}: {brief(e)}") from None
+                vals = [out]
+            else:
+                a = np.asarray(v)
+                if a.shape != tuple(shape):
+                    raise self.error(where, f"attribute {key}: shape {a.shape}, expected {tuple(shape)}")
+                ok = {int: "iu", float: "iuf", bool: "b"}[kind]
+                if a.dtype.kind not in ok:
+                    raise self.error(where, f"attribute {key}: expected {'an integer' if kind is int else 'a ' + kind.__name__}, got {_show(v)}")
+                vals = [kind(x) for x in a.reshape(-1)]
+                if kind is float and not all(math.isfinite(x) for x in vals):
+                    raise self.error(where, f"attribute {key}: {vals} is not finite")
+                out = vals[0] if shape == () else tuple(vals)
+            for x in vals:
+                if choices is not None and x not in choices:
+                    raise self.error(where, f"attribute {key}: {x!r} is not one of {', '.join(map(repr, choices))}")
+                if (lo is not None and x < lo) or (hi is not None and x > hi):
+                    rng = (f"outside {lo}..{hi}" if lo is not None and hi is not None
+                           else f"must be >= {lo}" if lo is not None else f"must be <= {hi}")
+                    raise self.error(where, f"attribute {key}: {x} {rng}")
+            return out
+
+    def json_attr(self, obj, key: str, kind: type = dict):
+        """A JSON string attribute, parsed, whose top level is a `kind`."""
+        text = self.attr(obj, key, str)
+        where = self.path(obj)
+        try:
+            v = json.loads(text)
+        except ValueError as e:
+            raise self.error(where, f"attribute {key}: not valid JSON ({brief(e)})") from None
+        if not isinstance(v, kind):
+            raise self.error(where, f"attribute {key}: expected a JSON {kind.__name__}, got {type(v).__name__}")
+        return v
+
+    def plain_attrs(self, obj, *, skip=()) -> dict:
+        """Every attribute of `obj` not in `skip` as a plain value: strings, numbers and
+        numeric arrays (what a container carries for provenance); other kinds are refused."""
+        where = self.path(obj)
+        out = {}
+        with self.at(where):
+            keys = list(obj.attrs.keys())
+        for k in keys:
+            if not isinstance(k, str):  # h5py gives a name that is not UTF-8 as bytes
+                raise self.error(where, f"attribute {k!r}: a name that is not UTF-8 text")
+            if k in skip:
+                continue
+            with self.at(where):
+                v = self._raw_attr(obj, k, where, 1 << 16)
+                if isinstance(v, (bytes, str)):
+                    v = _str(v)
+                elif isinstance(v, np.ndarray) and v.dtype.kind not in "biuf":
+                    raise self.error(where, f"attribute {k}: dtype {v.dtype} (expected a string or numbers)")
+                elif not isinstance(v, (np.ndarray, np.generic, int, float)):
+                    raise self.error(where, f"attribute {k}: a {type(v).__name__} (expected a string or numbers)")
+            out[k] = v
+        return out
+
+    # -- datasets ------------------------------------------------------------------------
+
+    def _check_storage(self, ds, where: str) -> None:
+        """The bytes the dataset's shape declares are all stored in this file, as written."""
+        import h5py
+
+        plist = ds.id.get_create_plist()
+        layout = plist.get_layout()
+        if layout == h5py.h5d.VIRTUAL:
+            raise self.error(where, "a virtual dataset (data in other files)")
+        if plist.get_external_count():
+            raise self.error(where, "stored in external files")
+        if plist.get_nfilters():
+            raise self.error(where, "stored through HDF5 filters (lftools containers store datasets unfiltered)")
+        item = ds.dtype.itemsize
+        shape = tuple(int(n) for n in ds.shape)
+        if layout == h5py.h5d.CHUNKED:
+            chunk = tuple(int(c) for c in ds.chunks)
+            need = math.prod(-(-n // c) for n, c in zip(shape, chunk)) * math.prod(chunk) * item
+        else:
+            need = math.prod(shape) * item
+        got = int(ds.id.get_storage_size())
+        if got != need or need > self.file_bytes:
+            raise self.error(where, f"declares {need} bytes, the file stores {got} of them (damaged or cut)")
+
+    def dataset(self, parent, key: str, dtype, shape: tuple) -> np.ndarray:
+        """The dataset `parent/key` as an array of `dtype` and `shape`, after checking both
+        and its storage (either byte order is read; the array is native)."""
+        ds = self.node(parent, key, "dataset")
+        where = self.path(parent, key)
+        want = np.dtype(dtype)
+        with self.at(where):
+            got = ds.dtype
+            if got.kind != want.kind or got.itemsize != want.itemsize or got.fields is not None or got.subdtype is not None:
+                raise self.error(where, f"dtype {got}, expected {want}")
+            if tuple(ds.shape) != tuple(shape):
+                raise self.error(where, f"shape {tuple(ds.shape)}, expected {tuple(shape)}")
+            self._check_storage(ds, where)
+            out = np.empty(shape, want)
+            if out.size:
+                ds.read_direct(out)
+            return out
+
+    def blob(self, parent, key: str) -> tuple[bytes, object]:
+        """A coded stream: (its bytes, the dataset) after checking dtype uint8, 1-D, its
+        storage and its ``crc32`` attribute."""
+        ds = self.node(parent, key, "dataset")
+        where = self.path(parent, key)
+        with self.at(where):
+            if ds.ndim != 1:
+                raise self.error(where, f"shape {tuple(ds.shape)}, expected a 1-D stream of bytes")
+        data = self.dataset(parent, key, np.uint8, tuple(ds.shape)).tobytes()
+        crc = self.attr(ds, "crc32", int, lo=0, hi=0xFFFFFFFF)
+        if zlib.crc32(data) != crc:
+            raise self.error(where, "checksum mismatch (damaged file)")
+        return data, ds
+
+
+# ---------------------------------------------------------------------------------------
+# Opening
+
+
+def _kind_words(fmt: str) -> str:
+    return f"{fmt.removeprefix('lftools-')} container"
+
+
+def open_reader(path, fmt: str, version: int) -> ContainerReader:
+    """Open `path` read-only as a container of format `fmt`, versions 1 … `version`;
+    raises a one-line ContainerError naming the file."""
+    import h5py
+
+    p = Path(path)
+    name = p.name
+    try:
+        size = p.stat().st_size
+    except FileNotFoundError:
+        raise ContainerError(f"{name}: no such file") from None
+    except OSError as e:
+        raise ContainerError(f"{name}: cannot read the file ({brief(e)})") from None
+    if not p.is_file():
+        raise ContainerError(f"{name}: not a regular file")
+    if size == 0:
+        raise ContainerError(f"{name}: not a readable HDF5 file (empty)")
+    try:
+        f = h5py.File(p, "r")
+    except FileNotFoundError:
+        raise ContainerError(f"{name}: no such file") from None
+    except READ_ERRORS as e:
+        raise ContainerError(f"{name}: not a readable HDF5 file (truncated or another kind: "
+                             f"{str(e).split('(')[0].strip() or type(e).__name__})") from None
+    r = ContainerReader(f, name, _kind_words(fmt), 0, size)
+    try:
+        with r.at(""):
+            has_format = "format" in f.attrs
+        got = r.attr(f, "format", str) if has_format else None
+        if got != fmt:
+            raise r.error("", f"not an {fmt} container (format attribute is {got!r})")
+        v = r.attr(f, "version", int)
+        if v > version:
+            raise r.error("", f"{fmt} version {v} is not supported (this lftools reads versions 1 to {version})")
+        if v < 1:
+            raise r.error("", f"{fmt} version {v} does not exist")
+        r.version = v
+    except BaseException:
+        with contextlib.suppress(Exception):
+            f.close()
+        raise
+    return r
+
+
+@contextlib.contextmanager
+def read_container(path, fmt: str, version: int):
+    """``with read_container(path, fmt, version) as r:`` a checked ContainerReader; any
+    error inside the block leaves as one ContainerError line naming the file, and the file
+    is closed."""
+    r = open_reader(path, fmt, version)
+    try:
+        yield r
+    except ContainerError as e:
+        msg = str(e)
+        raise ContainerError(msg if msg.startswith(f"{r.name}:") else f"{r.name}: {msg}") from None
+    except READ_ERRORS as e:
+        raise r.error("", f"damaged {r.kind} ({brief(e)})") from None
+    finally:
+        with contextlib.suppress(Exception):
+            r.f.close()
+
+
+def open_container(path, fmt: str, version: int):
+    """The h5py.File of a container of format `fmt` (versions 1 … `version`), checked as
+    `open_reader` does; the caller closes it."""
+    return open_reader(path, fmt, version).f

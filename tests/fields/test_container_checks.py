@@ -1,0 +1,122 @@
+"""The checks of lftools.containers, through read_fields, on files crafted here: every size
+the file states is checked against what the file stores before anything is allocated, and
+nothing outside the file is ever read. Each file is a valid fields container of a tiny
+procedural box (4×4 uv, 2×2 st, baked here) edited with h5py; no randomness.
+"""
+import h5py
+import numpy as np
+import pytest
+
+from lftools.errors import ContainerError
+from lftools.fields.bake import bake_model
+from lftools.fields.container import Fields, read_fields, write_fields
+from lftools.scene.meshes import load_mesh
+from lftools.scene.model import BakeSettings, Model
+
+SLAB = "models/cube/slabs/+x"
+
+
+@pytest.fixture(scope="module")
+def valid(tmp_path_factory):
+    m = Model("cube", procedural={"kind": "box", "size": [1.0, 0.5, 0.25]},
+              bake=BakeSettings(slabs=("+x", "-z"), uv=(4, 4), st=(2, 2)))
+    path = tmp_path_factory.mktemp("f") / "f.h5"
+    write_fields(path, Fields({"cube": bake_model(m, load_mesh(m))}, scene_name="tiny"))
+    return path.read_bytes()
+
+
+def crafted(tmp_path, valid, edit, name="f.h5"):
+    p = tmp_path / name
+    p.write_bytes(valid)
+    with h5py.File(p, "r+") as f:
+        edit(f)
+    return p
+
+
+def refused(path, match):
+    with pytest.raises(ContainerError, match=match) as e:
+        read_fields(path)
+    msg = str(e.value)
+    assert msg.startswith(f"{path.name}: ") and "\n" not in msg, msg
+    return msg
+
+
+def test_the_valid_file_reads(tmp_path, valid):
+    f = read_fields(crafted(tmp_path, valid, lambda f: None))
+    assert f.models["cube"].slabs["+x"].ambient.shape == (2, 2, 4, 4, 3)
+
+
+def test_a_huge_declared_grid_without_its_bytes_is_refused_before_allocating(tmp_path, valid):
+    """uv_res of 2**20 × 2**20 with a matching dataset that HDF5 can declare without storing
+    (chunked, no chunk written): 12.6 TB of ambient that the 100 kB file cannot hold."""
+    def edit(f):
+        h = f[SLAB]
+        n = 1 << 20
+        h.attrs["uv_res"] = np.array([n, n])
+        for key, tail in (("ambient", (3,)), ("diffuse", ()), ("depth", ())):
+            del h[key]
+            h.create_dataset(key, shape=(2, 2, n, n) + tail, dtype=np.uint8, chunks=(1, 1, 64, 64) + tail)
+    msg = refused(crafted(tmp_path, valid, edit), r"ambient: declares 13194139533312 bytes, the file stores 0 of them")
+    assert msg.startswith("f.h5: models/cube/slabs/+x/ambient:")
+
+
+def test_a_dataset_missing_a_chunk_is_refused(tmp_path, valid):
+    def edit(f):
+        h = f[SLAB]
+        a = h["depth"][()]
+        del h["depth"]
+        ds = h.create_dataset("depth", shape=a.shape, dtype=a.dtype, chunks=(1, 1, 4, 4))
+        ds[0] = a[0]  # the chunks of s = 1 are never written (HDF5 would hand back fill values)
+    refused(crafted(tmp_path, valid, edit), r"depth: declares 64 bytes, the file stores 32 of them")
+
+
+def test_filtered_external_and_linked_data_are_refused(tmp_path, valid):
+    def gzip(f):
+        a = f[SLAB]["ambient"][()]
+        del f[SLAB]["ambient"]
+        f[SLAB].create_dataset("ambient", data=a, compression="gzip")
+    refused(crafted(tmp_path, valid, gzip, "gz.h5"), r"ambient: stored through HDF5 filters")
+
+    (tmp_path / "outside.bin").write_bytes(bytes(64))
+    def external(f):
+        del f[SLAB]["depth"]
+        f[SLAB].create_dataset("depth", shape=(2, 2, 4, 4), dtype=np.uint8, external=[(str(tmp_path / "outside.bin"), 0, 64)])
+    refused(crafted(tmp_path, valid, external, "ext.h5"), r"\+x/depth: stored in external files")
+
+    other = tmp_path / "other.h5"
+    other.write_bytes(valid)
+    def link(f):
+        del f["models"]
+        f["models"] = h5py.ExternalLink(str(other), "/models")
+    refused(crafted(tmp_path, valid, link, "link.h5"), r"link.h5: models: a ExternalLink \(only members stored in this file")
+
+    def soft(f):
+        del f[SLAB]["depth"]
+        f[SLAB]["depth"] = h5py.SoftLink(f"/{SLAB}/diffuse")
+    refused(crafted(tmp_path, valid, soft, "soft.h5"), r"\+x/depth: a SoftLink")
+
+
+def test_attributes_are_typed_and_sized_before_they_are_read(tmp_path, valid):
+    cases = [
+        (lambda f: f[SLAB].attrs.__setitem__("uv_res", np.zeros(5000, np.int64)), r"\+x: attribute uv_res: 5000 elements stored, at most 2"),
+        (lambda f: f[SLAB].attrs.__setitem__("uv_res", np.array([4, 0])), r"attribute uv_res: 0 must be >= 1"),
+        (lambda f: f[SLAB].attrs.__setitem__("st_res", np.array([2.0, 2.0])), r"attribute st_res: expected an integer, got dtype float64"),
+        (lambda f: f[SLAB].attrs.__setitem__("distance", np.nan), r"attribute distance: \[nan\] is not finite"),
+        (lambda f: f[SLAB].attrs.__setitem__("depth_miss", 254), r"attribute depth_miss: 254, but depth_bits 8 make it 255"),
+        (lambda f: f["models/cube"].attrs.__setitem__("diffuse_kind", "shiny"), r"attribute diffuse_kind: 'shiny' is not one of 'ratio', 'normal'"),
+        (lambda f: f["models/cube"].attrs.__setitem__("bake", "[1, 2]"), r"attribute bake: expected a JSON dict, got list"),
+        (lambda f: f["models/cube"].attrs.__setitem__("center", np.array([0.0, 0.0])), r"attribute center: shape \(2,\), expected \(3,\)"),
+        (lambda f: f.attrs.__setitem__("version", "1"), r"f.h5: attribute version: expected an integer, got '1'"),
+        (lambda f: f.attrs.__setitem__("version", 0), r"lftools-fields version 0 does not exist"),
+        (lambda f: f.move("models/cube/slabs/+x", "models/cube/slabs/+w"), r"models/cube/slabs/\+w: slab name '\+w' is not one of"),
+    ]
+    for edit, match in cases:
+        refused(crafted(tmp_path, valid, edit), match)
+
+
+def test_an_older_version_is_read_and_a_newer_one_refused(tmp_path, valid):
+    from lftools.fields.container import FIELDS_VERSION
+
+    def newer(f):
+        f.attrs["version"] = FIELDS_VERSION + 1
+    refused(crafted(tmp_path, valid, newer), rf"version {FIELDS_VERSION + 1} is not supported \(this lftools reads versions 1 to {FIELDS_VERSION}\)")
