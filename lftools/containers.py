@@ -24,6 +24,20 @@ library, numpy or json raised underneath:
 
 A size that only the file's numbers state (a coded stream's decoded length, a grid of
 blocks) is bounded by `check_allocation` before anything is allocated for it.
+
+The whole-file checksum. The HDF5 C library can crash (segfault) on a damaged file, which
+no Python reader can catch, and a flipped byte of raw data is invisible to it. So every
+container written since fields version 2 / compressed version 2 starts with a 512-byte HDF5
+user block (which HDF5 sets aside for applications and never reads) holding one line,
+
+    lftools-checksum crc32 1a2b3c4d size 123456
+
+zero-padded: the zlib CRC-32 of every byte after the user block and the file's size.
+`seal` writes it last, after h5py has closed the file and before the atomic rename;
+`open_reader` verifies it before h5py sees a byte of the file. A file that starts with the
+HDF5 signature has no header (version 1, written before it existed): it is read unverified,
+so a damaged version-1 file can still crash the HDF5 library. The checksum detects damage,
+not malice: a crafted file with a correct header is parsed like any other.
 """
 from __future__ import annotations
 
@@ -43,6 +57,13 @@ ARRAY_LIMIT_BYTES: int | None = None
 (decoded streams, block grids); None: the machine's physical memory. A damaged size is
 usually astronomically large; a real one that exceeds physical memory could not be decoded
 here anyway. The benchmark's largest decoded array is 63 MB (the head's ambient field)."""
+
+USERBLOCK = 512
+"""Bytes of the HDF5 user block that carries the checksum header (HDF5's smallest)."""
+
+CHECKSUM_MAGIC = b"lftools-checksum "
+HDF5_SIGNATURE = b"\x89HDF\r\n\x1a\n"
+_CHUNK = 1 << 24  # bytes read at a time while checksumming
 
 READ_ERRORS = (OSError, KeyError, RuntimeError, ValueError, TypeError, IndexError, OverflowError, MemoryError)
 """What h5py, the HDF5 library, numpy, json and the stream decoders raise on a damaged file;
@@ -307,9 +328,74 @@ def _kind_words(fmt: str) -> str:
     return f"{fmt.removeprefix('lftools-')} container"
 
 
-def open_reader(path, fmt: str, version: int) -> ContainerReader:
-    """Open `path` read-only as a container of format `fmt`, versions 1 … `version`;
-    raises a one-line ContainerError naming the file."""
+def _crc_after_userblock(fh) -> int:
+    """zlib CRC-32 of everything after the user block of the open binary file `fh`."""
+    fh.seek(USERBLOCK)
+    crc, buf = 0, bytearray(_CHUNK)
+    view = memoryview(buf)
+    while True:
+        n = fh.readinto(buf)
+        if not n:
+            return crc
+        crc = zlib.crc32(view[:n], crc)
+
+
+def checksum_header(crc: int, size: int) -> bytes:
+    """The user block: ``lftools-checksum crc32 XXXXXXXX size N`` and a newline, zero-padded."""
+    line = CHECKSUM_MAGIC + f"crc32 {crc:08x} size {size}\n".encode("ascii")
+    return line + bytes(USERBLOCK - len(line))
+
+
+def seal(path) -> None:
+    """Write the checksum header into the user block of a closed container that h5py wrote
+    with ``userblock_size=USERBLOCK`` (the writers call it last; a test that edits a sealed
+    file with h5py calls it again)."""
+    with open(path, "r+b") as fh:
+        fh.seek(USERBLOCK)
+        if fh.read(len(HDF5_SIGNATURE)) != HDF5_SIGNATURE:
+            raise ValueError(f"{Path(path).name}: no HDF5 superblock after a {USERBLOCK}-byte user block")
+        size = fh.seek(0, os.SEEK_END)
+        crc = _crc_after_userblock(fh)
+        fh.seek(0)
+        fh.write(checksum_header(crc, size))
+
+
+def _parse_header(head: bytes) -> tuple[int, int] | None:
+    """(crc, size) of a checksum header, None unless it is exactly one well-formed line
+    followed by zeros."""
+    line, nl, pad = head[:USERBLOCK].partition(b"\n")
+    if not nl or any(pad) or not line.startswith(CHECKSUM_MAGIC):
+        return None
+    words = line[len(CHECKSUM_MAGIC):].split(b" ")
+    if len(words) != 4 or words[0] != b"crc32" or words[2] != b"size" or len(words[1]) != 8 or not words[3].isdigit():
+        return None
+    try:
+        return int(words[1], 16), int(words[3])
+    except ValueError:
+        return None
+
+
+def _verify_seal(p: Path, head: bytes, size: int) -> None:
+    """Check the checksum header of a file whose first bytes are `head` (raises)."""
+    name = p.name
+    parsed = _parse_header(head)
+    if parsed is None:
+        if head.startswith(CHECKSUM_MAGIC) and size < USERBLOCK:
+            raise ContainerError(f"{name}: not a readable HDF5 file (truncated: {size} bytes, within its checksum header)")
+        raise ContainerError(f"{name}: damaged checksum header (its first {USERBLOCK} bytes)")
+    want_crc, want_size = parsed
+    if size != want_size:
+        raise ContainerError(f"{name}: not a readable HDF5 file (truncated: {size} of {want_size} bytes)" if size < want_size
+                             else f"{name}: not a readable HDF5 file ({size - want_size} bytes after its end)")
+    with open(p, "rb") as fh:
+        got = _crc_after_userblock(fh)
+    if got != want_crc:
+        raise ContainerError(f"{name}: checksum mismatch: the file is damaged (crc32 {got:08x}, written {want_crc:08x})")
+
+
+def _open_verified(path):
+    """(h5py.File, name, size, sealed): the file opened read-only after its checksum header,
+    if it has one, was verified; one-line ContainerError otherwise."""
     import h5py
 
     p = Path(path)
@@ -325,12 +411,34 @@ def open_reader(path, fmt: str, version: int) -> ContainerReader:
     if size == 0:
         raise ContainerError(f"{name}: not a readable HDF5 file (empty)")
     try:
+        with open(p, "rb") as fh:
+            head = fh.read(USERBLOCK + len(HDF5_SIGNATURE))
+    except OSError as e:
+        raise ContainerError(f"{name}: cannot read the file ({brief(e)})") from None
+    sealed = not head.startswith(HDF5_SIGNATURE)
+    if sealed:
+        if not head.startswith(CHECKSUM_MAGIC) and head[USERBLOCK:] != HDF5_SIGNATURE:
+            raise ContainerError(f"{name}: not a readable HDF5 file (neither an HDF5 signature nor an lftools "
+                                 f"checksum header at its start)")
+        try:
+            _verify_seal(p, head, size)
+        except OSError as e:
+            raise ContainerError(f"{name}: cannot read the file ({brief(e)})") from None
+    try:
         f = h5py.File(p, "r")
     except FileNotFoundError:
         raise ContainerError(f"{name}: no such file") from None
     except READ_ERRORS as e:
         raise ContainerError(f"{name}: not a readable HDF5 file (truncated or another kind: "
                              f"{str(e).split('(')[0].strip() or type(e).__name__})") from None
+    return f, name, size, sealed
+
+
+def open_reader(path, fmt: str, version: int, *, sealed_since: int | None = None) -> ContainerReader:
+    """Open `path` read-only as a container of format `fmt`, versions 1 … `version`,
+    versions from `sealed_since` on with their checksum header (verified before h5py parses
+    the file); raises a one-line ContainerError naming the file."""
+    f, name, size, sealed = _open_verified(path)
     r = ContainerReader(f, name, _kind_words(fmt), 0, size)
     try:
         with r.at(""):
@@ -343,6 +451,8 @@ def open_reader(path, fmt: str, version: int) -> ContainerReader:
             raise r.error("", f"{fmt} version {v} is not supported (this lftools reads versions 1 to {version})")
         if v < 1:
             raise r.error("", f"{fmt} version {v} does not exist")
+        if sealed_since is not None and v >= sealed_since and not sealed:
+            raise r.error("", f"{fmt} version {v} without its checksum header (damaged)")
         r.version = v
     except BaseException:
         with contextlib.suppress(Exception):
@@ -351,12 +461,29 @@ def open_reader(path, fmt: str, version: int) -> ContainerReader:
     return r
 
 
+def container_format(path) -> tuple[str, int]:
+    """(format, version) of an HDF5 file's root attributes, after its checksum header (if
+    any) was verified; for a loader that reads either container. One-line ContainerError
+    when the file cannot be read or carries no format."""
+    f, name, size, _ = _open_verified(path)
+    r = ContainerReader(f, name, "container", 0, size)
+    try:
+        with r.at(""):
+            has_format = "format" in f.attrs
+        if not has_format:
+            raise r.error("", "not an lftools container (no format attribute)")
+        return r.attr(f, "format", str), r.attr(f, "version", int)
+    finally:
+        with contextlib.suppress(Exception):
+            f.close()
+
+
 @contextlib.contextmanager
-def read_container(path, fmt: str, version: int):
-    """``with read_container(path, fmt, version) as r:`` a checked ContainerReader; any
-    error inside the block leaves as one ContainerError line naming the file, and the file
-    is closed."""
-    r = open_reader(path, fmt, version)
+def read_container(path, fmt: str, version: int, *, sealed_since: int | None = None):
+    """``with read_container(path, fmt, version) as r:`` a checked ContainerReader
+    (`open_reader`); any error inside the block leaves as one ContainerError line naming
+    the file, and the file is closed."""
+    r = open_reader(path, fmt, version, sealed_since=sealed_since)
     try:
         yield r
     except ContainerError as e:
@@ -369,7 +496,21 @@ def read_container(path, fmt: str, version: int):
             r.f.close()
 
 
-def open_container(path, fmt: str, version: int):
+def open_container(path, fmt: str, version: int, *, sealed_since: int | None = None):
     """The h5py.File of a container of format `fmt` (versions 1 … `version`), checked as
     `open_reader` does; the caller closes it."""
-    return open_reader(path, fmt, version).f
+    return open_reader(path, fmt, version, sealed_since=sealed_since).f
+
+
+@contextlib.contextmanager
+def writing(path):
+    """``with writing(path) as f:`` a new h5py.File with the checksum user block, written
+    atomically (lftools.atomic) and sealed after it is closed, before the rename."""
+    import h5py
+
+    from lftools.atomic import atomic_path
+
+    with atomic_path(path) as tmp:
+        with h5py.File(tmp, "w", userblock_size=USERBLOCK) as f:
+            yield f
+        seal(tmp)

@@ -22,21 +22,24 @@ from pathlib import Path
 import numpy as np
 
 from lftools import __version__
-from lftools.atomic import atomic_path
 from lftools.containers import brief as brief_error
 from lftools.codec.blocks import (DEPTH_TOP, MISS_THRESHOLD, BlockSpec, block_spec, channel_weights, empty_vector,
                      enforce_coverage, from_blocks, slab_to_blocks)
 from lftools.codec.entropy import (BYTE_CODERS, CODERS, entropy_bits, get_coder, pack_array, pack_counts, symbol_counts,
                                    unpack_array, unpack_counts, zstd_compress, zstd_decompress)
-from lftools.containers import READ_ERRORS, check_allocation, open_container, read_container  # noqa: F401 - open_container: public name
+from lftools.containers import READ_ERRORS, check_allocation, open_container, read_container, writing  # noqa: F401 - open_container: public name
 from lftools.errors import ContainerError
 from lftools.fields.container import (FIELDS_FORMAT, FIELDS_VERSION, Fields, ModelFields, SlabFields, read_model_meta,
                                       read_slab_arrays, read_slab_meta, write_model_meta, write_slab_meta)
 
 COMPRESSED_FORMAT = "lftools-compressed"
 COMPRESSED_VERSION = 2
-"""The newest version written (2: no wall-clock seconds in the file); read_compressed reads
-every version from 1 to it."""
+"""The newest version written (2: no wall-clock seconds in the file, and the whole-file
+checksum header of lftools.containers); read_compressed reads every version from 1 to it."""
+
+SEALED_SINCE = 2
+"""The first version whose files carry the checksum header; one of this version or later
+without it is refused."""
 
 RUN_STATS = ("train_s", "encode_s", "decode_s")
 """Keys of CompressedModel.stats that differ from run to run (wall-clock seconds): kept in
@@ -373,56 +376,53 @@ def _blob(g, name: str, data: bytes, codec: str, **attrs):
 
 
 def write_compressed(path, cf: CompressedFields) -> None:
-    """Write the compressed container atomically (formats/compressed.md)."""
-    import h5py
-
-    with atomic_path(path) as tmp:
-        with h5py.File(tmp, "w") as f:
-            f.attrs["format"] = COMPRESSED_FORMAT
-            f.attrs["version"] = COMPRESSED_VERSION
-            f.attrs["tool"] = f"lftools {__version__}"
-            f.attrs["scene"] = cf.scene_name
-            f.attrs["source_format"] = FIELDS_FORMAT
-            f.attrs["source_version"] = FIELDS_VERSION
-            for k, v in cf.attrs.items():
-                if k not in ("format", "version", "tool", "scene", "source_format", "source_version"):
-                    f.attrs[k] = v
-            models = f.create_group("models")
-            for name, cm in cf.models.items():
-                g = models.create_group(name)
-                write_model_meta(g, cm.meta)
-                g.attrs["codec"] = json.dumps(cm.codec.to_dict())
-                g.attrs["storage"] = "raw" if cm.raw else "vq"
-                g.attrs["codewords"] = cm.codewords
-                g.attrs["dim"] = cm.dim
-                g.attrs["stats"] = json.dumps({k: v for k, v in cm.stats.items() if k not in RUN_STATS})
-                if not cm.raw:
-                    _blob(g, "codebook", cm.codebook_blob, cm.codec.codebook_coder, rows=cm.codewords, cols=cm.dim,
-                          axes="codeword, component (s,t,u,v,c order within the block)", units="vector-space uint8")
-                    _blob(g, "tree_shape", cm.tree_blob, "zstd", dtype="<u4",
-                          meaning="children per node in depth-first preorder; leaves in that order are codewords")
-                    _blob(g, "index_model", cm.counts_blob, "varint+zstd", alphabet=cm.codewords,
-                          meaning="symbol counts of the index streams of all slabs")
-                sg = g.create_group("slabs")
-                for sname, cs in cm.slabs.items():
-                    h = sg.create_group(sname)
-                    write_slab_meta(h, cs.fields)
-                    if cm.raw:
-                        for key in ("ambient", "diffuse", "depth"):
-                            arr = getattr(cs.fields, key)
-                            ds = h.create_dataset(key, data=arr, track_times=False)
-                            ds.attrs["axes"] = "s,t,u,v" + (",c" if arr.ndim == 5 else "")
-                            ds.attrs["codec"] = "raw"
-                        continue
-                    h.attrs["grid"] = np.asarray(cs.grid, np.int64)
-                    h.attrs["blocks"] = cs.blocks
-                    h.attrs["empty_blocks"] = cs.empty
-                    _blob(h, "skip", cs.skip, "zstd(packbits)", count=cs.blocks, axes="block (C order over grid s,t,u,v)")
-                    _blob(h, "index", cs.index, cm.codec.coder, symbols=cs.coded, word="<u4",
-                          axes="non-empty block (C order over grid)")
-                    if cm.codec.block.depth == "side":
-                        _blob(h, "side_depth", cs.side_depth, "zstd", dtype="<u1" if cs.fields.depth_bits <= 8 else "<u2",
-                              axes="s,t,u,v")
+    """Write the compressed container atomically, sealed with its checksum (formats/compressed.md)."""
+    with writing(path) as f:
+        f.attrs["format"] = COMPRESSED_FORMAT
+        f.attrs["version"] = COMPRESSED_VERSION
+        f.attrs["tool"] = f"lftools {__version__}"
+        f.attrs["scene"] = cf.scene_name
+        f.attrs["source_format"] = FIELDS_FORMAT
+        f.attrs["source_version"] = FIELDS_VERSION
+        for k, v in cf.attrs.items():
+            if k not in ("format", "version", "tool", "scene", "source_format", "source_version"):
+                f.attrs[k] = v
+        models = f.create_group("models")
+        for name, cm in cf.models.items():
+            g = models.create_group(name)
+            write_model_meta(g, cm.meta)
+            g.attrs["codec"] = json.dumps(cm.codec.to_dict())
+            g.attrs["storage"] = "raw" if cm.raw else "vq"
+            g.attrs["codewords"] = cm.codewords
+            g.attrs["dim"] = cm.dim
+            g.attrs["stats"] = json.dumps({k: v for k, v in cm.stats.items() if k not in RUN_STATS})
+            if not cm.raw:
+                _blob(g, "codebook", cm.codebook_blob, cm.codec.codebook_coder, rows=cm.codewords, cols=cm.dim,
+                      axes="codeword, component (s,t,u,v,c order within the block)", units="vector-space uint8")
+                _blob(g, "tree_shape", cm.tree_blob, "zstd", dtype="<u4",
+                      meaning="children per node in depth-first preorder; leaves in that order are codewords")
+                _blob(g, "index_model", cm.counts_blob, "varint+zstd", alphabet=cm.codewords,
+                      meaning="symbol counts of the index streams of all slabs")
+            sg = g.create_group("slabs")
+            for sname, cs in cm.slabs.items():
+                h = sg.create_group(sname)
+                write_slab_meta(h, cs.fields)
+                if cm.raw:
+                    for key in ("ambient", "diffuse", "depth"):
+                        arr = getattr(cs.fields, key)
+                        ds = h.create_dataset(key, data=arr, track_times=False)
+                        ds.attrs["axes"] = "s,t,u,v" + (",c" if arr.ndim == 5 else "")
+                        ds.attrs["codec"] = "raw"
+                    continue
+                h.attrs["grid"] = np.asarray(cs.grid, np.int64)
+                h.attrs["blocks"] = cs.blocks
+                h.attrs["empty_blocks"] = cs.empty
+                _blob(h, "skip", cs.skip, "zstd(packbits)", count=cs.blocks, axes="block (C order over grid s,t,u,v)")
+                _blob(h, "index", cs.index, cm.codec.coder, symbols=cs.coded, word="<u4",
+                      axes="non-empty block (C order over grid)")
+                if cm.codec.block.depth == "side":
+                    _blob(h, "side_depth", cs.side_depth, "zstd", dtype="<u1" if cs.fields.depth_bits <= 8 else "<u2",
+                          axes="s,t,u,v")
 
 
 def read_codec(r, g) -> Codec:
@@ -446,7 +446,7 @@ def read_compressed(path) -> CompressedFields:
     """Read a compressed container (versions 1 … COMPRESSED_VERSION; no decoding, but every
     stream's CRC and every size checked); raises ContainerError with a one-line message
     ``FILE: WHERE: WHAT`` (lftools.containers), the same checks and words as read_fields."""
-    with read_container(path, COMPRESSED_FORMAT, COMPRESSED_VERSION) as r:
+    with read_container(path, COMPRESSED_FORMAT, COMPRESSED_VERSION, sealed_since=SEALED_SINCE) as r:
         models = {}
         for mname, g in r.groups(r.f, "models"):
             meta = read_model_meta(r, g, mname)

@@ -8,6 +8,9 @@ of the uv plane seen from st sample (s, t)):
   (Ns, Nt, Nu, Nv, 2) uint8 octahedral normal, model frame, ``(o + 1) / 2 × 255`` ('normal');
 - ``depth``: (Ns, Nt, Nu, Nv) uint8 (uint16 above 8 bits): code q in [0, miss) stands for
   ``offset + scale × q`` metres; q == miss = 2**bits - 1 is MISS (the ray hits nothing).
+
+The container is read through lftools.containers (the checks and messages it shares with the
+compressed container) and written sealed with its whole-file checksum.
 """
 from __future__ import annotations
 
@@ -17,14 +20,18 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from lftools import __version__
-from lftools.atomic import atomic_path
-from lftools.containers import open_container, read_container  # noqa: F401 - open_container: public name
+from lftools.containers import open_container, read_container, writing  # noqa: F401 - open_container: public name
 from lftools.errors import ContainerError  # noqa: F401 - public name of this module
 from lftools.fields.slabs import SLAB_AXES, Slab
 
 FIELDS_FORMAT = "lftools-fields"
-FIELDS_VERSION = 1
-"""The newest version written; read_fields reads every version from 1 to it."""
+FIELDS_VERSION = 2
+"""The newest version written (2: the whole-file checksum header); read_fields reads every
+version from 1 to it."""
+
+SEALED_SINCE = 2
+"""The first version whose files carry the checksum header (lftools.containers); a file of
+this version or later without one is refused."""
 
 DIFFUSE_KINDS = ("ratio", "normal")
 
@@ -94,34 +101,32 @@ class Fields:
 
 
 def write_fields(path, fields: Fields, *, extra_attrs: dict | None = None) -> None:
-    """Write the fields container atomically (formats/fields.md)."""
-    import h5py
-
-    with atomic_path(path) as tmp:
-        with h5py.File(tmp, "w") as f:
-            f.attrs["format"] = FIELDS_FORMAT
-            f.attrs["version"] = FIELDS_VERSION
-            f.attrs["tool"] = f"lftools {__version__}"
-            f.attrs["scene"] = fields.scene_name
-            for k, v in {**fields.attrs, **(extra_attrs or {})}.items():
+    """Write the fields container atomically, sealed with its checksum (formats/fields.md)."""
+    with writing(path) as f:
+        f.attrs["format"] = FIELDS_FORMAT
+        f.attrs["version"] = FIELDS_VERSION
+        f.attrs["tool"] = f"lftools {__version__}"
+        f.attrs["scene"] = fields.scene_name
+        for k, v in {**fields.attrs, **(extra_attrs or {})}.items():
+            if k not in ("format", "version", "tool", "scene"):  # this writer's own (a read file carries them)
                 f.attrs[k] = v
-            models = f.create_group("models")
-            for name, mf in fields.models.items():
-                g = models.create_group(name)
-                write_model_meta(g, mf)
-                sg = g.create_group("slabs")
-                for sname, sf in mf.slabs.items():
-                    h = sg.create_group(sname)
-                    write_slab_meta(h, sf)
-                    for key, units in (("ambient", "albedo x 255, linear RGB"),
-                                       ("diffuse", "cos(theta) x 255" if mf.diffuse_kind == "ratio" else "octahedral normal, (o+1)/2 x 255, model frame"),
-                                       ("depth", "code q: offset + scale*q metres along the unit ray from its uv crossing; q == miss: no hit")):
-                        arr = getattr(sf, key)
-                        # track_times=False: no creation time in the file, so that the same bake
-                        # gives the same bytes (h5py's default today; explicit so it stays so)
-                        ds = h.create_dataset(key, data=arr, chunks=_chunks(arr.shape), compression=None, track_times=False)
-                        ds.attrs["axes"] = "s,t,u,v" + (",c" if arr.ndim == 5 else "")
-                        ds.attrs["units"] = units
+        models = f.create_group("models")
+        for name, mf in fields.models.items():
+            g = models.create_group(name)
+            write_model_meta(g, mf)
+            sg = g.create_group("slabs")
+            for sname, sf in mf.slabs.items():
+                h = sg.create_group(sname)
+                write_slab_meta(h, sf)
+                for key, units in (("ambient", "albedo x 255, linear RGB"),
+                                   ("diffuse", "cos(theta) x 255" if mf.diffuse_kind == "ratio" else "octahedral normal, (o+1)/2 x 255, model frame"),
+                                   ("depth", "code q: offset + scale*q metres along the unit ray from its uv crossing; q == miss: no hit")):
+                    arr = getattr(sf, key)
+                    # track_times=False: no creation time in the file, so that the same bake
+                    # gives the same bytes (h5py's default today; explicit so it stays so)
+                    ds = h.create_dataset(key, data=arr, chunks=_chunks(arr.shape), compression=None, track_times=False)
+                    ds.attrs["axes"] = "s,t,u,v" + (",c" if arr.ndim == 5 else "")
+                    ds.attrs["units"] = units
 
 
 def _chunks(shape):
@@ -202,7 +207,7 @@ def read_slab_arrays(r, h, slab: Slab, diffuse_kind: str, depth_bits: int) -> di
 def read_fields(path) -> Fields:
     """Read a fields container (versions 1 … FIELDS_VERSION); raises ContainerError with a
     one-line message ``FILE: WHERE: WHAT`` (lftools.containers)."""
-    with read_container(path, FIELDS_FORMAT, FIELDS_VERSION) as r:
+    with read_container(path, FIELDS_FORMAT, FIELDS_VERSION, sealed_since=SEALED_SINCE) as r:
         models = {}
         for mname, g in r.groups(r.f, "models"):
             mf = read_model_meta(r, g, mname)

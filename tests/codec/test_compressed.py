@@ -13,6 +13,7 @@ from lftools.fields.bake import bake_model
 from lftools.codec.blocks import BlockSpec
 from lftools.codec.container import (COMPRESSED_FORMAT, COMPRESSED_VERSION, Codec, compress_fields, compress_model, decode_compressed,
                                 decode_model, read_compressed, write_compressed)
+from lftools.containers import seal
 from lftools.fields.container import ContainerError, Fields, read_fields, write_fields
 from lftools.scene.meshes import load_mesh
 from lftools.scene.model import BakeSettings, Model
@@ -172,6 +173,7 @@ def test_wrong_kind_version_and_truncation_are_one_line_errors(container, scene_
     bumped.write_bytes(path.read_bytes())
     with h5py.File(bumped, "r+") as f:
         f.attrs["version"] = COMPRESSED_VERSION + 1
+    seal(bumped)  # a well-formed newer file, not a damaged one
     with pytest.raises(ContainerError, match=f"version {COMPRESSED_VERSION + 1} is not supported"):
         decode_compressed(bumped)
     data = path.read_bytes()
@@ -194,8 +196,11 @@ def test_a_damaged_stream_is_detected(container, tmp_path):
         a = ds[()]
         a[len(a) // 2] ^= 0xFF
         ds[...] = a
-    with pytest.raises(ContainerError, match="checksum"):
-        read_compressed(bad)
+    with pytest.raises(ContainerError, match=r"flip.h5: checksum mismatch: the file is damaged"):
+        read_compressed(bad)  # the whole-file checksum
+    seal(bad)
+    with pytest.raises(ContainerError, match=r"flip.h5: models/Ball/slabs/\+x/index: checksum mismatch"):
+        read_compressed(bad)  # the stream's own CRC-32, for a file sealed after the damage
 
 
 @pytest.mark.parametrize("version", range(1, COMPRESSED_VERSION + 1))

@@ -16,6 +16,7 @@ import pytest
 
 from lftools.codec.container import Codec, compress_fields, decode_compressed, read_compressed, write_compressed
 from lftools.codec.entropy import get_coder, pack_counts, unpack_counts, zstd_compress
+from lftools.containers import seal
 from lftools.errors import ContainerError
 from lftools.fields.bake import bake_model
 from lftools.fields.container import Fields, read_fields, write_fields
@@ -46,10 +47,13 @@ def files(tmp_path_factory):
 
 
 def crafted(tmp_path, data, edit, name="c.h5"):
+    """The file edited with h5py, then sealed again: a well-formed file with a correct
+    whole-file checksum, as if a writer had written it so."""
     p = tmp_path / name
     p.write_bytes(data)
     with h5py.File(p, "r+") as f:
         edit(f)
+    seal(p)
     return p
 
 

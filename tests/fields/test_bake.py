@@ -4,6 +4,7 @@ import numpy as np
 import pytest
 
 from lftools.fields.bake import bake_model
+from lftools.containers import seal
 from lftools.fields.container import ContainerError, Fields, read_fields, write_fields
 from lftools.scene.meshes import load_mesh, texture_factor
 from lftools.scene.model import BakeSettings, Model, Texture
@@ -90,17 +91,37 @@ def test_container_round_trip(tmp_path):
         assert (sa.depth_offset, sa.depth_scale, sa.depth_bits) == (sb.depth_offset, sb.depth_scale, sb.depth_bits)
 
 
-def test_frozen_version_1_file_still_opens():
+FROZEN_FIELDS = {
+    1: "730657fa2f0e8a9e4109c700788af5b907ecb6bb7b6dbcdbb54f1968e21f231b",
+    2: "a96080ec92cdc9b16ea6c863b544365098fe61e590c324d5a45ae882fbe14422",
+}
+"""sha256 of the decoded arrays of tests/data/fields_vN.h5 (tests/data/make_golden.py's
+`digest`): version 2 printed by make_golden.py when the file was made; version 1 as the
+reader of lftools at commit 42c0cee (before the shared reader) read it."""
+
+
+@pytest.mark.parametrize("version", sorted(FROZEN_FIELDS))
+def test_frozen_file_of_every_version_still_opens(version):
+    import hashlib
     from pathlib import Path
 
-    g = read_fields(Path(__file__).resolve().parents[1] / "data" / "fields_v1.h5")
-    assert g.models["cube"].slabs["+x"].ambient.shape == (2, 2, 4, 4, 3)
+    from lftools.fields.container import FIELDS_VERSION
+
+    assert sorted(FROZEN_FIELDS) == list(range(1, FIELDS_VERSION + 1))  # one frozen file per version
+    g = read_fields(Path(__file__).resolve().parents[1] / "data" / f"fields_v{version}.h5")
+    assert g.attrs["version"] == version and g.models["cube"].slabs["+x"].ambient.shape == (2, 2, 4, 4, 3)
+    h = hashlib.sha256()
+    for s in sorted(g.models["cube"].slabs):
+        for k in ("ambient", "diffuse", "depth"):
+            h.update(getattr(g.models["cube"].slabs[s], k).tobytes())
+    assert h.hexdigest() == FROZEN_FIELDS[version]
 
 
 def test_wrong_version_other_kind_truncated_fail_with_one_line(tmp_path):
     write_fields(tmp_path / "f.h5", _tiny_fields())
     with h5py.File(tmp_path / "f.h5", "r+") as f:
         f.attrs["version"] = 99
+    seal(tmp_path / "f.h5")  # a well-formed newer file, not a damaged one
     with pytest.raises(ContainerError, match=r"f\.h5: lftools-fields version 99 is not supported") as e:
         read_fields(tmp_path / "f.h5")
     assert "\n" not in str(e.value)

@@ -7,6 +7,7 @@ import h5py
 import numpy as np
 import pytest
 
+from lftools.containers import seal
 from lftools.errors import ContainerError
 from lftools.fields.bake import bake_model
 from lftools.fields.container import Fields, read_fields, write_fields
@@ -26,10 +27,13 @@ def valid(tmp_path_factory):
 
 
 def crafted(tmp_path, valid, edit, name="f.h5"):
+    """The file edited with h5py, then sealed again (a correct whole-file checksum): only
+    the checks under test can refuse it."""
     p = tmp_path / name
     p.write_bytes(valid)
     with h5py.File(p, "r+") as f:
         edit(f)
+    seal(p)
     return p
 
 
@@ -120,3 +124,62 @@ def test_an_older_version_is_read_and_a_newer_one_refused(tmp_path, valid):
     def newer(f):
         f.attrs["version"] = FIELDS_VERSION + 1
     refused(crafted(tmp_path, valid, newer), rf"version {FIELDS_VERSION + 1} is not supported \(this lftools reads versions 1 to {FIELDS_VERSION}\)")
+
+
+def test_a_version_1_file_rewritten_is_a_sealed_version_2_file_with_the_same_fields(tmp_path):
+    """formats/fields.md: rewrite a version-1 file to get its checksum."""
+    from pathlib import Path
+
+    from lftools.containers import CHECKSUM_MAGIC
+    from lftools.fields.container import FIELDS_VERSION
+
+    old = read_fields(Path(__file__).resolve().parents[1] / "data" / "fields_v1.h5")
+    write_fields(tmp_path / "new.h5", old)
+    assert (tmp_path / "new.h5").read_bytes().startswith(CHECKSUM_MAGIC)
+    new = read_fields(tmp_path / "new.h5")
+    assert new.attrs["version"] == FIELDS_VERSION and old.attrs["version"] == 1
+    for s, a in old.models["cube"].slabs.items():
+        for k in ("ambient", "diffuse", "depth"):
+            np.testing.assert_array_equal(getattr(new.models["cube"].slabs[s], k), getattr(a, k))
+
+
+def test_the_checksum_header_is_verified_before_hdf5_sees_the_file(tmp_path, valid, monkeypatch):
+    """A damaged file never reaches h5py: h5py.File is replaced by a trap here."""
+    import lftools.containers as C
+
+    assert valid.startswith(C.CHECKSUM_MAGIC) and valid[C.USERBLOCK:C.USERBLOCK + 8] == C.HDF5_SIGNATURE
+    cases = {
+        "flip.h5": (lambda b: b[:-1] + bytes([b[-1] ^ 1]), r"checksum mismatch: the file is damaged"),
+        "cut.h5": (lambda b: b[: len(b) - 1000], rf"not a readable HDF5 file \(truncated: {len(valid) - 1000} of {len(valid)} bytes\)"),
+        "long.h5": (lambda b: b + b"\0", r"not a readable HDF5 file \(1 bytes after its end\)"),
+        "header.h5": (lambda b: b[:30] + b"X" + b[31:], r"damaged checksum header"),
+        "padding.h5": (lambda b: b[:300] + b"\1" + b[301:], r"damaged checksum header"),
+        "zeroed.h5": (lambda b: bytes(C.USERBLOCK) + b[C.USERBLOCK:], r"damaged checksum header"),
+        "head.h5": (lambda b: b[:200], rf"not a readable HDF5 file \(truncated: 200 of {len(valid)} bytes\)"),
+        "stub.h5": (lambda b: b[:40], r"not a readable HDF5 file \(truncated: 40 bytes, within its checksum header\)"),
+        "tiny.h5": (lambda b: b[:10], r"not a readable HDF5 file \(neither an HDF5 signature nor an lftools checksum header"),
+    }
+
+    def trap(*a, **k):
+        raise AssertionError("h5py.File called on an unverified file")
+
+    monkeypatch.setattr(h5py, "File", trap)
+    for name, (damage, match) in cases.items():
+        p = tmp_path / name
+        p.write_bytes(damage(valid))
+        refused(p, match)
+
+
+def test_a_version_2_file_without_its_header_is_refused(tmp_path, valid):
+    """The HDF5 part of a version-2 file moved to byte 0 (as if the header were cut off by
+    hand): readable HDF5, but not what version 2 writes."""
+    import lftools.containers as C
+
+    p = tmp_path / "bare.h5"
+    with h5py.File(p, "w") as f:  # the same content, written without a user block
+        with h5py.File(crafted(tmp_path, valid, lambda f: None, "src.h5"), "r") as g:
+            for k, v in g.attrs.items():
+                f.attrs[k] = v
+            g.copy("models", f)
+    assert p.read_bytes().startswith(C.HDF5_SIGNATURE)
+    refused(p, r"bare.h5: lftools-fields version 2 without its checksum header \(damaged\)")

@@ -33,6 +33,7 @@ import pytest
 from hypothesis import HealthCheck, given, settings, strategies as st
 
 from lftools.codec.container import decode_compressed, read_compressed
+from lftools.containers import seal
 from lftools.errors import USER_ERRORS
 from lftools.fields.container import ContainerError, read_fields
 from lftools.scene.meshes import MeshError, load_mesh
@@ -283,40 +284,76 @@ def _h5_edits():
                               st.integers(0, 255)), min_size=1, max_size=6)
 
 
+# Mutations of a sealed file stop at its checksum; those of the frozen version-1 files (no
+# checksum) reach the readers' checks behind it.
+
+
 @FUZZ
-@given(edits=_h5_edits())
-def test_read_fields_mutations(tmp_path, edits):
+@given(edits=_h5_edits(), which=st.sampled_from(["ok_fields.h5", "ok_fields_v1.h5"]))
+def test_read_fields_mutations(tmp_path, edits, which):
     p = tmp_path / "f.h5"
-    p.write_bytes(mutate((BAD / "ok_fields.h5").read_bytes(), edits))
+    p.write_bytes(mutate((BAD / which).read_bytes(), edits))
     only_documented(read_fields, p)
 
 
 @FUZZ
-@given(edits=_h5_edits(), which=st.sampled_from(["ok_compressed.h5", "ok_compressed_raw.h5"]))
+@given(edits=_h5_edits(), which=st.sampled_from(["ok_compressed.h5", "ok_compressed_raw.h5", "ok_compressed_v1.h5"]))
 def test_read_compressed_mutations(tmp_path, edits, which):
     p = tmp_path / "c.h5"
     p.write_bytes(mutate((BAD / which).read_bytes(), edits))
     only_documented(decode_compressed, p)
 
 
-@pytest.mark.parametrize("case", [pytest.param(c, id=c["file"]) for c in MANIFEST["crash"]])
-@pytest.mark.xfail(strict=True, reason="the HDF5 C library (h5py 3.16, HDF5 2.0.0) segfaults on some single-byte "
-                   "corruptions of a container's metadata; no Python reader can catch a segfault. Remedy proposed: a "
-                   "checksum of the whole file in the HDF5 user block, verified before h5py opens it (format version 2)")
-def test_a_corrupt_container_never_kills_the_process(case):
-    """Read in a forked child: the child must end normally (a user error is fine)."""
+def test_the_crash_corpus_really_crashes_the_hdf5_library():
+    """The crash_* files are single-byte corruptions on which h5py itself (h5py 3.16, HDF5
+    2.0.0) segfaults when it walks the file, so the test below tests the checksum, not luck.
+    (A future HDF5 that no longer crashes on them would fail this: regenerate the corpus.)"""
+    assert len(MANIFEST["crash"]) >= 2
+    for case in MANIFEST["crash"]:
+        status = _in_child(_walk_with_h5py, BAD / case["file"])
+        assert os.WIFSIGNALED(status), f"{case['file']}: h5py no longer crashes on it"
+
+
+def _walk_with_h5py(path):
+    import h5py
+
+    def visit(name, obj):  # as make_corpus.probe does; returns None, or visititems would stop
+        dict(obj.attrs)
+        if isinstance(obj, h5py.Dataset):
+            obj[()]
+
+    with h5py.File(path, "r") as f:
+        dict(f.attrs)
+        f.visititems(visit)
+
+
+def _in_child(fn, *args) -> int:
+    """Run fn(*args) in a forked child; its wait status (an exception is a normal end)."""
     pid = os.fork()
     if pid == 0:  # child
         import faulthandler
 
-        faulthandler.disable()  # the crash is expected: no traceback dump into the test output
+        faulthandler.disable()  # a crash may be expected: no traceback dump into the test output
         try:
-            read(case["reader"], BAD / case["file"])
+            fn(*args)
         except BaseException:
             pass
         os._exit(0)
     _, status = os.waitpid(pid, 0)
-    assert not os.WIFSIGNALED(status), f"{case['file']}: killed by signal {os.WTERMSIG(status)}"
+    return status
+
+
+@pytest.mark.parametrize("case", [pytest.param(c, id=c["file"]) for c in MANIFEST["crash"]])
+def test_a_corrupt_container_never_kills_the_process(case):
+    """Read in a forked child: the child must end normally, and the reader refuses the file
+    by its whole-file checksum before h5py parses it (lftools.containers)."""
+    from lftools.containers import container_format
+
+    for fn in (lambda p: read(case["reader"], p), container_format):
+        status = _in_child(fn, BAD / case["file"])
+        assert not os.WIFSIGNALED(status), f"{case['file']}: killed by signal {os.WTERMSIG(status)}"
+    with pytest.raises(ContainerError, match=rf"^{case['file']}: checksum mismatch: the file is damaged"):
+        read(case["reader"], BAD / case["file"])
 
 
 # ---------------------------------------------------------------------------------------
@@ -349,5 +386,6 @@ def test_object_dtype_datasets_are_refused_before_they_are_read(tmp_path):
         shape = f[ds].shape
         del f[ds]
         f.create_dataset(ds, shape=shape, dtype=h5py.vlen_dtype(np.uint8))
+    seal(p)  # a well-formed file with this dataset, not a damaged one
     with pytest.raises(ContainerError, match=r"ambient: dtype object, expected uint8"):
         read_fields(p)

@@ -12,6 +12,15 @@ Every case is a tiny file beside this script plus a line in MANIFEST.json:
 decode_compressed. The valid files the malformed ones are made from are kept too
 (``ok_*``); they must read cleanly, and the hypothesis tests mutate them.
 
+Containers are sealed with their whole-file checksum (lftools.containers): a case made by
+editing a valid container with h5py is sealed again after the edit (a well-formed file
+whose content is wrong: only the check under test can refuse it); a case made by
+damaging bytes is not (the checksum must catch it), except the `*_damaged_metadata` and
+`*_damaged_links` cases, sealed again so that what h5py raises on them reaches the reader.
+`ok_fields_v1.h5` and `ok_compressed_v1.h5` are frozen version-1 files (no checksum;
+written by lftools 0.1.0 at commit 42c0cee): never regenerated, they keep the hypothesis
+mutations reaching the readers' checks behind the checksum.
+
 Deterministic: procedural meshes, fixed byte patterns; the random-bytes cases use
 numpy's generator with seed 0.
 """
@@ -194,6 +203,7 @@ def containers(manifest: list) -> None:
 
     from lftools.fields.bake import bake_model
     from lftools.codec.container import COMPRESSED_VERSION, Codec, CompressedFields, compress_model, write_compressed
+    from lftools.containers import USERBLOCK, seal
     from lftools.fields.container import FIELDS_VERSION, Fields, write_fields
     from lftools.scene.meshes import load_mesh
     from lftools.scene.model import BakeSettings, Model
@@ -214,6 +224,7 @@ def containers(manifest: list) -> None:
         if edit is not None:
             with h5py.File(dst, "r+") as f:
                 edit(f)
+            seal(dst)
         manifest.append({"file": name, "reader": reader, "expect": expect, "what": what})
 
     def raw_bytes(name: str, data: bytes, expect: str, what: str, reader: str) -> None:
@@ -304,7 +315,24 @@ def containers(manifest: list) -> None:
             "slab attributes that contradict its name", "fields")
     variant(ok_f, "fields_bad_bake_json.h5", set_attr("models/ball", "bake", "{not json"), "attribute bake: not valid JSON",
             "provenance JSON that does not parse", "fields")
+    def flipped(data: bytes, pos: int) -> bytes:
+        b = bytearray(data)
+        b[pos] ^= 0x01
+        return bytes(b)
+
+    with h5py.File(ok_f, "r") as f:
+        ambient_at = f[f"{slab}/ambient"].id.get_chunk_info(0).byte_offset  # absolute file offset
+    raw_bytes("fields_flipped_byte.h5", flipped(fb, ambient_at), "checksum mismatch: the file is damaged",
+              "one bit of the ambient data flipped (no HDF5 check sees it: a silently wrong ray)", "fields")
+    raw_bytes("fields_damaged_header.h5", flipped(fb, 20), "damaged checksum header",
+              "one bit of the checksum header flipped", "fields")
+    raw_bytes("fields_no_header.h5", bytes(USERBLOCK) + fb[USERBLOCK:], "damaged checksum header",
+              "the checksum header zeroed", "fields")
+    raw_bytes("fields_truncated_to_header.h5", fb[:USERBLOCK], "not a readable HDF5 file (truncated",
+              "only the checksum header", "fields")
     # compressed containers
+    raw_bytes("compressed_flipped_byte.h5", flipped(cb, len(cb) // 2), "checksum mismatch: the file is damaged",
+              "one bit in the middle flipped", "compressed")
     raw_bytes("compressed_truncated.h5", cb[: len(cb) // 2], "not a readable HDF5 file", "cut in half", "compressed")
     variant(ok_c, "compressed_newer_version.h5", set_attr("/", "version", COMPRESSED_VERSION + 1),
             f"lftools-compressed version {COMPRESSED_VERSION + 1} is not supported", "a newer version", "compressed")
@@ -375,14 +403,18 @@ def first_flip(src: Path, want, limit: int = 4000, mask: int = 0xFF) -> tuple[in
 
 def damaged(manifest: list, crashes: list) -> None:
     """Single-byte corruptions of the valid containers' HDF5 metadata that h5py itself trips
-    over: one that raises RuntimeError (which a reader must turn into a ContainerError) and
-    one that kills the process (a segfault in the HDF5 C library: no Python reader can catch
-    it; kept as a documented, xfailed case)."""
+    over: one that raises RuntimeError (which a reader must turn into a ContainerError;
+    sealed again, so that it reaches h5py) and one that kills the process (a segfault in the
+    HDF5 C library; not sealed again: the whole-file checksum must refuse it before h5py
+    parses the file)."""
+    from lftools.containers import seal
+
     for src, kind in ((HERE / "ok_fields.h5", "fields"), (HERE / "ok_compressed.h5", "compressed")):
         hit = first_flip(src, lambda r: r == "RuntimeError")
         if hit is not None:
             name = f"{kind}_damaged_metadata.h5"
             write(name, hit[1])
+            seal(HERE / name)
             manifest.append({"file": name, "reader": kind, "expect": f"damaged {kind} container" if kind == "compressed"
                              else "damaged", "what": f"byte {hit[0]} of the metadata flipped (h5py raises RuntimeError)"})
         # A flip of the lowest bit on which h5py raises RuntimeError (for the compressed
@@ -391,18 +423,24 @@ def damaged(manifest: list, crashes: list) -> None:
         if hit is not None:
             name = f"{kind}_damaged_links.h5"
             write(name, hit[1])
+            seal(HERE / name)
             manifest.append({"file": name, "reader": kind, "expect": "damaged",
                              "what": f"lowest bit of byte {hit[0]} flipped (h5py raises RuntimeError)"})
         hit = first_flip(src, lambda r: r.startswith("signal"))
         if hit is not None:
             name = f"crash_{kind}.h5"
             write(name, hit[1])
-            crashes.append({"file": name, "reader": kind, "what": f"byte {hit[0]} flipped: the HDF5 C library segfaults"})
+            crashes.append({"file": name, "reader": kind, "what": f"byte {hit[0]} flipped: the HDF5 C library segfaults on "
+                            "it (h5py alone); the reader must refuse it by its checksum before h5py parses it"})
+
+
+FROZEN = ("make_corpus.py", "ok_fields_v1.h5", "ok_compressed_v1.h5")
+"""Files main() keeps: this script and the frozen version-1 containers."""
 
 
 def main() -> None:
     for p in HERE.iterdir():
-        if p.name not in ("make_corpus.py",) and p.is_file():
+        if p.name not in FROZEN and p.is_file():
             p.unlink()
     manifest = []
     for name, data, expect, what in SCENES:
@@ -426,7 +464,9 @@ def main() -> None:
     ok += [{"file": "ok_scene.toml", "reader": "scene", "why": "the valid scene the scene cases are made from"},
            {"file": "ok_fields.h5", "reader": "fields", "why": "the valid fields container"},
            {"file": "ok_compressed.h5", "reader": "compressed", "why": "the valid compressed container"},
-           {"file": "ok_compressed_raw.h5", "reader": "compressed", "why": "a compressed container with a raw model"}]
+           {"file": "ok_compressed_raw.h5", "reader": "compressed", "why": "a compressed container with a raw model"},
+           {"file": "ok_fields_v1.h5", "reader": "fields", "why": "a frozen version-1 fields container (no checksum)"},
+           {"file": "ok_compressed_v1.h5", "reader": "compressed", "why": "a frozen version-1 compressed container"}]
     doc = {"note": "generated by make_corpus.py; see tests/test_bad_input.py", "bad": manifest, "ok": ok,
            "crash": crashes}
     (HERE / "MANIFEST.json").write_text(json.dumps(doc, indent=1) + "\n")
