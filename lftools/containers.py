@@ -56,7 +56,8 @@ ARRAY_LIMIT_BYTES: int | None = None
 """The largest array a reader allocates from sizes that only the file's own numbers state
 (decoded streams, block grids); None: the machine's physical memory. A damaged size is
 usually astronomically large; a real one that exceeds physical memory could not be decoded
-here anyway. The benchmark's largest decoded array is 63 MB (the head's ambient field)."""
+here anyway. The benchmark's largest decoded array is 21 MB (a head slab's 262,144 block
+vectors of 80 bytes; its largest dataset, a head slab's ambient field, is 12.6 MB)."""
 
 USERBLOCK = 512
 """Bytes of the HDF5 user block that carries the checksum header (HDF5's smallest)."""

@@ -40,18 +40,15 @@ def run(ns):
 
 def load_light_fields(path):
     """Fields from a fields container, or decoded from a compressed container (at load)."""
-    import h5py
-
+    from lftools.containers import container_format
     from lftools.fields.container import ContainerError, read_fields
 
     path = Path(path)
     try:
-        with h5py.File(path, "r") as f:
-            fmt = f.attrs.get("format")
-    except (OSError, FileNotFoundError):
+        # not h5py.File: the checksum must be verified before HDF5 parses the file
+        fmt, _ = container_format(path)
+    except ContainerError:
         return read_fields(path)  # raises the one-line ContainerError
-    if isinstance(fmt, bytes):
-        fmt = fmt.decode()
     if fmt == "lftools-compressed":
         from lftools.codec.container import decode_compressed
 

@@ -174,6 +174,7 @@ def test_the_valid_container_renders_through_the_cli(tmp_path, capfd):
     (["bake", BAD / "scene_nan.toml", "-o", "OUT/fields.h5"], "scene_nan.toml"),
     (["info", BAD / "fields_truncated.h5"], "fields_truncated.h5"),
     (["render", BAD / "compressed_checksum.h5", BAD / "ok_scene.toml", "-o", "OUT/frames"], "compressed_checksum.h5"),
+    *[(["render", BAD / c["file"], BAD / "ok_scene.toml", "-o", "OUT/frames"], c["file"]) for c in MANIFEST["crash"]],
 ])
 def test_real_process_exit_2_and_one_stderr_line(argv, name, tmp_path):
     """As a user runs it: the console script, progress bars on (LFTOOLS_QUIET unset)."""
