@@ -109,6 +109,15 @@ def test_compress_stage_writes_container_tables_and_config(tiny_fields, capsys, 
     assert ball["codebook_mb"] == pytest.approx(32 * 20 / 1e6)
     cfg = json.loads((d / "c.config.json").read_text())
     assert cfg["stage"] == "compress" and cfg["codecs"]["Ball"]["codewords"] == 32
+    # The run's seconds are in the sidecar and the table, never in the container.
+    assert cfg["stats"]["models"]["Ball"]["train_s"] == pytest.approx(ball["train_s"], abs=1e-3)
+    assert not {"train_s", "encode_s", "decode_s"} & set(read_compressed(d / "c.h5").models["Ball"].stats)
+    # verify's Table 1 (from the container, with rendered PSNR) takes them from the sidecar.
+    from pipelines.verify import write_rendered_table
+
+    write_rendered_table(d / "c.h5", d / "t_verify", {"Ball": 30.0})
+    vball = read_table_csv((d / "t_verify.csv").read_text())[0]
+    assert vball["rendered_psnr"] == 30.0 and vball["train_s"] == ball["train_s"]
     assert "| Ball |" in (d / "table1.md").read_text()
     # `lftools table` prints the same table from the container or from the CSV.
     assert main(["table", str(d / "c.h5"), "--csv"]) == 0
