@@ -248,7 +248,8 @@ class RangeCoder:
         except (ValueError, RuntimeError, TypeError) as e:
             raise ValueError(f"range stream: {e}") from None
         # RangeDecoder.maybe_exhausted() misses trailing words: the stream must be the one
-        # its symbols encode to (encoding is ~5x faster than decoding).
+        # its symbols encode to (the range coder encodes ~7x faster than it decodes: 138 M
+        # against 20 M symbols/s, `lftools bench`).
         if self.encode(out, counts) != bytes(data):
             raise ValueError(f"range stream: does not end with its {n} symbols (cut, padded or not this stream)")
         return out
