@@ -52,16 +52,15 @@ def main(cfg: Config) -> int:
 
 
 def container_format(path: Path) -> str | None:
-    """The `format` root attribute of an HDF5 file; None when it cannot be opened (the
-    fields reader then says why, in one line) or has none."""
-    import h5py
+    """The `format` root attribute of a container (its checksum verified before HDF5 parses
+    it); None when it cannot be read (the fields reader then says why, in one line)."""
+    from lftools.containers import container_format as read_format
+    from lftools.errors import ContainerError
 
     try:
-        with h5py.File(path, "r") as f:
-            fmt = f.attrs.get("format")
-    except OSError:
+        return read_format(path)[0]
+    except ContainerError:
         return None
-    return fmt.decode() if isinstance(fmt, bytes) else fmt
 
 
 def compressed_info(cfg: Config) -> int:

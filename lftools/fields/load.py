@@ -16,16 +16,14 @@ def load_light_fields(path) -> Fields:
     """`Fields` from a fields container, or decoded from a compressed container (the same
     models, slabs, shapes and dtypes; quantised values); a ContainerError with a one-line
     message for anything else."""
-    import h5py
+    from lftools.containers import container_format
 
     path = Path(path)
     try:
-        with h5py.File(path, "r") as f:
-            fmt = f.attrs.get("format")
-    except OSError:  # missing, not HDF5, truncated: the fields reader says which, in one line
+        # not h5py.File: a container's checksum must be verified before HDF5 parses it
+        fmt, _ = container_format(path)
+    except ContainerError:  # missing, not HDF5, truncated, no format: the fields reader says which
         return read_fields(path)
-    if isinstance(fmt, bytes):
-        fmt = fmt.decode()
     if fmt == FIELDS_FORMAT:
         return read_fields(path)
     from lftools.codec.container import COMPRESSED_FORMAT, decode_compressed
