@@ -54,14 +54,13 @@ def main(cfg: Config) -> int:
 def container_format(path: Path) -> str | None:
     """The `format` root attribute of an HDF5 file; None when it cannot be opened (the
     fields reader then says why, in one line) or has none."""
-    import h5py
+    from lftools.containers import container_format as checked_format
+    from lftools.errors import ContainerError
 
-    try:
-        with h5py.File(path, "r") as f:
-            fmt = f.attrs.get("format")
-    except OSError:
+    try:  # not h5py.File: the checksum must be verified before HDF5 parses the file
+        return checked_format(path)[0]
+    except ContainerError:
         return None
-    return fmt.decode() if isinstance(fmt, bytes) else fmt
 
 
 def compressed_info(cfg: Config) -> int:
