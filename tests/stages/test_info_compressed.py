@@ -16,6 +16,7 @@ import h5py
 import pytest
 
 from lftools.cli import main
+from lftools.codec.container import COMPRESSED_VERSION
 
 BAD = Path(__file__).resolve().parents[1] / "data" / "bad"
 RAYS, BYTES_PER_RAY = 4 * 4 * 2 * 2, 5
@@ -29,7 +30,7 @@ def info_json(path, capsys) -> dict:
 def test_info_on_a_vq_container(capsys):
     path = BAD / "ok_compressed.h5"
     d = info_json(path, capsys)
-    assert d["format"] == "lftools-compressed" and d["version"] == 1 and d["scene"] == "bad-corpus"
+    assert d["format"] == "lftools-compressed" and d["version"] == COMPRESSED_VERSION and d["scene"] == "bad-corpus"
     (m,) = d["models"]
     with h5py.File(path) as f:
         g = f["models/ball"]
@@ -48,7 +49,7 @@ def test_info_on_a_vq_container(capsys):
     assert d["total"]["raw_mb"] == m["raw_mb"] and d["total"]["total_coded_mb"] == m["total_coded_mb"]
     assert main(["info", str(path)]) == 0
     text = capsys.readouterr().out
-    assert text.startswith(f"{path}: lftools-compressed v1, scene 'bad-corpus'")
+    assert text.startswith(f"{path}: lftools-compressed v{COMPRESSED_VERSION}, scene 'bad-corpus'")
     row = next(line for line in text.splitlines() if line.startswith("ball "))
     assert row.split()[:6] == ["ball", "vq", "1", "4x4", "2x2", str(k)]
 
