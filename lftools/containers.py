@@ -167,10 +167,14 @@ class ContainerReader:
             return obj
 
     def groups(self, parent, key: str) -> list:
-        """[(name, group)] of the members of the group `parent/key`, in stored (name) order."""
+        """[(name, group)] of the members of the group `parent/key`, in stored (name) order;
+        at least one (a container holds at least one model, a model at least one slab, as
+        a scene file does)."""
         g = self.node(parent, key, "group")
         with self.at(self.path(g)):
             names = list(g.keys())
+        if not names:
+            raise self.error(self.path(g), "empty (at least one member expected)")
         for n in names:
             if not isinstance(n, str) or not n or "/" in n:
                 raise self.error(self.path(g), f"member {n!r}: not a name")
