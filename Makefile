@@ -20,7 +20,7 @@ ifeq ($(PLAN),1)
 override SCENE := $(PLANNED)
 endif
 
-.PHONY: setup demo test scene bake truth render verify compress table bench stability plan export corpus clean
+.PHONY: setup demo test fuzz scene bake truth render verify compress table bench stability plan export corpus clean
 
 setup: $(STAMP)
 
@@ -81,6 +81,10 @@ demo: setup
 
 test: setup
 	$(PY) -m pytest
+
+# The structural fuzzer (tests/fuzz) at 20,000 cases; counts in out/fuzz/results.json.
+fuzz: setup
+	LFTOOLS_FUZZ_EXAMPLES=20000 LFTOOLS_FUZZ_RESULTS=out/fuzz/results.json $(PY) -m pytest tests/fuzz -q -p no:cacheprovider
 
 bench: setup
 	$(LF) bench -o bench
