@@ -319,6 +319,8 @@ def decode_model(cm: CompressedModel) -> ModelFields:
             raw = _stream(f"{where}/side_depth", zstd_decompress, cs.side_depth, sf.slab.rays * item)
             side = np.frombuffer(raw, "<u1" if item == 1 else "<u2").reshape(sf.slab.shape).astype(
                 np.uint8 if item == 1 else np.uint16)
+            if int(side.max(initial=0)) > sf.depth_miss:
+                raise DecodeError(f"{where}/side_depth: depth code {int(side.max())} beyond the miss code {sf.depth_miss}")
         a, d, z = from_blocks(vec, cs.grid, sf.slab.shape, spec, kind, sf.depth_miss, side_depth=side)
         mf.slabs[n] = _shell(sf, (a, d, z))
     if (seen != counts).any():

@@ -200,8 +200,18 @@ def slab_arrays_spec(slab: Slab, diffuse_kind: str, depth_bits: int) -> dict:
 def read_slab_arrays(r, h, slab: Slab, diffuse_kind: str, depth_bits: int) -> dict:
     """The slab's ambient, diffuse and depth arrays, each checked for dtype, shape and stored
     size before it is read (an object dataset never becomes an array); shared by the raw
-    models of the compressed container."""
-    return {k: r.dataset(h, k, dt, shp) for k, (dt, shp) in slab_arrays_spec(slab, diffuse_kind, depth_bits).items()}
+    models of the compressed container. A depth code beyond the miss code (2^depth_bits - 1;
+    possible in 16-bit storage of fewer bits) is refused."""
+    out = {k: r.dataset(h, k, dt, shp) for k, (dt, shp) in slab_arrays_spec(slab, diffuse_kind, depth_bits).items()}
+    check_depth_codes(r, r.path(h, "depth"), out["depth"], depth_bits)
+    return out
+
+
+def check_depth_codes(r, where: str, depth: np.ndarray, depth_bits: int) -> None:
+    """Every depth code at most the miss code (2^depth_bits - 1), or a ContainerError."""
+    top = int(depth.max(initial=0))
+    if top > (1 << depth_bits) - 1:
+        raise r.error(where, f"depth code {top} beyond the miss code {(1 << depth_bits) - 1} of {depth_bits}-bit depth")
 
 
 def read_fields(path) -> Fields:

@@ -4,6 +4,7 @@ import shutil
 from pathlib import Path
 
 import h5py
+import numpy as np
 import pytest
 
 from lftools.codec.container import decode_compressed
@@ -40,4 +41,28 @@ def test_an_empty_models_or_slabs_group_is_refused(tmp_path, base, reader, membe
     p = edited(tmp_path, base, drop(member))
     for fn in (reader, load_light_fields):
         with pytest.raises(ContainerError, match=rf"^fuzz\.h5: {where}: empty \(at least one member expected\)$"):
+            fn(p)
+
+
+def depth_beyond_miss(slab_path):
+    """Make the slab's depth 12-bit codes in 16-bit storage with one code above the miss
+    code 4095 (a value no writer writes; the storage holds it)."""
+    def edit(f):
+        h = f[slab_path]
+        a = h["depth"][()].astype(np.uint16)
+        a[(0,) * a.ndim] = 4096 + 7
+        del h["depth"]
+        h["depth"] = a
+        h.attrs["depth_bits"], h.attrs["depth_miss"] = 12, 4095
+    return edit
+
+
+@pytest.mark.parametrize("base,reader", [("ok_fields.h5", read_fields), ("ok_compressed_raw.h5", decode_compressed)])
+def test_a_depth_code_beyond_the_miss_code_is_refused(tmp_path, base, reader):
+    """Found: fields/flip_data. A 12-bit depth stored as uint16 with a code above 4095 was
+    read as a hit at a depth beyond the slab's range; the reader now checks the codes."""
+    p = edited(tmp_path, base, depth_beyond_miss("models/ball/slabs/+z"))
+    for fn in (reader, load_light_fields):
+        with pytest.raises(ContainerError, match=r"^fuzz\.h5: models/ball/slabs/\+z/depth: depth code 4103 beyond the "
+                                                 r"miss code 4095 of 12-bit depth$"):
             fn(p)
