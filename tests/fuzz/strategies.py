@@ -133,7 +133,7 @@ def mutated_scene_docs(draw):
         paths = paths_of(doc)
         kind = draw(st.sampled_from(["drop", "swap_type", "scale", "resize_list"]))
         if kind == "drop":
-            path = draw(st.sampled_from([()] * 0 + [p for p, _ in paths]))
+            path = draw(st.sampled_from([p for p, _ in paths]))
             del _at(doc, path[:-1])[path[-1]]
         elif kind == "swap_type":
             path = draw(st.sampled_from([p for p, _ in paths]))

@@ -20,6 +20,7 @@ and, with LFTOOLS_FUZZ_RESULTS set, written there as JSON (tests/fuzz/conftest.p
 """
 from __future__ import annotations
 
+import atexit
 import json
 import math
 import os
@@ -258,6 +259,7 @@ def test_mutated_fields_containers(fields, data):
 
 
 _BASES = tempfile.mkdtemp(prefix="lftools-fuzz-")
+atexit.register(shutil.rmtree, _BASES, ignore_errors=True)
 
 
 @fuzz("compressed")
