@@ -167,10 +167,14 @@ class ContainerReader:
             return obj
 
     def groups(self, parent, key: str) -> list:
-        """[(name, group)] of the members of the group `parent/key`, in stored (name) order."""
+        """[(name, group)] of the members of the group `parent/key`, in stored (name) order;
+        at least one (a container holds at least one model, a model at least one slab, as
+        a scene file does)."""
         g = self.node(parent, key, "group")
         with self.at(self.path(g)):
             names = list(g.keys())
+        if not names:
+            raise self.error(self.path(g), "empty (at least one member expected)")
         for n in names:
             if not isinstance(n, str) or not n or "/" in n:
                 raise self.error(self.path(g), f"member {n!r}: not a name")
@@ -462,10 +466,11 @@ def open_reader(path, fmt: str, version: int, *, sealed_since: int | None = None
     return r
 
 
-def container_format(path) -> tuple[str, int]:
+def container_format(path) -> tuple[str, int | None]:
     """(format, version) of an HDF5 file's root attributes, after its checksum header (if
-    any) was verified; for a loader that reads either container. One-line ContainerError
-    when the file cannot be read or carries no format."""
+    any) was verified; for a loader that reads either container (version None when absent:
+    the reader of that format says so). One-line ContainerError when the file cannot be
+    read or carries no format."""
     f, name, size, _ = _open_verified(path)
     r = ContainerReader(f, name, "container", 0, size)
     try:
@@ -473,7 +478,9 @@ def container_format(path) -> tuple[str, int]:
             has_format = "format" in f.attrs
         if not has_format:
             raise r.error("", "not an lftools container (no format attribute)")
-        return r.attr(f, "format", str), r.attr(f, "version", int)
+        with r.at(""):
+            has_version = "version" in f.attrs
+        return r.attr(f, "format", str), (r.attr(f, "version", int) if has_version else None)
     finally:
         with contextlib.suppress(Exception):
             f.close()
