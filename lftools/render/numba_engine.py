@@ -1,4 +1,4 @@
-"""The light field renderer's hot loop in numba: one pass per pixel, no temporaries.
+"""The light field renderer's hot loop in numba: one pass per tile of pixels, no temporaries.
 
 Same algorithm, options and results as the numpy reference `lftools.render.reference` (it is tested
 against it pixel by pixel); only the order of work differs: per pixel, objects nearest the
@@ -8,6 +8,21 @@ per ray) and are decoded on the fly, so the working set is the container itself.
 
 The kernel does not re-derive the shading: it calls the scalar functions of `lftools.shading`
 (spot factor and falloff, cosine, octahedral decode) that the reference runs over its arrays.
+
+What makes it fast (README, "Where a frame's time goes"; the old kernel is frozen in
+lftools/experiments/numba_engine_v0.py for the bench to pair with):
+
+- The image is cut into tiles of `TILE_PX` × `TILE_PX` pixels, the unit of parallel work
+  (numba ``prange``) and of culling. Per tile, an object is tested at all only when its
+  bounding box reaches into the tile's pyramid of pixel rays (`_tile_objects`), and per tile
+  and light, an occluder only when its box can meet a segment from the light to one of the
+  tile's lit points (`_tile_occluders`). Both tests are conservative: they drop only objects
+  whose box test would fail for every pixel of the tile, and the per-pixel tests that
+  follow are the old kernel's, so the pixels do not change.
+- Pixel rays are generated in the kernel (`_pixel_dir`, the arithmetic of
+  `lftools.scene.model.Camera.rays`, bit for bit), and what is constant over a frame (the
+  camera and the lights in every model frame) is transformed once.
+- Scratch arrays are allocated once per tile, not per pixel.
 """
 from __future__ import annotations
 
@@ -37,13 +52,22 @@ NEAREST, BILINEAR_UV, QUADRILINEAR, DEPTH_CORRECTED = range(4)
  P_OFF, P_DOFF, P_DSCALE, P_MISS, P_CELL, P_PIN, P_FLAT, P_NCOL) = range(22)
 P_SHAPE = (P_NS, P_NT, P_NU, P_NV)
 
+TILE_PX = 16
+"""Tile edge in pixels: the unit of culling and of parallel work (see the module docstring)."""
+CULL_PAD = 1e-5
+"""Metres added around every box in the tile culling tests: far more than the per-pixel box
+test's own 1e-6 pad plus float rounding, so that culling never drops an object that a
+pixel's own test would keep."""
+
 
 class FastRenderer:
     """Drop-in for `LightFieldRenderer` (same constructor and `render`)."""
 
-    def __init__(self, fields: Fields, object_models: dict, ambient, options: RenderOptions | None = None):
+    def __init__(self, fields: Fields, object_models: dict, ambient, options: RenderOptions | None = None, *,
+                 tile_px: int = TILE_PX):
         self.options = options or RenderOptions()
         check_render_inputs(fields, object_models, self.options)
+        self.tile_px = int(tile_px)
         names = sorted(set(object_models.values()))
         self.model_index = {n: i for i, n in enumerate(names)}
         self.object_models = dict(object_models)
@@ -114,50 +138,48 @@ class FastRenderer:
 
     def render(self, frame: Frame) -> RenderResult:
         t0 = time.perf_counter()
-        w, h = frame.camera.resolution
-        o, d = frame.camera.rays()
-        d = np.ascontiguousarray(d.reshape(-1, 3))
-        origin = o.reshape(-1, 3)[0].copy()
+        cam = frame.camera
+        w, h = (int(x) for x in cam.resolution)
+        forward, right, up, half_w, half_h = cam.basis()
+        view = np.array([*forward, *right, *up, half_w, half_h], np.float64)
+        origin = np.asarray(cam.position, np.float64).copy()
         objs = frame.objects
         nobj = len(objs)
         om = np.array([self.model_index[ob.model] for ob in objs], np.int64)
         rot = np.stack([ob.pose.rotation for ob in objs]).astype(np.float64)
         tra = np.stack([ob.pose.translation for ob in objs]).astype(np.float64)
         boxes = {n: (self.boxes[i, :3], self.boxes[i, 3:]) for n, i in self.model_index.items()}
-        order = view_order(objs, boxes, frame.camera.position).astype(np.int64)
+        order = view_order(objs, boxes, cam.position).astype(np.int64)
         lights = frame.lights
         nl = len(lights)
-        lp = np.zeros((max(nl, 1), 16))
-        light_order = np.zeros((max(nl, 1), nobj), np.int64)
+        lp = np.zeros((nl, 16))
+        light_order = np.zeros((nl, nobj), np.int64)
         for li, l in enumerate(lights):
             spot, ci, co, inverse_square = light_terms(l)
             lp[li] = [*l.position, *l.color, *l.direction, float(l.on), float(spot), ci, co, float(inverse_square), 0.0, 0.0]
+            # Nearest the light first only finds a blocker sooner: blocked or not does not
+            # depend on the order.
             light_order[li] = view_order(objs, boxes, l.position)
-        # World bounding spheres: a cheap, conservative pre-test before the box test.
-        cen_m = (self.boxes[om, :3] + self.boxes[om, 3:]) / 2
-        spheres = np.empty((nobj, 4))
-        spheres[:, :3] = np.einsum("nij,nj->ni", rot, cen_m) + tra
-        spheres[:, 3] = np.linalg.norm((self.boxes[om, 3:] - self.boxes[om, :3]) / 2, axis=1) * (1 + 1e-6) + 1e-5
         opt = self.options
         opts = np.array([opt.shadow_bias_steps, opt.shadow_bias_cells, opt.shadow_slope_max, opt.occluder_bias_cells,
                          opt.consistency_cells, float(opt.dc_iterations), 1.0 if opt.dc_coverage == "agreement" else 0.0,
                          *opt.background])
-        rgb = np.zeros((len(d), 3))
-        obj_id = np.full(len(d), -1, np.int16)
-        shadow = np.zeros((max(nl, 1), len(d)), np.bool_)
-        cast = np.zeros((max(nl, 1), len(d)), np.bool_)
-        tout = np.full(len(d), np.inf)
-        _render_kernel(origin, d, om, rot, tra, order, lp[:nl] if nl else lp[:0], light_order[:nl] if nl else light_order[:0],
-                       self.params, self.chan, self.depth, self.slab_of, self.kinds, self.boxes, self.ambient,
-                       self.mode, opts, spheres, rgb, obj_id, shadow, cast, tout)
+        n = w * h
+        rgb = np.empty((n, 3), np.float32)
+        obj_id = np.full(n, -1, np.int16)
+        shadow = np.zeros((nl, n), np.bool_)
+        cast = np.zeros((nl, n), np.bool_)
+        tout = np.full(n, np.inf)
+        _render_kernel(origin, view, w, h, self.tile_px, om, rot, tra, order, lp, light_order, self.params, self.chan,
+                       self.depth, self.slab_of, self.kinds, self.boxes, self.ambient, self.mode, opts, rgb, obj_id,
+                       shadow, cast, tout)
         dt = time.perf_counter() - t0
-        return RenderResult(rgb=rgb.reshape(h, w, 3).astype(np.float32), object_id=obj_id.reshape(h, w),
-                            shadow=shadow[:nl].reshape(nl, h, w), seconds=dt,
-                            extra={"t": tout.reshape(h, w), "cast_shadow": cast[:nl].reshape(nl, h, w)})
+        return RenderResult(rgb=rgb.reshape(h, w, 3), object_id=obj_id.reshape(h, w), shadow=shadow.reshape(nl, h, w),
+                            seconds=dt, extra={"t": tout.reshape(h, w), "cast_shadow": cast.reshape(nl, h, w)})
 
 
 # ---------------------------------------------------------------------------------------
-# Kernels
+# Kernels: lookups
 
 
 @njit(cache=True, inline="always")
@@ -395,6 +417,10 @@ def _depth_corrected(p, chan, depth, si, o3, d3, lam, ist4, wst4, z0, cov0, pinh
     return started and cov >= 0.5 - 1e-9, lam + z
 
 
+# ---------------------------------------------------------------------------------------
+# Kernels: frame geometry and culling
+
+
 @njit(cache=True)
 def _to_model(rot, tra, i, x, y, z):
     """R^T (p - t) for object i."""
@@ -430,127 +456,339 @@ def _box(boxes, m, o, d, pad):
     return tmin, tmax
 
 
+@njit(cache=True)
+def _pixel_dir(view, w, h, i, j):
+    """Unit direction of pixel (column i, row j from the top): `Camera.rays`' arithmetic in the
+    same order, so the bits agree (view = forward, right, up, half_w, half_h)."""
+    xs = ((i + 0.5) / w * 2 - 1) * view[9]
+    ys = (1 - (j + 0.5) / h * 2) * view[10]
+    dx = view[0] + xs * view[3] + ys * view[6]
+    dy = view[1] + xs * view[4] + ys * view[7]
+    dz = view[2] + xs * view[5] + ys * view[8]
+    n = math.sqrt(dx * dx + dy * dy + dz * dz)
+    return dx / n, dy / n, dz / n
+
+
+@njit(cache=True)
+def _world_corners(rot, tra, boxes, m, i, pad, out):
+    """The 8 corners (world) of object i's model box (model m) grown by pad: out (8, 3)."""
+    for k in range(8):
+        x = boxes[m, 3] + pad if k & 1 else boxes[m, 0] - pad
+        y = boxes[m, 4] + pad if k & 2 else boxes[m, 1] - pad
+        z = boxes[m, 5] + pad if k & 4 else boxes[m, 2] - pad
+        for c in range(3):
+            out[k, c] = rot[i, c, 0] * x + rot[i, c, 1] * y + rot[i, c, 2] * z + tra[i, c]
+
+
+@njit(cache=True)
+def _tile_objects(view, w, h, x0, y0, x1, y1, corners_cam, view_order, cand):
+    """Objects (in view order) whose box can be hit by a pixel ray of the tile of columns
+    [x0, x1) and rows [y0, y1); returns their count, written to cand.
+
+    The tile's rays all lie in the pyramid X_lo ≤ x/z ≤ X_hi, Y_lo ≤ y/z ≤ Y_hi (camera
+    coordinates x = right, y = up, z = forward), whose four planes run through the tile's
+    outer pixel edges: half a pixel outside every pixel centre, which no rounding reaches.
+    An object whose 8 box corners (grown by CULL_PAD) lie outside one of those planes, or all
+    behind the camera, is missed by every ray of the tile."""
+    xlo = (x0 / w * 2 - 1) * view[9]
+    xhi = (x1 / w * 2 - 1) * view[9]
+    yhi = (1 - y0 / h * 2) * view[10]
+    ylo = (1 - y1 / h * 2) * view[10]
+    nc = 0
+    for oi in range(view_order.shape[0]):
+        i = view_order[oi]
+        left = right = below = above = behind = True
+        for k in range(8):
+            x, y, z = corners_cam[i, k, 0], corners_cam[i, k, 1], corners_cam[i, k, 2]
+            left = left and x < xlo * z
+            right = right and x > xhi * z
+            below = below and y < ylo * z
+            above = above and y > yhi * z
+            behind = behind and z < 0
+        if not (left or right or below or above or behind):
+            cand[nc] = i
+            nc += 1
+    return nc
+
+
+@njit(cache=True)
+def _tile_occluders(li, lx, ly, lz, pmin, pmax, light_order, om, rot, tra, boxes, spheres, light_m, occ, pts):
+    """Objects (nearest the light first) whose box can meet a segment from the light L to a
+    point of the box [pmin, pmax] (world; the tile's lit points); returns their count,
+    written to occ.
+
+    Every such segment lies in the convex hull of L and the box's 8 corners. An object is
+    dropped when (a) in its model frame the hull's bounding box (of L and the 8 corners)
+    misses its box grown by CULL_PAD, or (b) its bounding sphere lies beyond the farthest
+    corner from L or outside the cone from L that holds the 8 corners (a cone narrower
+    than a half space: then it holds the hull)."""
+    for k in range(8):
+        pts[k, 0] = pmax[0] if k & 1 else pmin[0]
+        pts[k, 1] = pmax[1] if k & 2 else pmin[1]
+        pts[k, 2] = pmax[2] if k & 4 else pmin[2]
+    ax = 0.5 * (pmin[0] + pmax[0]) - lx
+    ay = 0.5 * (pmin[1] + pmax[1]) - ly
+    az = 0.5 * (pmin[2] + pmax[2]) - lz
+    la = math.sqrt(ax * ax + ay * ay + az * az)
+    cone = la > 0
+    if cone:
+        ax, ay, az = ax / la, ay / la, az / la
+    cos_t, rmax = 1.0, 0.0
+    for k in range(8):
+        vx, vy, vz = pts[k, 0] - lx, pts[k, 1] - ly, pts[k, 2] - lz
+        lv = math.sqrt(vx * vx + vy * vy + vz * vz)
+        rmax = max(rmax, lv)
+        if lv > 0:
+            cos_t = min(cos_t, (ax * vx + ay * vy + az * vz) / lv)
+        else:
+            cone = False
+    cone = cone and cos_t > 0.0
+    sin_t = math.sqrt(max(1.0 - cos_t * cos_t, 0.0))
+    nc = 0
+    for oj in range(light_order.shape[1]):
+        j = light_order[li, oj]
+        r = spheres[j, 3] + CULL_PAD
+        wx, wy, wz = spheres[j, 0] - lx, spheres[j, 1] - ly, spheres[j, 2] - lz
+        dw = math.sqrt(wx * wx + wy * wy + wz * wz)
+        if dw > r:
+            if dw - r > rmax + CULL_PAD:
+                continue
+            if cone:
+                sb = r / dw
+                cb = math.sqrt(1.0 - sb * sb)
+                if (ax * wx + ay * wy + az * wz) / dw < cos_t * cb - sin_t * sb - 1e-9:
+                    continue
+        m = om[j]
+        lo0, lo1, lo2 = light_m[li, j, 0], light_m[li, j, 1], light_m[li, j, 2]
+        hi0, hi1, hi2 = lo0, lo1, lo2
+        for k in range(8):
+            q = _to_model(rot, tra, j, pts[k, 0], pts[k, 1], pts[k, 2])
+            lo0, hi0 = min(lo0, q[0]), max(hi0, q[0])
+            lo1, hi1 = min(lo1, q[1]), max(hi1, q[1])
+            lo2, hi2 = min(lo2, q[2]), max(hi2, q[2])
+        if (hi0 < boxes[m, 0] - CULL_PAD or lo0 > boxes[m, 3] + CULL_PAD or hi1 < boxes[m, 1] - CULL_PAD
+                or lo1 > boxes[m, 4] + CULL_PAD or hi2 < boxes[m, 2] - CULL_PAD or lo2 > boxes[m, 5] + CULL_PAD):
+            continue
+        occ[nc] = j
+        nc += 1
+    return nc
+
+
+# ---------------------------------------------------------------------------------------
+# The frame
+
+
 @njit(parallel=True, cache=True)
-def _render_kernel(origin, dirs, om, rot, tra, view_order, lp, light_order, params, chan, depth, slab_of, kinds, boxes,
-                   ambient, mode, opts, spheres, rgb, obj_id, shadow, cast, tout):
-    npx = dirs.shape[0]
+def _render_kernel(origin, view, w, h, tile, om, rot, tra, view_order, lp, light_order, params, chan, depth, slab_of, kinds,
+                   boxes, ambient, mode, opts, rgb, obj_id, shadow, cast, tout):
+    """Render one frame into rgb (H·W, 3) float32, obj_id, shadow and cast (lights, H·W), tout.
+
+    origin: camera position (3,); view: `_pixel_dir`'s camera terms; om, rot, tra: model index
+    and pose of each object; view_order / light_order: object indices nearest the camera /
+    each light first; lp: one row per light (position, colour, direction, on, spot, cos
+    inner, cos outer, inverse square); the rest as `FastRenderer` stores them."""
+    nobj = om.shape[0]
     nl = lp.shape[0]
-    for px in prange(npx):
+    # Per frame: bounding spheres (world; a cheap pre-test before the box test), the box
+    # corners in camera coordinates, the camera and the lights in every model frame.
+    spheres = np.empty((nobj, 4))
+    corners_cam = np.empty((nobj, 8, 3))
+    org_m = np.empty((nobj, 3))
+    light_m = np.empty((max(nl, 1), nobj, 3))
+    corners = np.empty((8, 3))
+    for i in range(nobj):
+        m = om[i]
+        hx, hy, hz = (boxes[m, 3] - boxes[m, 0]) / 2, (boxes[m, 4] - boxes[m, 1]) / 2, (boxes[m, 5] - boxes[m, 2]) / 2
+        cx, cy, cz = (boxes[m, 0] + boxes[m, 3]) / 2, (boxes[m, 1] + boxes[m, 4]) / 2, (boxes[m, 2] + boxes[m, 5]) / 2
+        for c in range(3):
+            spheres[i, c] = rot[i, c, 0] * cx + rot[i, c, 1] * cy + rot[i, c, 2] * cz + tra[i, c]
+        spheres[i, 3] = math.sqrt(hx * hx + hy * hy + hz * hz) * (1 + 1e-6) + 1e-5
+        _world_corners(rot, tra, boxes, m, i, CULL_PAD, corners)
+        for k in range(8):
+            px, py, pz = corners[k, 0] - origin[0], corners[k, 1] - origin[1], corners[k, 2] - origin[2]
+            corners_cam[i, k, 0] = px * view[3] + py * view[4] + pz * view[5]
+            corners_cam[i, k, 1] = px * view[6] + py * view[7] + pz * view[8]
+            corners_cam[i, k, 2] = px * view[0] + py * view[1] + pz * view[2]
+        org_m[i, 0], org_m[i, 1], org_m[i, 2] = _to_model(rot, tra, i, origin[0], origin[1], origin[2])
+        for li in range(nl):
+            light_m[li, i, 0], light_m[li, i, 1], light_m[li, i, 2] = _to_model(rot, tra, i, lp[li, 0], lp[li, 1], lp[li, 2])
+    ntx = (w + tile - 1) // tile
+    nty = (h + tile - 1) // tile
+    for ti in prange(ntx * nty):
+        ty = ti // ntx
+        x0 = (ti - ty * ntx) * tile
+        y0 = ty * tile
+        x1 = min(x0 + tile, w)
+        y1 = min(y0 + tile, h)
+        tw = x1 - x0
+        npx = tw * (y1 - y0)
         out = np.zeros(5)
         tmp = np.zeros(5)
-        best_t = np.inf
-        best = -1
-        alb = np.zeros(3)
-        nrm = np.zeros(3)
-        dwx, dwy, dwz = dirs[px, 0], dirs[px, 1], dirs[px, 2]
-        for oi in range(view_order.shape[0]):
-            i = view_order[oi]
-            # sphere pre-test (world): skip objects the ray misses or that lie beyond best_t
-            cx, cy, cz = spheres[i, 0] - origin[0], spheres[i, 1] - origin[1], spheres[i, 2] - origin[2]
-            tca = cx * dwx + cy * dwy + cz * dwz
-            rr = spheres[i, 3]
-            if cx * cx + cy * cy + cz * cz - tca * tca > rr * rr or tca + rr < 0 or tca - rr >= best_t:
-                continue
-            m = om[i]
-            o = _to_model(rot, tra, i, origin[0], origin[1], origin[2])
-            d = _dir_to_model(rot, i, dwx, dwy, dwz)
-            tmin, tmax = _box(boxes, m, o, d, 1e-6)
-            t_in = max(tmin, 0.0)
-            if tmax < t_in or t_in >= best_t:
-                continue
-            si = _choose(slab_of[m], params, d[0], d[1], d[2])
-            if si < 0:
-                continue
-            hit, t = _lookup(params, chan, depth, si, o[0], o[1], o[2], d[0], d[1], d[2], mode, True, opts, out, tmp)
-            if hit and t > 0 and t < best_t:
-                best_t = t
-                best = i
+        cand = np.empty(nobj, np.int64)
+        occ = np.empty(nobj, np.int64)
+        pts = np.empty((8, 3))
+        pmin = np.empty(3)
+        pmax = np.empty(3)
+        best_o = np.full(npx, -1, np.int64)
+        alb = np.zeros((npx, 3))
+        nrm = np.zeros((npx, 3))
+        pw = np.zeros((npx, 3))
+        col = np.zeros((npx, 3))
+        cosv = np.zeros(npx)
+        scl = np.zeros(npx)
+        todo = np.zeros(npx, np.bool_)
+        nc = _tile_objects(view, w, h, x0, y0, x1, y1, corners_cam, view_order, cand)
+        for k in range(npx):
+            row = y0 + k // tw
+            px = row * w + x0 + k % tw
+            dwx, dwy, dwz = _pixel_dir(view, w, h, x0 + k % tw, row)
+            best_t = np.inf
+            best = -1
+            for oi in range(nc):
+                i = cand[oi]
+                # sphere pre-test (world): skip objects the ray misses or that lie beyond best_t
+                cx, cy, cz = spheres[i, 0] - origin[0], spheres[i, 1] - origin[1], spheres[i, 2] - origin[2]
+                tca = cx * dwx + cy * dwy + cz * dwz
+                rr = spheres[i, 3]
+                if cx * cx + cy * cy + cz * cz - tca * tca > rr * rr or tca + rr < 0 or tca - rr >= best_t:
+                    continue
+                m = om[i]
+                o = (org_m[i, 0], org_m[i, 1], org_m[i, 2])
+                d = _dir_to_model(rot, i, dwx, dwy, dwz)
+                tmin, tmax = _box(boxes, m, o, d, 1e-6)
+                t_in = max(tmin, 0.0)
+                if tmax < t_in or t_in >= best_t:
+                    continue
+                si = _choose(slab_of[m], params, d[0], d[1], d[2])
+                if si < 0:
+                    continue
+                hit, t = _lookup(params, chan, depth, si, o[0], o[1], o[2], d[0], d[1], d[2], mode, True, opts, out, tmp)
+                if hit and t > 0 and t < best_t:
+                    best_t = t
+                    best = i
+                    for c in range(3):
+                        alb[k, c] = out[c] / 255.0
+                    if kinds[m] == 1:
+                        nv = oct_decode(out[3] / 127.5 - 1.0, out[4] / 127.5 - 1.0)
+                        nrm[k, 0], nrm[k, 1], nrm[k, 2] = nv[0], nv[1], nv[2]
+            if best < 0:
                 for c in range(3):
-                    alb[c] = out[c] / 255.0
-                if kinds[m] == 1:
-                    n = oct_decode(out[3] / 127.5 - 1.0, out[4] / 127.5 - 1.0)
-                    nrm[0], nrm[1], nrm[2] = n[0], n[1], n[2]
-        if best < 0:
+                    rgb[px, c] = opts[7 + c]
+                continue
+            best_o[k] = best
+            obj_id[px] = best
+            tout[px] = best_t
+            pw[k, 0] = origin[0] + best_t * dwx
+            pw[k, 1] = origin[1] + best_t * dwy
+            pw[k, 2] = origin[2] + best_t * dwz
             for c in range(3):
-                rgb[px, c] = opts[7 + c]
-            continue
-        obj_id[px] = best
-        tout[px] = best_t
-        pwx = origin[0] + best_t * dwx
-        pwy = origin[1] + best_t * dwy
-        pwz = origin[2] + best_t * dwz
-        for c in range(3):
-            rgb[px, c] = ambient[c] * alb[c]
-        mb = om[best]
+                col[k, c] = ambient[c] * alb[k, c]
         for li in range(nl):
             if lp[li, 9] <= 0:
                 continue
             lx, ly, lz = lp[li, 0], lp[li, 1], lp[li, 2]
-            wx, wy, wz = pwx - lx, pwy - ly, pwz - lz
-            dist_w = math.sqrt(wx * wx + wy * wy + wz * wz)
-            scale = light_factor(wx, wy, wz, lp[li, 6], lp[li, 7], lp[li, 8], lp[li, 10] > 0, lp[li, 11], lp[li, 12],
-                                 lp[li, 13] > 0)
-            if scale <= 0:
-                continue
-            lm = _to_model(rot, tra, best, lx, ly, lz)
-            pm = _to_model(rot, tra, best, pwx, pwy, pwz)
-            sx, sy, sz = pm[0] - lm[0], pm[1] - lm[1], pm[2] - lm[2]
-            dist = math.sqrt(sx * sx + sy * sy + sz * sz)
-            dd = max(dist, 1e-12)
-            wdx, wdy, wdz = sx / dd, sy / dd, sz / dd
-            si = _choose(slab_of[mb], params, wdx, wdy, wdz)
-            if si < 0:
-                shadow[li, px] = True
-                continue  # no slab faces the light: unlit (the numpy reference does the same)
-            if kinds[mb] == 1 and params[si, P_FLAT] > 0:
-                # a flat surface cannot shadow itself: cos θ from its stored normal, no lookup
-                hit, tsurf = False, 0.0
-            else:
-                hit, tsurf = _lookup(params, chan, depth, si, lm[0], lm[1], lm[2], wdx, wdy, wdz, mode, kinds[mb] == 0,
-                                     opts, out, tmp)
-            if kinds[mb] == 0:
-                cos = out[3] / 255.0 if hit else 0.0
-            else:
-                cos = lambert(nrm[0], nrm[1], nrm[2], wdx, wdy, wdz)
-            cc = min(max(cos, 1e-3), 1.0)
-            tan = min(math.sqrt(1 - cc * cc) / cc, opts[2])
-            bias = opts[0] * params[si, P_DSCALE] + opts[1] * params[si, P_CELL] * tan
-            if (hit and tsurf < dist - bias) or cos <= 0:
-                shadow[li, px] = True  # self-shadowed or facing away: dark, not a cast shadow
-                continue
-            blocked = False
-            for oj in range(light_order.shape[1]):
-                j = light_order[li, oj]
-                if j == best:
-                    continue
-                # sphere pre-test (world) on the segment light → P
-                cx, cy, cz = spheres[j, 0] - lx, spheres[j, 1] - ly, spheres[j, 2] - lz
-                tca = min(max((cx * wx + cy * wy + cz * wz) / max(dist_w, 1e-12), 0.0), dist_w)
-                ex = cx - tca * wx / max(dist_w, 1e-12)
-                ey = cy - tca * wy / max(dist_w, 1e-12)
-                ez = cz - tca * wz / max(dist_w, 1e-12)
-                if ex * ex + ey * ey + ez * ez > spheres[j, 3] * spheres[j, 3]:
-                    continue
-                mj = om[j]
-                lj = _to_model(rot, tra, j, lx, ly, lz)
-                pj = _to_model(rot, tra, j, pwx, pwy, pwz)
-                qx, qy, qz = pj[0] - lj[0], pj[1] - lj[1], pj[2] - lj[2]
-                dj = math.sqrt(qx * qx + qy * qy + qz * qz)
-                dq = max(dj, 1e-12)
-                wj = (qx / dq, qy / dq, qz / dq)
-                tmin, tmax = _box(boxes, mj, lj, wj, 1e-6)
-                if tmax < max(tmin, 0.0) or tmin >= dj:
-                    continue
-                sj = _choose(slab_of[mj], params, wj[0], wj[1], wj[2])
-                if sj < 0:
-                    continue
-                h2, t2 = _lookup(params, chan, depth, sj, lj[0], lj[1], lj[2], wj[0], wj[1], wj[2], mode, False, opts, out, tmp)
-                if h2 and t2 > 0 and t2 < dj - opts[3] * params[sj, P_CELL]:
-                    blocked = True
-                    break
-            if blocked:
-                shadow[li, px] = True
-                cast[li, px] = True
-                continue
+            # Pass 1: light factor, cosine and self-shadow per pixel; the box of the points
+            # that still need the occluder walk.
             for c in range(3):
-                rgb[px, c] += lp[li, 3 + c] * alb[c] * cos * scale
+                pmin[c] = np.inf
+                pmax[c] = -np.inf
+            nwalk = 0
+            for k in range(npx):
+                todo[k] = False
+                best = best_o[k]
+                if best < 0:
+                    continue
+                px = (y0 + k // tw) * w + x0 + k % tw
+                pwx, pwy, pwz = pw[k, 0], pw[k, 1], pw[k, 2]
+                wx, wy, wz = pwx - lx, pwy - ly, pwz - lz
+                scale = light_factor(wx, wy, wz, lp[li, 6], lp[li, 7], lp[li, 8], lp[li, 10] > 0, lp[li, 11], lp[li, 12],
+                                     lp[li, 13] > 0)
+                if scale <= 0:
+                    continue
+                mb = om[best]
+                pm = _to_model(rot, tra, best, pwx, pwy, pwz)
+                sx, sy, sz = pm[0] - light_m[li, best, 0], pm[1] - light_m[li, best, 1], pm[2] - light_m[li, best, 2]
+                dist = math.sqrt(sx * sx + sy * sy + sz * sz)
+                dd = max(dist, 1e-12)
+                wdx, wdy, wdz = sx / dd, sy / dd, sz / dd
+                si = _choose(slab_of[mb], params, wdx, wdy, wdz)
+                if si < 0:
+                    shadow[li, px] = True
+                    continue  # no slab faces the light: unlit (the numpy reference does the same)
+                if kinds[mb] == 1 and params[si, P_FLAT] > 0:
+                    # a flat surface cannot shadow itself: cos θ from its stored normal, no lookup
+                    hit, tsurf = False, 0.0
+                else:
+                    hit, tsurf = _lookup(params, chan, depth, si, light_m[li, best, 0], light_m[li, best, 1],
+                                         light_m[li, best, 2], wdx, wdy, wdz, mode, kinds[mb] == 0, opts, out, tmp)
+                if kinds[mb] == 0:
+                    cos = out[3] / 255.0 if hit else 0.0
+                else:
+                    cos = lambert(nrm[k, 0], nrm[k, 1], nrm[k, 2], wdx, wdy, wdz)
+                cc = min(max(cos, 1e-3), 1.0)
+                tan = min(math.sqrt(1 - cc * cc) / cc, opts[2])
+                bias = opts[0] * params[si, P_DSCALE] + opts[1] * params[si, P_CELL] * tan
+                if (hit and tsurf < dist - bias) or cos <= 0:
+                    shadow[li, px] = True  # self-shadowed or facing away: dark, not a cast shadow
+                    continue
+                todo[k] = True
+                cosv[k] = cos
+                scl[k] = scale
+                nwalk += 1
+                pmin[0], pmin[1], pmin[2] = min(pmin[0], pwx), min(pmin[1], pwy), min(pmin[2], pwz)
+                pmax[0], pmax[1], pmax[2] = max(pmax[0], pwx), max(pmax[1], pwy), max(pmax[2], pwz)
+            if nwalk == 0:
+                continue
+            # Pass 2: the occluders that can lie between this light and the tile's points.
+            no = _tile_occluders(li, lx, ly, lz, pmin, pmax, light_order, om, rot, tra, boxes, spheres, light_m, occ, pts)
+            for k in range(npx):
+                if not todo[k]:
+                    continue
+                best = best_o[k]
+                px = (y0 + k // tw) * w + x0 + k % tw
+                pwx, pwy, pwz = pw[k, 0], pw[k, 1], pw[k, 2]
+                wx, wy, wz = pwx - lx, pwy - ly, pwz - lz
+                dist_w = math.sqrt(wx * wx + wy * wy + wz * wz)
+                blocked = False
+                for oj in range(no):
+                    j = occ[oj]
+                    if j == best:
+                        continue
+                    # sphere pre-test (world) on the segment light → P
+                    cx, cy, cz = spheres[j, 0] - lx, spheres[j, 1] - ly, spheres[j, 2] - lz
+                    tca = min(max((cx * wx + cy * wy + cz * wz) / max(dist_w, 1e-12), 0.0), dist_w)
+                    ex = cx - tca * wx / max(dist_w, 1e-12)
+                    ey = cy - tca * wy / max(dist_w, 1e-12)
+                    ez = cz - tca * wz / max(dist_w, 1e-12)
+                    if ex * ex + ey * ey + ez * ez > spheres[j, 3] * spheres[j, 3]:
+                        continue
+                    mj = om[j]
+                    lj = (light_m[li, j, 0], light_m[li, j, 1], light_m[li, j, 2])
+                    pj = _to_model(rot, tra, j, pwx, pwy, pwz)
+                    qx, qy, qz = pj[0] - lj[0], pj[1] - lj[1], pj[2] - lj[2]
+                    dj = math.sqrt(qx * qx + qy * qy + qz * qz)
+                    dq = max(dj, 1e-12)
+                    wj = (qx / dq, qy / dq, qz / dq)
+                    tmin, tmax = _box(boxes, mj, lj, wj, 1e-6)
+                    if tmax < max(tmin, 0.0) or tmin >= dj:
+                        continue
+                    sj = _choose(slab_of[mj], params, wj[0], wj[1], wj[2])
+                    if sj < 0:
+                        continue
+                    h2, t2 = _lookup(params, chan, depth, sj, lj[0], lj[1], lj[2], wj[0], wj[1], wj[2], mode, False, opts, out,
+                                     tmp)
+                    if h2 and t2 > 0 and t2 < dj - opts[3] * params[sj, P_CELL]:
+                        blocked = True
+                        break
+                if blocked:
+                    shadow[li, px] = True
+                    cast[li, px] = True
+                    continue
+                cos, scale = cosv[k], scl[k]
+                for c in range(3):
+                    col[k, c] += lp[li, 3 + c] * alb[k, c] * cos * scale
+        for k in range(npx):
+            if best_o[k] >= 0:
+                px = (y0 + k // tw) * w + x0 + k % tw
+                for c in range(3):
+                    rgb[px, c] = col[k, c]

@@ -172,8 +172,9 @@ class Camera:
     resolution: tuple = (320, 240)
     """(width, height) in pixels."""
 
-    def rays(self) -> tuple[np.ndarray, np.ndarray]:
-        """Pixel-centre rays: origins (H, W, 3) and unit directions (H, W, 3), row 0 at the top."""
+    def basis(self) -> tuple[np.ndarray, np.ndarray, np.ndarray, float, float]:
+        """(forward, right, up, half_w, half_h): the unit view axes (world, (3,) each) and the
+        image plane's half extents at distance 1 (tan of the half field of view)."""
         w, h = self.resolution
         forward = self.target - self.position
         forward = forward / np.linalg.norm(forward)
@@ -181,7 +182,12 @@ class Camera:
         right = right / np.linalg.norm(right)
         up = np.cross(right, forward)
         half_h = math.tan(math.radians(self.fov_deg) / 2)
-        half_w = half_h * w / h
+        return forward, right, up, half_h * w / h, half_h
+
+    def rays(self) -> tuple[np.ndarray, np.ndarray]:
+        """Pixel-centre rays: origins (H, W, 3) and unit directions (H, W, 3), row 0 at the top."""
+        w, h = self.resolution
+        forward, right, up, half_w, half_h = self.basis()
         xs = ((np.arange(w) + 0.5) / w * 2 - 1) * half_w
         ys = (1 - (np.arange(h) + 0.5) / h * 2) * half_h
         d = forward + xs[None, :, None] * right + ys[:, None, None] * up
