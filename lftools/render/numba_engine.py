@@ -32,6 +32,7 @@ import time
 import numpy as np
 import numba
 from numba import njit, prange
+from numba.extending import intrinsic
 
 # TBB on these machines is older than numba wants; the portable work-queue layer avoids a
 # warning at every start and behaves the same for this one parallel loop.
@@ -170,9 +171,10 @@ class FastRenderer:
         shadow = np.zeros((nl, n), np.bool_)
         cast = np.zeros((nl, n), np.bool_)
         tout = np.full(n, np.inf)
+        tiles = -(-w // self.tile_px) * -(-h // self.tile_px)
         _render_kernel(origin, view, w, h, self.tile_px, om, rot, tra, order, lp, light_order, self.params, self.chan,
-                       self.depth, self.slab_of, self.kinds, self.boxes, self.ambient, self.mode, opts, rgb, obj_id,
-                       shadow, cast, tout)
+                       self.depth, self.slab_of, self.kinds, self.boxes, self.ambient, self.mode, opts,
+                       np.zeros((tiles, 10)), rgb, obj_id, shadow, cast, tout)
         dt = time.perf_counter() - t0
         return RenderResult(rgb=rgb.reshape(h, w, 3), object_id=obj_id.reshape(h, w), shadow=shadow.reshape(nl, h, w),
                             seconds=dt, extra={"t": tout.reshape(h, w), "cast_shadow": cast.reshape(nl, h, w)})
@@ -421,6 +423,22 @@ def _depth_corrected(p, chan, depth, si, o3, d3, lam, ist4, wst4, z0, cov0, pinh
 # Kernels: frame geometry and culling
 
 
+@intrinsic
+def _borrow(typingctx, arr):
+    """The same array (data, shape, strides) without its reference count: numba increfs and
+    decrefs an array's counter atomically whenever it passes the array to a helper (measured:
+    a fifth of a frame's time on one thread, perf on the kernel, and the two threads share the
+    counters' cache lines). Only for arrays that outlive the view: the kernel's arguments."""
+    def codegen(context, builder, sig, args):
+        src = context.make_array(arr)(context, builder, value=args[0])
+        dst = context.make_array(arr)(context, builder)
+        context.populate_array(dst, data=src.data, shape=src.shape, strides=src.strides, itemsize=src.itemsize,
+                               meminfo=None, parent=None)
+        return dst._getvalue()
+
+    return arr(arr), codegen
+
+
 @njit(cache=True)
 def _to_model(rot, tra, i, x, y, z):
     """R^T (p - t) for object i."""
@@ -580,13 +598,14 @@ def _tile_occluders(li, lx, ly, lz, pmin, pmax, light_order, om, rot, tra, boxes
 
 @njit(parallel=True, cache=True)
 def _render_kernel(origin, view, w, h, tile, om, rot, tra, view_order, lp, light_order, params, chan, depth, slab_of, kinds,
-                   boxes, ambient, mode, opts, rgb, obj_id, shadow, cast, tout):
+                   boxes, ambient, mode, opts, scratch, rgb, obj_id, shadow, cast, tout):
     """Render one frame into rgb (H·W, 3) float32, obj_id, shadow and cast (lights, H·W), tout.
 
     origin: camera position (3,); view: `_pixel_dir`'s camera terms; om, rot, tra: model index
     and pose of each object; view_order / light_order: object indices nearest the camera /
     each light first; lp: one row per light (position, colour, direction, on, spot, cos
-    inner, cos outer, inverse square); the rest as `FastRenderer` stores them."""
+    inner, cos outer, inverse square); scratch: (tiles, 10) float64 for the lookups'
+    outputs; the rest as `FastRenderer` stores them."""
     nobj = om.shape[0]
     nl = lp.shape[0]
     # Per frame: bounding spheres (world; a cheap pre-test before the box test), the box
@@ -615,180 +634,196 @@ def _render_kernel(origin, view, w, h, tile, om, rot, tra, view_order, lp, light
     ntx = (w + tile - 1) // tile
     nty = (h + tile - 1) // tile
     for ti in prange(ntx * nty):
-        ty = ti // ntx
-        x0 = (ti - ty * ntx) * tile
-        y0 = ty * tile
-        x1 = min(x0 + tile, w)
-        y1 = min(y0 + tile, h)
-        tw = x1 - x0
-        npx = tw * (y1 - y0)
-        out = np.zeros(5)
-        tmp = np.zeros(5)
-        cand = np.empty(nobj, np.int64)
-        occ = np.empty(nobj, np.int64)
-        pts = np.empty((8, 3))
-        pmin = np.empty(3)
-        pmax = np.empty(3)
-        best_o = np.full(npx, -1, np.int64)
-        alb = np.zeros((npx, 3))
-        nrm = np.zeros((npx, 3))
-        pw = np.zeros((npx, 3))
-        col = np.zeros((npx, 3))
-        cosv = np.zeros(npx)
-        scl = np.zeros(npx)
-        todo = np.zeros(npx, np.bool_)
-        nc = _tile_objects(view, w, h, x0, y0, x1, y1, corners_cam, view_order, cand)
+        _render_tile(ti, ntx, tile, origin, view, w, h, om, rot, tra, view_order, lp, light_order, params, chan, depth,
+                     slab_of, kinds, boxes, ambient, mode, opts, spheres, corners_cam, org_m, light_m, scratch, rgb, obj_id,
+                     shadow, cast, tout)
+
+
+@njit(cache=True)
+def _render_tile(ti, ntx, tile, origin, view, w, h, om, rot, tra, view_order, lp, light_order, params, chan, depth, slab_of,
+                 kinds, boxes, ambient, mode, opts, spheres, corners_cam, org_m, light_m, scratch, rgb, obj_id, shadow, cast,
+                 tout):
+    """Tile ti (row-major, ntx tiles a row) of `_render_kernel`: primary visibility of its
+    pixels, then per light the self-shadow and, for the points left lit, the occluders."""
+    nobj = om.shape[0]
+    nl = lp.shape[0]
+    # the arrays that the per-pixel helpers receive, borrowed (see `_borrow`)
+    params, chan, depth, slab_of, opts = _borrow(params), _borrow(chan), _borrow(depth), _borrow(slab_of), _borrow(opts)
+    view, rot, tra, boxes = _borrow(view), _borrow(rot), _borrow(tra), _borrow(boxes)
+    out = _borrow(scratch[ti, :5])
+    tmp = _borrow(scratch[ti, 5:])
+    ty = ti // ntx
+    x0 = (ti - ty * ntx) * tile
+    y0 = ty * tile
+    x1 = min(x0 + tile, w)
+    y1 = min(y0 + tile, h)
+    tw = x1 - x0
+    npx = tw * (y1 - y0)
+    cand = np.empty(nobj, np.int64)
+    occ = np.empty(nobj, np.int64)
+    pts = np.empty((8, 3))
+    pmin = np.empty(3)
+    pmax = np.empty(3)
+    best_o = np.full(npx, -1, np.int64)
+    alb = np.zeros((npx, 3))
+    nrm = np.zeros((npx, 3))
+    pw = np.zeros((npx, 3))
+    col = np.zeros((npx, 3))
+    cosv = np.zeros(npx)
+    scl = np.zeros(npx)
+    todo = np.zeros(npx, np.bool_)
+    nc = _tile_objects(view, w, h, x0, y0, x1, y1, corners_cam, view_order, cand)
+    for k in range(npx):
+        row = y0 + k // tw
+        px = row * w + x0 + k % tw
+        dwx, dwy, dwz = _pixel_dir(view, w, h, x0 + k % tw, row)
+        best_t = np.inf
+        best = -1
+        for oi in range(nc):
+            i = cand[oi]
+            # sphere pre-test (world): skip objects the ray misses or that lie beyond best_t
+            cx, cy, cz = spheres[i, 0] - origin[0], spheres[i, 1] - origin[1], spheres[i, 2] - origin[2]
+            tca = cx * dwx + cy * dwy + cz * dwz
+            rr = spheres[i, 3]
+            if cx * cx + cy * cy + cz * cz - tca * tca > rr * rr or tca + rr < 0 or tca - rr >= best_t:
+                continue
+            m = om[i]
+            o = (org_m[i, 0], org_m[i, 1], org_m[i, 2])
+            d = _dir_to_model(rot, i, dwx, dwy, dwz)
+            tmin, tmax = _box(boxes, m, o, d, 1e-6)
+            t_in = max(tmin, 0.0)
+            if tmax < t_in or t_in >= best_t:
+                continue
+            si = _choose(slab_of[m], params, d[0], d[1], d[2])
+            if si < 0:
+                continue
+            hit, t = _lookup(params, chan, depth, si, o[0], o[1], o[2], d[0], d[1], d[2], mode, True, opts, out, tmp)
+            if hit and t > 0 and t < best_t:
+                best_t = t
+                best = i
+                for c in range(3):
+                    alb[k, c] = out[c] / 255.0
+                if kinds[m] == 1:
+                    nv = oct_decode(out[3] / 127.5 - 1.0, out[4] / 127.5 - 1.0)
+                    nrm[k, 0], nrm[k, 1], nrm[k, 2] = nv[0], nv[1], nv[2]
+        if best < 0:
+            for c in range(3):
+                rgb[px, c] = opts[7 + c]
+            continue
+        best_o[k] = best
+        obj_id[px] = best
+        tout[px] = best_t
+        pw[k, 0] = origin[0] + best_t * dwx
+        pw[k, 1] = origin[1] + best_t * dwy
+        pw[k, 2] = origin[2] + best_t * dwz
+        for c in range(3):
+            col[k, c] = ambient[c] * alb[k, c]
+    for li in range(nl):
+        if lp[li, 9] <= 0:
+            continue
+        lx, ly, lz = lp[li, 0], lp[li, 1], lp[li, 2]
+        # Pass 1: light factor, cosine and self-shadow per pixel; the box of the points
+        # that still need the occluder walk.
+        for c in range(3):
+            pmin[c] = np.inf
+            pmax[c] = -np.inf
+        nwalk = 0
         for k in range(npx):
-            row = y0 + k // tw
-            px = row * w + x0 + k % tw
-            dwx, dwy, dwz = _pixel_dir(view, w, h, x0 + k % tw, row)
-            best_t = np.inf
-            best = -1
-            for oi in range(nc):
-                i = cand[oi]
-                # sphere pre-test (world): skip objects the ray misses or that lie beyond best_t
-                cx, cy, cz = spheres[i, 0] - origin[0], spheres[i, 1] - origin[1], spheres[i, 2] - origin[2]
-                tca = cx * dwx + cy * dwy + cz * dwz
-                rr = spheres[i, 3]
-                if cx * cx + cy * cy + cz * cz - tca * tca > rr * rr or tca + rr < 0 or tca - rr >= best_t:
-                    continue
-                m = om[i]
-                o = (org_m[i, 0], org_m[i, 1], org_m[i, 2])
-                d = _dir_to_model(rot, i, dwx, dwy, dwz)
-                tmin, tmax = _box(boxes, m, o, d, 1e-6)
-                t_in = max(tmin, 0.0)
-                if tmax < t_in or t_in >= best_t:
-                    continue
-                si = _choose(slab_of[m], params, d[0], d[1], d[2])
-                if si < 0:
-                    continue
-                hit, t = _lookup(params, chan, depth, si, o[0], o[1], o[2], d[0], d[1], d[2], mode, True, opts, out, tmp)
-                if hit and t > 0 and t < best_t:
-                    best_t = t
-                    best = i
-                    for c in range(3):
-                        alb[k, c] = out[c] / 255.0
-                    if kinds[m] == 1:
-                        nv = oct_decode(out[3] / 127.5 - 1.0, out[4] / 127.5 - 1.0)
-                        nrm[k, 0], nrm[k, 1], nrm[k, 2] = nv[0], nv[1], nv[2]
+            todo[k] = False
+            best = best_o[k]
             if best < 0:
-                for c in range(3):
-                    rgb[px, c] = opts[7 + c]
                 continue
-            best_o[k] = best
-            obj_id[px] = best
-            tout[px] = best_t
-            pw[k, 0] = origin[0] + best_t * dwx
-            pw[k, 1] = origin[1] + best_t * dwy
-            pw[k, 2] = origin[2] + best_t * dwz
-            for c in range(3):
-                col[k, c] = ambient[c] * alb[k, c]
-        for li in range(nl):
-            if lp[li, 9] <= 0:
+            px = (y0 + k // tw) * w + x0 + k % tw
+            pwx, pwy, pwz = pw[k, 0], pw[k, 1], pw[k, 2]
+            wx, wy, wz = pwx - lx, pwy - ly, pwz - lz
+            scale = light_factor(wx, wy, wz, lp[li, 6], lp[li, 7], lp[li, 8], lp[li, 10] > 0, lp[li, 11], lp[li, 12],
+                                 lp[li, 13] > 0)
+            if scale <= 0:
                 continue
-            lx, ly, lz = lp[li, 0], lp[li, 1], lp[li, 2]
-            # Pass 1: light factor, cosine and self-shadow per pixel; the box of the points
-            # that still need the occluder walk.
-            for c in range(3):
-                pmin[c] = np.inf
-                pmax[c] = -np.inf
-            nwalk = 0
-            for k in range(npx):
-                todo[k] = False
-                best = best_o[k]
-                if best < 0:
-                    continue
-                px = (y0 + k // tw) * w + x0 + k % tw
-                pwx, pwy, pwz = pw[k, 0], pw[k, 1], pw[k, 2]
-                wx, wy, wz = pwx - lx, pwy - ly, pwz - lz
-                scale = light_factor(wx, wy, wz, lp[li, 6], lp[li, 7], lp[li, 8], lp[li, 10] > 0, lp[li, 11], lp[li, 12],
-                                     lp[li, 13] > 0)
-                if scale <= 0:
-                    continue
-                mb = om[best]
-                pm = _to_model(rot, tra, best, pwx, pwy, pwz)
-                sx, sy, sz = pm[0] - light_m[li, best, 0], pm[1] - light_m[li, best, 1], pm[2] - light_m[li, best, 2]
-                dist = math.sqrt(sx * sx + sy * sy + sz * sz)
-                dd = max(dist, 1e-12)
-                wdx, wdy, wdz = sx / dd, sy / dd, sz / dd
-                si = _choose(slab_of[mb], params, wdx, wdy, wdz)
-                if si < 0:
-                    shadow[li, px] = True
-                    continue  # no slab faces the light: unlit (the numpy reference does the same)
-                if kinds[mb] == 1 and params[si, P_FLAT] > 0:
-                    # a flat surface cannot shadow itself: cos θ from its stored normal, no lookup
-                    hit, tsurf = False, 0.0
-                else:
-                    hit, tsurf = _lookup(params, chan, depth, si, light_m[li, best, 0], light_m[li, best, 1],
-                                         light_m[li, best, 2], wdx, wdy, wdz, mode, kinds[mb] == 0, opts, out, tmp)
-                if kinds[mb] == 0:
-                    cos = out[3] / 255.0 if hit else 0.0
-                else:
-                    cos = lambert(nrm[k, 0], nrm[k, 1], nrm[k, 2], wdx, wdy, wdz)
-                cc = min(max(cos, 1e-3), 1.0)
-                tan = min(math.sqrt(1 - cc * cc) / cc, opts[2])
-                bias = opts[0] * params[si, P_DSCALE] + opts[1] * params[si, P_CELL] * tan
-                if (hit and tsurf < dist - bias) or cos <= 0:
-                    shadow[li, px] = True  # self-shadowed or facing away: dark, not a cast shadow
-                    continue
-                todo[k] = True
-                cosv[k] = cos
-                scl[k] = scale
-                nwalk += 1
-                pmin[0], pmin[1], pmin[2] = min(pmin[0], pwx), min(pmin[1], pwy), min(pmin[2], pwz)
-                pmax[0], pmax[1], pmax[2] = max(pmax[0], pwx), max(pmax[1], pwy), max(pmax[2], pwz)
-            if nwalk == 0:
+            mb = om[best]
+            pm = _to_model(rot, tra, best, pwx, pwy, pwz)
+            sx, sy, sz = pm[0] - light_m[li, best, 0], pm[1] - light_m[li, best, 1], pm[2] - light_m[li, best, 2]
+            dist = math.sqrt(sx * sx + sy * sy + sz * sz)
+            dd = max(dist, 1e-12)
+            wdx, wdy, wdz = sx / dd, sy / dd, sz / dd
+            si = _choose(slab_of[mb], params, wdx, wdy, wdz)
+            if si < 0:
+                shadow[li, px] = True
+                continue  # no slab faces the light: unlit (the numpy reference does the same)
+            if kinds[mb] == 1 and params[si, P_FLAT] > 0:
+                # a flat surface cannot shadow itself: cos θ from its stored normal, no lookup
+                hit, tsurf = False, 0.0
+            else:
+                hit, tsurf = _lookup(params, chan, depth, si, light_m[li, best, 0], light_m[li, best, 1],
+                                     light_m[li, best, 2], wdx, wdy, wdz, mode, kinds[mb] == 0, opts, out, tmp)
+            if kinds[mb] == 0:
+                cos = out[3] / 255.0 if hit else 0.0
+            else:
+                cos = lambert(nrm[k, 0], nrm[k, 1], nrm[k, 2], wdx, wdy, wdz)
+            cc = min(max(cos, 1e-3), 1.0)
+            tan = min(math.sqrt(1 - cc * cc) / cc, opts[2])
+            bias = opts[0] * params[si, P_DSCALE] + opts[1] * params[si, P_CELL] * tan
+            if (hit and tsurf < dist - bias) or cos <= 0:
+                shadow[li, px] = True  # self-shadowed or facing away: dark, not a cast shadow
                 continue
-            # Pass 2: the occluders that can lie between this light and the tile's points.
-            no = _tile_occluders(li, lx, ly, lz, pmin, pmax, light_order, om, rot, tra, boxes, spheres, light_m, occ, pts)
-            for k in range(npx):
-                if not todo[k]:
-                    continue
-                best = best_o[k]
-                px = (y0 + k // tw) * w + x0 + k % tw
-                pwx, pwy, pwz = pw[k, 0], pw[k, 1], pw[k, 2]
-                wx, wy, wz = pwx - lx, pwy - ly, pwz - lz
-                dist_w = math.sqrt(wx * wx + wy * wy + wz * wz)
-                blocked = False
-                for oj in range(no):
-                    j = occ[oj]
-                    if j == best:
-                        continue
-                    # sphere pre-test (world) on the segment light → P
-                    cx, cy, cz = spheres[j, 0] - lx, spheres[j, 1] - ly, spheres[j, 2] - lz
-                    tca = min(max((cx * wx + cy * wy + cz * wz) / max(dist_w, 1e-12), 0.0), dist_w)
-                    ex = cx - tca * wx / max(dist_w, 1e-12)
-                    ey = cy - tca * wy / max(dist_w, 1e-12)
-                    ez = cz - tca * wz / max(dist_w, 1e-12)
-                    if ex * ex + ey * ey + ez * ez > spheres[j, 3] * spheres[j, 3]:
-                        continue
-                    mj = om[j]
-                    lj = (light_m[li, j, 0], light_m[li, j, 1], light_m[li, j, 2])
-                    pj = _to_model(rot, tra, j, pwx, pwy, pwz)
-                    qx, qy, qz = pj[0] - lj[0], pj[1] - lj[1], pj[2] - lj[2]
-                    dj = math.sqrt(qx * qx + qy * qy + qz * qz)
-                    dq = max(dj, 1e-12)
-                    wj = (qx / dq, qy / dq, qz / dq)
-                    tmin, tmax = _box(boxes, mj, lj, wj, 1e-6)
-                    if tmax < max(tmin, 0.0) or tmin >= dj:
-                        continue
-                    sj = _choose(slab_of[mj], params, wj[0], wj[1], wj[2])
-                    if sj < 0:
-                        continue
-                    h2, t2 = _lookup(params, chan, depth, sj, lj[0], lj[1], lj[2], wj[0], wj[1], wj[2], mode, False, opts, out,
-                                     tmp)
-                    if h2 and t2 > 0 and t2 < dj - opts[3] * params[sj, P_CELL]:
-                        blocked = True
-                        break
-                if blocked:
-                    shadow[li, px] = True
-                    cast[li, px] = True
-                    continue
-                cos, scale = cosv[k], scl[k]
-                for c in range(3):
-                    col[k, c] += lp[li, 3 + c] * alb[k, c] * cos * scale
+            todo[k] = True
+            cosv[k] = cos
+            scl[k] = scale
+            nwalk += 1
+            pmin[0], pmin[1], pmin[2] = min(pmin[0], pwx), min(pmin[1], pwy), min(pmin[2], pwz)
+            pmax[0], pmax[1], pmax[2] = max(pmax[0], pwx), max(pmax[1], pwy), max(pmax[2], pwz)
+        if nwalk == 0:
+            continue
+        # Pass 2: the occluders that can lie between this light and the tile's points.
+        no = _tile_occluders(li, lx, ly, lz, pmin, pmax, light_order, om, rot, tra, boxes, spheres, light_m, occ, pts)
         for k in range(npx):
-            if best_o[k] >= 0:
-                px = (y0 + k // tw) * w + x0 + k % tw
-                for c in range(3):
-                    rgb[px, c] = col[k, c]
+            if not todo[k]:
+                continue
+            best = best_o[k]
+            px = (y0 + k // tw) * w + x0 + k % tw
+            pwx, pwy, pwz = pw[k, 0], pw[k, 1], pw[k, 2]
+            wx, wy, wz = pwx - lx, pwy - ly, pwz - lz
+            dist_w = math.sqrt(wx * wx + wy * wy + wz * wz)
+            blocked = False
+            for oj in range(no):
+                j = occ[oj]
+                if j == best:
+                    continue
+                # sphere pre-test (world) on the segment light → P
+                cx, cy, cz = spheres[j, 0] - lx, spheres[j, 1] - ly, spheres[j, 2] - lz
+                tca = min(max((cx * wx + cy * wy + cz * wz) / max(dist_w, 1e-12), 0.0), dist_w)
+                ex = cx - tca * wx / max(dist_w, 1e-12)
+                ey = cy - tca * wy / max(dist_w, 1e-12)
+                ez = cz - tca * wz / max(dist_w, 1e-12)
+                if ex * ex + ey * ey + ez * ez > spheres[j, 3] * spheres[j, 3]:
+                    continue
+                mj = om[j]
+                lj = (light_m[li, j, 0], light_m[li, j, 1], light_m[li, j, 2])
+                pj = _to_model(rot, tra, j, pwx, pwy, pwz)
+                qx, qy, qz = pj[0] - lj[0], pj[1] - lj[1], pj[2] - lj[2]
+                dj = math.sqrt(qx * qx + qy * qy + qz * qz)
+                dq = max(dj, 1e-12)
+                wj = (qx / dq, qy / dq, qz / dq)
+                tmin, tmax = _box(boxes, mj, lj, wj, 1e-6)
+                if tmax < max(tmin, 0.0) or tmin >= dj:
+                    continue
+                sj = _choose(slab_of[mj], params, wj[0], wj[1], wj[2])
+                if sj < 0:
+                    continue
+                h2, t2 = _lookup(params, chan, depth, sj, lj[0], lj[1], lj[2], wj[0], wj[1], wj[2], mode, False, opts, out,
+                                 tmp)
+                if h2 and t2 > 0 and t2 < dj - opts[3] * params[sj, P_CELL]:
+                    blocked = True
+                    break
+            if blocked:
+                shadow[li, px] = True
+                cast[li, px] = True
+                continue
+            cos, scale = cosv[k], scl[k]
+            for c in range(3):
+                col[k, c] += lp[li, 3 + c] * alb[k, c] * cos * scale
+    for k in range(npx):
+        if best_o[k] >= 0:
+            px = (y0 + k // tw) * w + x0 + k % tw
+            for c in range(3):
+                rgb[px, c] = col[k, c]
