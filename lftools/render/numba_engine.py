@@ -27,16 +27,14 @@ lftools/experiments/numba_engine_v0.py for the bench to pair with):
 from __future__ import annotations
 
 import math
+import os
 import time
 
 import numpy as np
 import numba
-from numba import njit, prange
+from numba import njit
+from numba.core import cgutils, types
 from numba.extending import intrinsic
-
-# TBB on these machines is older than numba wants; the portable work-queue layer avoids a
-# warning at every start and behaves the same for this one parallel loop.
-numba.config.THREADING_LAYER = "workqueue"
 
 from lftools.fields.container import Fields, ModelFields
 from lftools.render.reference import (DC_CONVERGED, INTERPOLATORS, RenderOptions, check_render_inputs, is_flat, is_pinhole,
@@ -59,6 +57,18 @@ CULL_PAD = 1e-5
 """Metres added around every box in the tile culling tests: far more than the per-pixel box
 test's own 1e-6 pad plus float rounding, so that culling never drops an object that a
 pixel's own test would keep."""
+
+
+_POOL: list = []
+
+
+def _pool():
+    """The helper threads that render tiles beside the calling thread (created on first use)."""
+    if not _POOL:
+        from concurrent.futures import ThreadPoolExecutor
+
+        _POOL.append(ThreadPoolExecutor(max_workers=max(1, (os.cpu_count() or 2) - 1), thread_name_prefix="lftools-tiles"))
+    return _POOL[0]
 
 
 class FastRenderer:
@@ -171,10 +181,22 @@ class FastRenderer:
         shadow = np.zeros((nl, n), np.bool_)
         cast = np.zeros((nl, n), np.bool_)
         tout = np.full(n, np.inf)
-        tiles = -(-w // self.tile_px) * -(-h // self.tile_px)
-        _render_kernel(origin, view, w, h, self.tile_px, om, rot, tra, order, lp, light_order, self.params, self.chan,
-                       self.depth, self.slab_of, self.kinds, self.boxes, self.ambient, self.mode, opts,
-                       np.zeros((tiles, 10)), rgb, obj_id, shadow, cast, tout)
+        frame_arrays = _frame_setup(origin, view, om, rot, tra, lp, self.boxes)
+        tile = self.tile_px
+        ntx = -(-w // tile)
+        ntiles = ntx * -(-h // tile)
+        args = (np.zeros(1, np.int64), ntx, ntiles, tile, origin, view, w, h, om, rot, tra, order, lp, light_order,
+                self.params, self.chan, self.depth, self.slab_of, self.kinds, self.boxes, self.ambient, self.mode, opts,
+                *frame_arrays, np.zeros((ntiles, 10)), rgb, obj_id, shadow, cast, tout)
+        # This thread and numba.get_num_threads() - 1 helpers take tiles from one counter
+        # until none is left. The calling thread works too: on a loaded machine a helper
+        # that gets no core in time costs nothing, where numba's prange (which waits for
+        # every worker thread it wakes, twice per call) measured slower with two threads
+        # than with one.
+        helpers = [_pool().submit(_render_tiles, *args) for _ in range(numba.get_num_threads() - 1)]
+        _render_tiles(*args)
+        for f in helpers:
+            f.result()
         dt = time.perf_counter() - t0
         return RenderResult(rgb=rgb.reshape(h, w, 3), object_id=obj_id.reshape(h, w), shadow=shadow.reshape(nl, h, w),
                             seconds=dt, extra={"t": tout.reshape(h, w), "cast_shadow": cast.reshape(nl, h, w)})
@@ -214,7 +236,7 @@ def _choose(slab_of_m, params, dx, dy, dz):
     return best_k
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def _uv_blend(p, chan, depth, si, ist, gu, gv, nearest, want, out):
     """Coverage-aware blend of the (1 or 4) uv samples around (gu, gv) in st sample ist.
     out[0..4] = channels (if want); returns (hit, depth, coverage)."""
@@ -439,6 +461,17 @@ def _borrow(typingctx, arr):
     return arr(arr), codegen
 
 
+@intrinsic
+def _fetch_add(typingctx, counter, value):
+    """Atomically add value to counter[0] (int64, 1-D); returns the old value."""
+    def codegen(context, builder, sig, args):
+        ary = context.make_array(sig.args[0])(context, builder, value=args[0])
+        ptr = cgutils.get_item_pointer(context, builder, sig.args[0], ary, [context.get_constant(types.intp, 0)])
+        return builder.atomic_rmw("add", ptr, args[1], "monotonic")
+
+    return types.int64(counter, types.int64), codegen
+
+
 @njit(cache=True)
 def _to_model(rot, tra, i, x, y, z):
     """R^T (p - t) for object i."""
@@ -472,6 +505,15 @@ def _box(boxes, m, o, d, pad):
         elif o[ax] < boxes[m, ax] - pad or o[ax] > boxes[m, 3 + ax] + pad:
             return np.inf, -np.inf
     return tmin, tmax
+
+
+@njit(cache=True)
+def _box_distance(boxes, m, x, y, z):
+    """Distance from the model-frame point (x, y, z) to model m's box (0 inside)."""
+    dx = max(boxes[m, 0] - x, 0.0, x - boxes[m, 3])
+    dy = max(boxes[m, 1] - y, 0.0, y - boxes[m, 4])
+    dz = max(boxes[m, 2] - z, 0.0, z - boxes[m, 5])
+    return math.sqrt(dx * dx + dy * dy + dz * dz)
 
 
 @njit(cache=True)
@@ -596,24 +638,21 @@ def _tile_occluders(li, lx, ly, lz, pmin, pmax, light_order, om, rot, tra, boxes
 # The frame
 
 
-@njit(parallel=True, cache=True)
-def _render_kernel(origin, view, w, h, tile, om, rot, tra, view_order, lp, light_order, params, chan, depth, slab_of, kinds,
-                   boxes, ambient, mode, opts, scratch, rgb, obj_id, shadow, cast, tout):
-    """Render one frame into rgb (H·W, 3) float32, obj_id, shadow and cast (lights, H·W), tout.
+@njit(cache=True)
+def _frame_setup(origin, view, om, rot, tra, lp, boxes):
+    """What is constant over a frame, per object: the bounding sphere (world; a cheap pre-test
+    before the box test), the box corners grown by CULL_PAD in camera coordinates (x right,
+    y up, z forward), the camera and each light in the model frame, and the distance of the
+    box from the camera (row 0 of `near`) and from each light (row 1 + light).
 
-    origin: camera position (3,); view: `_pixel_dir`'s camera terms; om, rot, tra: model index
-    and pose of each object; view_order / light_order: object indices nearest the camera /
-    each light first; lp: one row per light (position, colour, direction, on, spot, cos
-    inner, cos outer, inverse square); scratch: (tiles, 10) float64 for the lookups'
-    outputs; the rest as `FastRenderer` stores them."""
+    Returns (spheres (N, 4), corners_cam (N, 8, 3), org_m (N, 3), light_m (L, N, 3), near (1 + L, N))."""
     nobj = om.shape[0]
     nl = lp.shape[0]
-    # Per frame: bounding spheres (world; a cheap pre-test before the box test), the box
-    # corners in camera coordinates, the camera and the lights in every model frame.
     spheres = np.empty((nobj, 4))
     corners_cam = np.empty((nobj, 8, 3))
     org_m = np.empty((nobj, 3))
     light_m = np.empty((max(nl, 1), nobj, 3))
+    near = np.empty((nl + 1, nobj))
     corners = np.empty((8, 3))
     for i in range(nobj):
         m = om[i]
@@ -629,22 +668,41 @@ def _render_kernel(origin, view, w, h, tile, om, rot, tra, view_order, lp, light
             corners_cam[i, k, 1] = px * view[6] + py * view[7] + pz * view[8]
             corners_cam[i, k, 2] = px * view[0] + py * view[1] + pz * view[2]
         org_m[i, 0], org_m[i, 1], org_m[i, 2] = _to_model(rot, tra, i, origin[0], origin[1], origin[2])
+        near[0, i] = _box_distance(boxes, m, org_m[i, 0], org_m[i, 1], org_m[i, 2])
         for li in range(nl):
             light_m[li, i, 0], light_m[li, i, 1], light_m[li, i, 2] = _to_model(rot, tra, i, lp[li, 0], lp[li, 1], lp[li, 2])
-    ntx = (w + tile - 1) // tile
-    nty = (h + tile - 1) // tile
-    for ti in prange(ntx * nty):
+            near[1 + li, i] = _box_distance(boxes, m, light_m[li, i, 0], light_m[li, i, 1], light_m[li, i, 2])
+    return spheres, corners_cam, org_m, light_m, near
+
+
+@njit(cache=True, nogil=True)
+def _render_tiles(nxt, ntx, ntiles, tile, origin, view, w, h, om, rot, tra, view_order, lp, light_order, params, chan, depth,
+                  slab_of, kinds, boxes, ambient, mode, opts, spheres, corners_cam, org_m, light_m, near, scratch, rgb, obj_id,
+                  shadow, cast, tout):
+    """Render tiles until none is left: each thread that calls this takes the next tile from
+    the shared counter nxt[0] (see `FastRenderer.render`)."""
+    while True:
+        ti = _fetch_add(nxt, 1)
+        if ti >= ntiles:
+            return
         _render_tile(ti, ntx, tile, origin, view, w, h, om, rot, tra, view_order, lp, light_order, params, chan, depth,
-                     slab_of, kinds, boxes, ambient, mode, opts, spheres, corners_cam, org_m, light_m, scratch, rgb, obj_id,
-                     shadow, cast, tout)
+                     slab_of, kinds, boxes, ambient, mode, opts, spheres, corners_cam, org_m, light_m, near, scratch, rgb,
+                     obj_id, shadow, cast, tout)
 
 
 @njit(cache=True)
 def _render_tile(ti, ntx, tile, origin, view, w, h, om, rot, tra, view_order, lp, light_order, params, chan, depth, slab_of,
-                 kinds, boxes, ambient, mode, opts, spheres, corners_cam, org_m, light_m, scratch, rgb, obj_id, shadow, cast,
-                 tout):
-    """Tile ti (row-major, ntx tiles a row) of `_render_kernel`: primary visibility of its
-    pixels, then per light the self-shadow and, for the points left lit, the occluders."""
+                 kinds, boxes, ambient, mode, opts, spheres, corners_cam, org_m, light_m, near, scratch, rgb, obj_id, shadow,
+                 cast, tout):
+    """Render tile ti (row-major, ntx tiles a row, tile × tile pixels) into rgb (H·W, 3)
+    float32, obj_id, shadow and cast (lights, H·W), tout: primary visibility of its pixels,
+    then per light the self-shadow and, for the points left lit, the occluders.
+
+    origin: camera position (3,); view: `_pixel_dir`'s camera terms; om, rot, tra: model index
+    and pose of each object; view_order / light_order: object indices nearest the camera /
+    each light first; lp: one row per light (position, colour, direction, on, spot, cos
+    inner, cos outer, inverse square); spheres ... near: `_frame_setup`; scratch: (tiles, 10)
+    float64 for the lookups' outputs; the rest as `FastRenderer` stores them."""
     nobj = om.shape[0]
     nl = lp.shape[0]
     # the arrays that the per-pixel helpers receive, borrowed (see `_borrow`)
@@ -672,15 +730,20 @@ def _render_tile(ti, ntx, tile, origin, view, w, h, om, rot, tra, view_order, lp
     cosv = np.zeros(npx)
     scl = np.zeros(npx)
     todo = np.zeros(npx, np.bool_)
+    dirs = np.empty((npx, 3))
+    pmod = np.empty((npx, 3))  # the hit point in its object's model frame
+    for k in range(npx):  # a loop of its own: the square roots and divisions run 4 or 8 wide
+        dirs[k, 0], dirs[k, 1], dirs[k, 2] = _pixel_dir(view, w, h, x0 + k % tw, y0 + k // tw)
     nc = _tile_objects(view, w, h, x0, y0, x1, y1, corners_cam, view_order, cand)
     for k in range(npx):
-        row = y0 + k // tw
-        px = row * w + x0 + k % tw
-        dwx, dwy, dwz = _pixel_dir(view, w, h, x0 + k % tw, row)
+        px = (y0 + k // tw) * w + x0 + k % tw
+        dwx, dwy, dwz = dirs[k, 0], dirs[k, 1], dirs[k, 2]
         best_t = np.inf
         best = -1
         for oi in range(nc):
             i = cand[oi]
+            if near[0, i] - CULL_PAD >= best_t:
+                break  # this box and every later one (view order) lie beyond the hit: their box tests fail
             # sphere pre-test (world): skip objects the ray misses or that lie beyond best_t
             cx, cy, cz = spheres[i, 0] - origin[0], spheres[i, 1] - origin[1], spheres[i, 2] - origin[2]
             tca = cx * dwx + cy * dwy + cz * dwz
@@ -716,6 +779,7 @@ def _render_tile(ti, ntx, tile, origin, view, w, h, om, rot, tra, view_order, lp
         pw[k, 0] = origin[0] + best_t * dwx
         pw[k, 1] = origin[1] + best_t * dwy
         pw[k, 2] = origin[2] + best_t * dwz
+        pmod[k, 0], pmod[k, 1], pmod[k, 2] = _to_model(rot, tra, best, pw[k, 0], pw[k, 1], pw[k, 2])
         for c in range(3):
             col[k, c] = ambient[c] * alb[k, c]
     for li in range(nl):
@@ -741,8 +805,7 @@ def _render_tile(ti, ntx, tile, origin, view, w, h, om, rot, tra, view_order, lp
             if scale <= 0:
                 continue
             mb = om[best]
-            pm = _to_model(rot, tra, best, pwx, pwy, pwz)
-            sx, sy, sz = pm[0] - light_m[li, best, 0], pm[1] - light_m[li, best, 1], pm[2] - light_m[li, best, 2]
+            sx, sy, sz = pmod[k, 0] - light_m[li, best, 0], pmod[k, 1] - light_m[li, best, 1], pmod[k, 2] - light_m[li, best, 2]
             dist = math.sqrt(sx * sx + sy * sy + sz * sz)
             dd = max(dist, 1e-12)
             wdx, wdy, wdz = sx / dd, sy / dd, sz / dd
@@ -784,17 +847,21 @@ def _render_tile(ti, ntx, tile, origin, view, w, h, om, rot, tra, view_order, lp
             pwx, pwy, pwz = pw[k, 0], pw[k, 1], pw[k, 2]
             wx, wy, wz = pwx - lx, pwy - ly, pwz - lz
             dist_w = math.sqrt(wx * wx + wy * wy + wz * wz)
+            inv_w = 1.0 / max(dist_w, 1e-12)
             blocked = False
             for oj in range(no):
                 j = occ[oj]
+                if near[1 + li, j] - CULL_PAD >= dist_w:
+                    break  # this box and every later one (light order) lie beyond P: their box tests fail
                 if j == best:
                     continue
-                # sphere pre-test (world) on the segment light → P
+                # sphere pre-test (world) on the segment light → P (its rounding may differ from the
+                # box test's: the sphere holds the padded box with 1e-5 to spare)
                 cx, cy, cz = spheres[j, 0] - lx, spheres[j, 1] - ly, spheres[j, 2] - lz
-                tca = min(max((cx * wx + cy * wy + cz * wz) / max(dist_w, 1e-12), 0.0), dist_w)
-                ex = cx - tca * wx / max(dist_w, 1e-12)
-                ey = cy - tca * wy / max(dist_w, 1e-12)
-                ez = cz - tca * wz / max(dist_w, 1e-12)
+                tca = min(max((cx * wx + cy * wy + cz * wz) * inv_w, 0.0), dist_w) * inv_w
+                ex = cx - tca * wx
+                ey = cy - tca * wy
+                ez = cz - tca * wz
                 if ex * ex + ey * ey + ez * ez > spheres[j, 3] * spheres[j, 3]:
                     continue
                 mj = om[j]
