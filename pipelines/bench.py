@@ -13,7 +13,10 @@ per question (below) and bench.config.json. Sections (``--sections``, all by def
   Charts: rd_field.png, rd_rendered.png.
 - ``render``: ms per 320×240 frame against rendered PSNR for every interpolation at re-baked
   uv/st resolutions, from the fields and from the compressed container (load time too);
-  numba against numpy in the same run; where a frame's time goes. Chart: render_time.png.
+  numba against numpy in the same run; the numba engine against its frozen pre-[speed]
+  version (lftools/experiments/numba_engine_v0.py) at each of ``--speed-resolutions``, paired,
+  wall and CPU time, with a check that both draw the same pixels; where a frame's time goes,
+  for both kernels in the same loop. Chart: render_time.png.
 - ``complexity``: ms per frame of the light field renderer and the ground truth as the
   figure's meshes are decimated / midpoint-subdivided (the base fields are reused: midpoint
   subdivision does not move the surface). Chart: complexity.png.
@@ -75,6 +78,10 @@ class Config:
     """Interpolations timed in the render section."""
     numpy_interps: list[str] = field(default_factory=lambda: ["nearest", "bilinear-uv", "quadrilinear", "depth-corrected"])
     """Interpolations also timed with the numpy engine (at 1,1)."""
+    speed_resolutions: list[str] = field(default_factory=lambda: ["320,240", "640,480"])
+    """Frame sizes W,H at which the numba engine is timed against its frozen old version."""
+    old_kernel: bool = True
+    """Pair the numba engine with its frozen pre-[speed] version (render section and profile)."""
     complexity_levels: list[int] = field(default_factory=lambda: [-1, 0, 1, 2, 3])
     """Figure mesh levels: -1 = decimated to a quarter, n >= 0 = n midpoint subdivisions (x4 each)."""
     complexity_frames: list[int] = field(default_factory=lambda: [0, 12])
@@ -106,6 +113,21 @@ def _scales(items):
         except ValueError:
             raise ConfigError(f"--scales {it}: want UV,ST factors such as 0.5,0.5") from None
         out.append((a, b))
+    return out
+
+
+def _resolutions(items):
+    from lftools.errors import ConfigError
+
+    out = []
+    for it in items:
+        try:
+            w, h = (int(x) for x in str(it).split(","))
+        except ValueError:
+            raise ConfigError(f"--speed-resolutions {it}: want W,H in pixels such as 320,240") from None
+        if w < 1 or h < 1:
+            raise ConfigError(f"--speed-resolutions {it}: want positive W,H")
+        out.append((w, h))
     return out
 
 
@@ -336,10 +358,21 @@ def section_render(ctx: _Context) -> dict:
     out["variants"].append(var)
     out["ref_ms"] = float(np.median(ref_ms))
     out["ref_ms_all"] = ref_ms
+    old = None
+    if cfg.old_kernel:
+        # The engine before issue 13, frozen, timed in the same loops as the current one.
+        _say("render: the numba engine against its frozen old version")
+        old = B.old_engine()(ctx.fields, scene.object_models, scene.ambient, RenderOptions())
+        out["old_vs_new"] = B.old_vs_new(ref, old, scene, cfg.frames, resolutions=_resolutions(cfg.speed_resolutions),
+                                         repeat=max(cfg.repeat, 5))
     figure = {p.model for p in SKELETON.values()} & set(scene.models)
     groups = {"figure": figure, "room": set(scene.models) - figure} if figure else None
-    out["profile"] = {"frame": cfg.frames[0], "interp": "quadrilinear",
-                      **B.profile_render(ref, scene.frames[cfg.frames[0]], repeat=max(cfg.repeat, 5), groups=groups)}
+    _say("render: where a frame's time goes")
+    out["profile"] = {"frame": cfg.frames[0], "interp": "quadrilinear", "baseline": None,
+                      **B.profile_render(ref, scene.frames[cfg.frames[0]], repeat=max(cfg.repeat, 5), groups=groups,
+                                         baseline=old)}
+    if old is not None:
+        out["profile"]["baseline_engine"] = "lftools/experiments/numba_engine_v0.py (the numba engine before issue 13)"
     return out
 
 
@@ -657,6 +690,7 @@ def main(cfg: Config) -> int:
     if unknown:
         raise ConfigError(f"unknown section {unknown[0]!r} (known: {', '.join(SECTIONS)})")
     _scales(cfg.scales)
+    _resolutions(cfg.speed_resolutions)
     if cfg.charts_only:
         path = cfg.output / "results.json"
         if not path.is_file():

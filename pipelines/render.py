@@ -53,7 +53,9 @@ def main(cfg: Config) -> int:
     t = time.perf_counter()
     fields = load_light_fields(cfg.container)
     load_s = time.perf_counter() - t
+    t = time.perf_counter()
     renderer = make_renderer(fields, scene.object_models, scene.ambient, RenderOptions(interp=cfg.interp), engine=cfg.engine)
+    build_s = time.perf_counter() - t
     times, shown = [], []
     for i in progress(frame_indices(scene, cfg.frames), desc="render frames", unit="frame"):
         fr = scene.frames[i]
@@ -71,7 +73,14 @@ def main(cfg: Config) -> int:
         write_animation(cfg.animation, shown, fps=cfg.animation_fps, width=cfg.animation_width)
     import numpy as np
 
-    stats = {"load_seconds": load_s, "ms_per_frame_median": 1000 * float(np.median(times)), "frames": len(times)}
+    # The first frame pays for loading the numba kernels from their cache, or for compiling
+    # them when the cache is cold: it is reported apart from the steady state.
+    steady = times[1:] or times
+    stats = {"load_seconds": load_s, "renderer_seconds": build_s, "first_frame_ms": 1000 * times[0] if times else None,
+             "ms_per_frame_median": 1000 * float(np.median(steady)) if steady else None, "frames": len(times)}
+    compiled = getattr(renderer, "kernels_compiled", None)
+    if compiled is not None:
+        stats["kernels_compiled"] = compiled()
     save_config(cfg, cfg.output / "render.config.json", stats=stats)
-    print(json.dumps({"output": str(cfg.output), **{k: round(v, 2) for k, v in stats.items()}}))
+    print(json.dumps({"output": str(cfg.output), **{k: round(v, 2) if isinstance(v, float) else v for k, v in stats.items()}}))
     return 0

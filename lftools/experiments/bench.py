@@ -358,7 +358,19 @@ def headlines(sections: dict) -> dict:
                                "ms_per_frame_by_interp": {x["interp"]: x["ms"] for x in comp["runs"]},
                                "interps_meeting_33ms": [x["interp"] for x in comp["runs"] if x["ms"] <= 1000 / 30]}
         if "profile" in r:
-            h["profile_ms"] = {k: v for k, v in r["profile"].items() if k not in ("frame", "interp")}
+            h["profile_ms"] = {k: v for k, v in r["profile"].items() if k not in ("frame", "interp", "baseline", "ratio",
+                                                                                  "cpu_ratio", "baseline_engine")}
+            if r["profile"].get("baseline"):
+                h["profile_ms_old_kernel"] = r["profile"]["baseline"]
+                h["profile_new_over_old"] = r["profile"]["ratio"]
+        sp = r.get("old_vs_new")
+        if sp:
+            h["speed"] = {"threads": sp["threads"], "frames": sp["frames"],
+                          "note": "numba engine against its frozen pre-[speed] version, paired in one loop; ms are medians "
+                                  "over frames of per-frame medians; new_over_old is the median of per-frame ratios",
+                          **{res: {k: v[k] for k in ("new_ms", "old_ms", "new_over_old", "new_cpu_ms", "old_cpu_ms",
+                                                     "new_over_old_cpu", "identical_pixels", "loadavg")}
+                             for res, v in sp.items() if isinstance(v, dict)}}
     c = sections.get("complexity")
     if c and c["levels"]:
         big = max(c["levels"], key=lambda l: l["triangles"])
@@ -418,29 +430,94 @@ def paired_ms(renderers: dict, scene, frame_ids, *, repeat: int = 3, warmup: boo
     interleaved: per frame, `repeat` rounds, each round rendering once with every renderer
     (in an order that rotates), so that a change of the machine's load hits all of them
     alike. Returns {name: {"ms": median over frames of the per-frame medians, "ms_frames",
-    "last": {frame id: last result}}} and "ratio": {name: median over frames of
-    ms(name) / ms(first name)} (paired ratios: the figure to compare across runs)."""
+    "cpu_ms", "cpu_ms_frames": the same for the CPU time of the process (every thread) per
+    render, "last": {frame id: last result}}}, "ratio" and "cpu_ratio": {name: median over
+    frames of ms(name) / ms(first name)} (paired ratios: the figures to compare across runs)
+    and "loadavg" before and after. On a loaded machine the CPU time is the steadier
+    measure of work; the wall time is what a viewer waits."""
     names = list(renderers)
     ids = list(frame_ids)
+    load0 = [round(x, 2) for x in os.getloadavg()]
     if warmup and ids:
         for n in names:
             renderers[n].render(scene.frames[ids[0]])  # numba loads its cached kernels on the first call
     per = {n: [] for n in names}
+    per_cpu = {n: [] for n in names}
     last = {n: {} for n in names}
     for i in ids:
         fr = scene.frames[i]
         times = {n: [] for n in names}
+        cpus = {n: [] for n in names}
         for k in range(max(1, repeat)):
             for n in names[k % len(names):] + names[:k % len(names)]:
-                t = time.perf_counter()
+                c, t = time.process_time(), time.perf_counter()
                 last[n][i] = renderers[n].render(fr)
                 times[n].append(time.perf_counter() - t)
+                cpus[n].append(time.process_time() - c)
         for n in names:
             per[n].append(1000 * float(np.median(times[n])))
-    out = {n: {"ms": float(np.median(per[n])) if per[n] else None, "ms_frames": per[n], "last": last[n]} for n in names}
+            per_cpu[n].append(1000 * float(np.median(cpus[n])))
+    out = {n: {"ms": float(np.median(per[n])) if per[n] else None, "ms_frames": per[n],
+               "cpu_ms": float(np.median(per_cpu[n])) if per_cpu[n] else None, "cpu_ms_frames": per_cpu[n],
+               "last": last[n]} for n in names}
     ref = per[names[0]] if names else []
     out["ratio"] = {n: float(np.median([a / b for a, b in zip(per[n], ref)])) if ref else None for n in names}
+    ref = per_cpu[names[0]] if names else []
+    out["cpu_ratio"] = {n: float(np.median([a / b for a, b in zip(per_cpu[n], ref) if b > 0] or [math.nan])) if ref else None
+                        for n in names}
+    out["loadavg"] = {"before": load0, "after": [round(x, 2) for x in os.getloadavg()]}
     return out
+
+
+def old_engine():
+    """The numba engine as it was before issue 13 ([speed]), frozen in
+    lftools/experiments/numba_engine_v0.py so that the bench can time it beside the current
+    one (same constructor and `render`)."""
+    from lftools.experiments.numba_engine_v0 import FastRenderer
+
+    return FastRenderer
+
+
+class _Frames:
+    """A stand-in for a Scene in `paired_ms`: only its frames."""
+
+    def __init__(self, frames):
+        self.frames = list(frames)
+
+
+def at_resolution(frame, resolution):
+    """The frame seen by the same camera at another (width, height) in pixels."""
+    return replace(frame, camera=replace(frame.camera, resolution=tuple(int(x) for x in resolution)))
+
+
+def old_vs_new(new, old, scene, frame_ids, *, resolutions=((320, 240), (640, 480)), repeat: int = 3) -> dict:
+    """The current numba engine (`new`) against the frozen old one (`old_engine`) on the
+    same frames at each resolution, paired (`paired_ms`): medians of wall and CPU ms per
+    frame, the paired ratios new / old, and whether the two rendered the same pixels (RGB,
+    object ids, shadow and cast-shadow masks, bit for bit) on every frame."""
+    out = {"frames": list(frame_ids), "repeat": repeat, "threads": _threads()}
+    for res in resolutions:
+        frames = _Frames(at_resolution(scene.frames[i], res) for i in frame_ids)
+        p = paired_ms({"old": old, "new": new}, frames, range(len(frames.frames)), repeat=repeat)
+        same = all(_same_pixels(p["new"]["last"][k], p["old"]["last"][k]) for k in p["new"]["last"])
+        out[f"{res[0]}x{res[1]}"] = {
+            "new_ms": p["new"]["ms"], "old_ms": p["old"]["ms"], "new_over_old": p["ratio"]["new"],
+            "new_cpu_ms": p["new"]["cpu_ms"], "old_cpu_ms": p["old"]["cpu_ms"], "new_over_old_cpu": p["cpu_ratio"]["new"],
+            "new_ms_frames": p["new"]["ms_frames"], "old_ms_frames": p["old"]["ms_frames"],
+            "new_cpu_ms_frames": p["new"]["cpu_ms_frames"], "old_cpu_ms_frames": p["old"]["cpu_ms_frames"],
+            "identical_pixels": bool(same), "loadavg": p["loadavg"]}
+    return out
+
+
+def _same_pixels(a, b) -> bool:
+    return (np.array_equal(a.rgb, b.rgb) and np.array_equal(a.object_id, b.object_id) and np.array_equal(a.shadow, b.shadow)
+            and np.array_equal(a.extra.get("cast_shadow"), b.extra.get("cast_shadow")))
+
+
+def _threads() -> int:
+    import numba
+
+    return int(numba.get_num_threads())
 
 
 def render_eval(fields: Fields | None, scene, frame_ids, truths: dict, *, interp: str = "quadrilinear", engine: str = "numba",
@@ -766,60 +843,63 @@ def parallel_probe(n: int = 76800, work: int = 400) -> dict:
             "loadavg": [round(x, 2) for x in os.getloadavg()]}
 
 
-def profile_render(renderer, frame, *, repeat: int = 5, groups: dict | None = None) -> dict:
+def profile_render(renderer, frame, *, repeat: int = 5, groups: dict | None = None, baseline=None) -> dict:
     """Split the light field renderer's time on one frame by ablation (medians of `repeat`,
     each after a warm-up; milliseconds): the full frame; primary visibility only (every light
     off); each light alone; the frame at half width and height (a quarter of the pixels: how
     much is per pixel); only the objects of each group of models in `groups` (name → model
-    names); the Python-side set-up before the kernel (`camera.rays()` and the view-order
-    sorts, timed directly); and, for the numba engine, the full frame on one thread
-    (parallel speed-up = one thread / all threads: read it against `parallel_probe`)."""
-    from lftools.render.reference import view_order
+    names); `setup_ms`, the frame at 1×1 pixel (what a frame costs besides its pixels: the
+    set-up in Python, the sorts, the kernel calls); `camera_rays_ms`, `Camera.rays()` at the
+    frame's resolution timed alone (the old engine's per-pixel set-up in Python; the current
+    one generates its rays in the kernel); for a numba engine, the full frame on one thread
+    (parallel speed-up = one thread / all threads: read it against `parallel_probe`).
 
-    def ms(fr):
-        renderer.render(fr)
-        return 1000 * median_seconds(lambda: renderer.render(fr), repeat=repeat)[0]
+    With a `baseline` renderer (`old_engine()`), every variant is timed for both in the same
+    loop (`paired_ms`): the keys are the renderer's, "baseline" holds the baseline's, "ratio"
+    renderer / baseline per variant in wall time and "cpu_ratio" in CPU time."""
+    import numba
 
     dark = tuple(replace(l, on=False) for l in frame.lights)
-    out = {"full_ms": ms(frame), "no_lights_ms": ms(replace(frame, lights=dark))}
+    w, h = frame.camera.resolution
+    variants = {"full": frame, "no_lights": replace(frame, lights=dark)}
     for li, l in enumerate(frame.lights):
         if l.on:
-            only = tuple(x if k == li else replace(x, on=False) for k, x in enumerate(frame.lights))
-            out[f"light_{l.name}_ms"] = ms(replace(frame, lights=only))
-    w, h = frame.camera.resolution
-    out["quarter_pixels_ms"] = ms(replace(frame, camera=replace(frame.camera, resolution=(max(1, w // 2), max(1, h // 2)))))
+            variants[f"light_{l.name}"] = replace(frame, lights=tuple(x if k == li else replace(x, on=False)
+                                                                      for k, x in enumerate(frame.lights)))
+    variants["quarter_pixels"] = at_resolution(frame, (max(1, w // 2), max(1, h // 2)))
     for g, names in (groups or {}).items():
         objs = tuple(o for o in frame.objects if o.model in names)
         if objs:
-            out[f"only_{g}_ms"] = ms(replace(frame, objects=objs))
-    boxes = getattr(renderer, "boxes", None)
-    if boxes is not None and hasattr(renderer, "model_index"):
-        bx = {n: (boxes[i, :3], boxes[i, 3:]) for n, i in renderer.model_index.items()}
-    else:
-        bx = {n: (m.bmin, m.bmax) for n, m in renderer.models.items()}
+            variants[f"only_{g}"] = replace(frame, objects=objs)
+    variants["setup"] = at_resolution(frame, (1, 1))
+    engines = {**({"b": baseline} if baseline is not None else {}), "x": renderer}
+    numba_engines = all(type(r).__module__.rsplit(".", 1)[-1].startswith("numba_engine") for r in engines.values())
+    runs = {}
+    for name, fr in variants.items():
+        runs[name] = paired_ms(engines, _Frames([fr]), [0], repeat=repeat)
+    if numba_engines:
+        n = numba.get_num_threads()
+        numba.set_num_threads(1)
+        try:
+            runs["one_thread"] = paired_ms(engines, _Frames([frame]), [0], repeat=repeat)
+        finally:
+            numba.set_num_threads(n)
 
-    def setup():
-        frame.camera.rays()
-        view_order(frame.objects, bx, frame.camera.position)
-        for l in frame.lights:
-            view_order(frame.objects, bx, l.position)
-
-    out["setup_ms"] = 1000 * median_seconds(setup, repeat=repeat, warmup=1)[0]
-    out["shadows_and_lights_ms"] = out["full_ms"] - out["no_lights_ms"]
-    try:
-        import numba
-
-        if type(renderer).__module__.endswith("render_fast"):
-            n = numba.get_num_threads()
-            numba.set_num_threads(1)
-            try:
-                out["one_thread_ms"] = ms(frame)
-            finally:
-                numba.set_num_threads(n)
-            out["threads"] = n
+    def ms(key):
+        out = {f"{name}_ms": p[key]["ms"] for name, p in runs.items()}
+        out.update({f"{name}_cpu_ms": p[key]["cpu_ms"] for name, p in runs.items()})
+        out["shadows_and_lights_ms"] = out["full_ms"] - out["no_lights_ms"]
+        if "one_thread_ms" in out:
+            out["threads"] = numba.get_num_threads()
             out["parallel_speedup"] = out["one_thread_ms"] / out["full_ms"]
-    except ImportError:  # pragma: no cover
-        pass
+        return out
+
+    out = ms("x")
+    out["camera_rays_ms"] = 1000 * median_seconds(frame.camera.rays, repeat=repeat, warmup=1)[0]
+    if baseline is not None:
+        out["baseline"] = ms("b")
+        out["ratio"] = {name: p["ratio"]["x"] for name, p in runs.items()}
+        out["cpu_ratio"] = {name: p["cpu_ratio"]["x"] for name, p in runs.items()}
     return out
 
 

@@ -83,9 +83,14 @@ class FastRenderer:
         self.model_index = {n: i for i, n in enumerate(names)}
         self.object_models = dict(object_models)
         self.ambient = np.asarray(ambient, np.float64)
-        params, chans, depths, slab_of = [], [], [], np.full((len(names), 6), -1, np.int64)
+        params, slab_of = [], np.full((len(names), 6), -1, np.int64)
         kinds = np.zeros(len(names), np.int64)
         boxes = np.zeros((len(names), 6))
+        total = sum(sf.slab.rays for name in names for sf in fields.models[name].slabs.values())
+        # One pass over the fields into the arrays the kernel reads (filled by `_pack`, which
+        # writes every byte: no zeroing, no per-slab temporaries, no concatenation).
+        self.chan = np.empty((total, 5), np.uint8)
+        self.depth = np.empty(total, np.uint16)
         off = 0
         for mi, name in enumerate(names):
             mf = fields.models[name]
@@ -99,15 +104,10 @@ class FastRenderer:
                 params.append([*s.center, s.axis, s.sign, s.distance, *s.uv_half, *s.st_half, ns, nt, nu, nv, off,
                                sf.depth_offset, sf.depth_scale, sf.depth_miss, cell, float(is_pinhole(sf, cell, self.options)),
                                float(is_flat(sf, cell, self.options))])
-                c = np.zeros((s.rays, 5), np.uint8)
-                c[:, :3] = sf.ambient.reshape(-1, 3)
-                c[:, 3:3 + (1 if kinds[mi] == 0 else 2)] = sf.diffuse.reshape(s.rays, -1)
-                chans.append(c)
-                depths.append(sf.depth.reshape(-1).astype(np.uint16))
+                _pack(np.ascontiguousarray(sf.ambient).reshape(-1, 3), np.ascontiguousarray(sf.diffuse).reshape(s.rays, -1),
+                      np.ascontiguousarray(sf.depth).reshape(-1), self.chan[off:off + s.rays], self.depth[off:off + s.rays])
                 off += s.rays
         self.params = np.asarray(params, np.float64)
-        self.chan = np.concatenate(chans)
-        self.depth = np.concatenate(depths)
         self.slab_of = slab_of
         self.kinds = kinds
         self.boxes = boxes
@@ -146,6 +146,12 @@ class FastRenderer:
             row[P_OFF] = d_off
             self.params[dst] = row
         return True
+
+    @staticmethod
+    def kernels_compiled() -> int:
+        """Kernel signatures this process compiled instead of loading them from numba's
+        on-disk cache (``cache=True``): nonzero after a first frame on a cold cache."""
+        return sum(sum(k.stats.cache_misses.values()) for k in (_render_tiles, _frame_setup, _pack))
 
     def render(self, frame: Frame) -> RenderResult:
         t0 = time.perf_counter()
@@ -200,6 +206,25 @@ class FastRenderer:
         dt = time.perf_counter() - t0
         return RenderResult(rgb=rgb.reshape(h, w, 3), object_id=obj_id.reshape(h, w), shadow=shadow.reshape(nl, h, w),
                             seconds=dt, extra={"t": tout.reshape(h, w), "cast_shadow": cast.reshape(nl, h, w)})
+
+
+# ---------------------------------------------------------------------------------------
+# Kernels: the renderer's arrays
+
+
+@njit(cache=True)
+def _pack(ambient, diffuse, depth_codes, chan, depth):
+    """One slab's rays into the kernel's layout: chan (R, 5) uint8 = R, G, B, then the
+    diffuse codes (1 ratio or 2 octahedral, the rest 0); depth (R,) uint16 codes.
+    ambient (R, 3), diffuse (R, 1 or 2) uint8; depth_codes (R,) unsigned integers."""
+    k = diffuse.shape[1]
+    for r in range(ambient.shape[0]):
+        chan[r, 0] = ambient[r, 0]
+        chan[r, 1] = ambient[r, 1]
+        chan[r, 2] = ambient[r, 2]
+        chan[r, 3] = diffuse[r, 0]
+        chan[r, 4] = diffuse[r, 1] if k > 1 else 0
+        depth[r] = depth_codes[r]
 
 
 # ---------------------------------------------------------------------------------------
