@@ -244,7 +244,7 @@ def _corner(g, n, nearest):
     return a, b, (0.0 if a == b else f)
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def _choose(slab_of_m, params, dx, dy, dz):
     """The most head-on baked slab for direction (dx, dy, dz), or -1."""
     nrm = math.sqrt(dx * dx + dy * dy + dz * dz)
@@ -301,7 +301,7 @@ def _uv_blend(p, chan, depth, si, ist, gu, gv, nearest, want, out):
     return cov >= 0.5 - 1e-9, dsum, cov
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def _lookup(p, chan, depth, si, ox, oy, oz, dx, dy, dz, mode, want, opts, out, tmp):
     """Interpolate slab si along the line o + λ d (model frame, d unit).
     Returns (hit, t) with t the ray parameter of the surface point; channels in out[0..4]
@@ -515,7 +515,7 @@ def _dir_to_model(rot, i, x, y, z):
             rot[i, 0, 2] * x + rot[i, 1, 2] * y + rot[i, 2, 2] * z)
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def _box(boxes, m, o, d, pad):
     tmin, tmax = -np.inf, np.inf
     for ax in range(3):
@@ -750,6 +750,7 @@ def _render_tile(ti, ntx, tile, origin, view, w, h, om, rot, tra, view_order, lp
     best_o = np.full(npx, -1, np.int64)
     alb = np.zeros((npx, 3))
     nrm = np.zeros((npx, 3))
+    code = np.zeros((npx, 2))
     pw = np.zeros((npx, 3))
     col = np.zeros((npx, 3))
     cosv = np.zeros(npx)
@@ -791,9 +792,7 @@ def _render_tile(ti, ntx, tile, origin, view, w, h, om, rot, tra, view_order, lp
                 best = i
                 for c in range(3):
                     alb[k, c] = out[c] / 255.0
-                if kinds[m] == 1:
-                    nv = oct_decode(out[3] / 127.5 - 1.0, out[4] / 127.5 - 1.0)
-                    nrm[k, 0], nrm[k, 1], nrm[k, 2] = nv[0], nv[1], nv[2]
+                code[k, 0], code[k, 1] = out[3], out[4]  # octahedral normal, decoded below for 'normal' models
         if best < 0:
             for c in range(3):
                 rgb[px, c] = opts[7 + c]
@@ -807,6 +806,10 @@ def _render_tile(ti, ntx, tile, origin, view, w, h, om, rot, tra, view_order, lp
         pmod[k, 0], pmod[k, 1], pmod[k, 2] = _to_model(rot, tra, best, pw[k, 0], pw[k, 1], pw[k, 2])
         for c in range(3):
             col[k, c] = ambient[c] * alb[k, c]
+    for k in range(npx):  # a loop of its own, like the ray directions: the decodes overlap
+        if best_o[k] >= 0 and kinds[om[best_o[k]]] == 1:
+            nv = oct_decode(code[k, 0] / 127.5 - 1.0, code[k, 1] / 127.5 - 1.0)
+            nrm[k, 0], nrm[k, 1], nrm[k, 2] = nv[0], nv[1], nv[2]
     for li in range(nl):
         if lp[li, 9] <= 0:
             continue
