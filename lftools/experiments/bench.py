@@ -821,6 +821,10 @@ def parallel_probe(n: int = 76800, work: int = 400) -> dict:
     import numba
     from numba import njit, prange
 
+    # The portable layer, as the bake's kernels use (the TBB on these machines is older than
+    # numba wants); the render engine no longer starts numba's threads.
+    numba.config.THREADING_LAYER = "workqueue"
+
     @njit(parallel=True, cache=False)
     def spin(a, out):  # pragma: no cover - compiled
         for i in prange(a.shape[0]):

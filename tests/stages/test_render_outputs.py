@@ -197,3 +197,19 @@ def test_render_without_mesh_files(baked, tmp_path, capsys):
     # The stages that do read meshes still say which is missing.
     assert main(["truth", str(bare / "scene.toml"), "-o", str(tmp_path / "t")]) == 2
     assert "models.ball.mesh: file not found: meshes/ball.ply" in capsys.readouterr().err
+
+
+def test_render_reports_the_first_frame_apart(baked, tmp_path, capsys):
+    """The first frame (numba loading or compiling its kernels) is reported apart from the
+    steady-state median, in the printed line and in render.config.json; a second run in the
+    same process compiles nothing new."""
+    runs = []
+    for k in range(2):
+        out = tmp_path / f"run{k}"
+        assert main(["render", str(baked / "fields.h5"), str(baked / "scene.toml"), "-o", str(out)]) == 0
+        printed = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
+        stats = json.loads((out / "render.config.json").read_text())["stats"]
+        assert stats["frames"] == 3 and stats["first_frame_ms"] > 0 and stats["ms_per_frame_median"] > 0
+        assert stats["renderer_seconds"] >= 0 and printed["first_frame_ms"] == round(stats["first_frame_ms"], 2)
+        runs.append(stats)
+    assert runs[1]["kernels_compiled"] == runs[0]["kernels_compiled"]
