@@ -9,20 +9,26 @@ per ray) and are decoded on the fly, so the working set is the container itself.
 The kernel does not re-derive the shading: it calls the scalar functions of `lftools.shading`
 (spot factor and falloff, cosine, octahedral decode) that the reference runs over its arrays.
 
-What makes it fast (README, "Where a frame's time goes"; the old kernel is frozen in
-lftools/experiments/numba_engine_v0.py for the bench to pair with):
+What makes it fast (README, "Where a frame's time goes"; the kernel before these changes is
+frozen in lftools/experiments/numba_engine_v0.py, and the bench times both in one loop):
 
-- The image is cut into tiles of `TILE_PX` × `TILE_PX` pixels, the unit of parallel work
-  (numba ``prange``) and of culling. Per tile, an object is tested at all only when its
-  bounding box reaches into the tile's pyramid of pixel rays (`_tile_objects`), and per tile
-  and light, an occluder only when its box can meet a segment from the light to one of the
-  tile's lit points (`_tile_occluders`). Both tests are conservative: they drop only objects
-  whose box test would fail for every pixel of the tile, and the per-pixel tests that
-  follow are the old kernel's, so the pixels do not change.
-- Pixel rays are generated in the kernel (`_pixel_dir`, the arithmetic of
-  `lftools.scene.model.Camera.rays`, bit for bit), and what is constant over a frame (the
-  camera and the lights in every model frame) is transformed once.
-- Scratch arrays are allocated once per tile, not per pixel.
+- The image is cut into tiles of `TILE_PX` × `TILE_PX` pixels, the unit of culling and of
+  parallel work. Per tile, an object is tested at all only when its bounding box reaches
+  into the tile's pyramid of pixel rays (`_tile_objects`), and per tile and light, an
+  occluder only when its box can meet a segment from the light to one of the tile's lit
+  points (`_tile_occluders`); a pixel's walk stops at the first box that lies beyond its
+  current hit (both lists are sorted by box distance). All of it is conservative: it skips
+  only box tests that would fail, and the per-pixel tests that remain are the old kernel's,
+  so the pixels do not change (tests/render/test_numba_engine.py).
+- Pixel rays are generated in the kernel (`_pixel_dir`: `Camera.rays`' arithmetic, bit for
+  bit), and what is constant over a frame (the camera and the lights in every model frame,
+  the boxes' distances and corners) is computed once, in `_frame_setup`.
+- The hot helpers are inlined (``inline="always"``; the compiled kernels are cached on disk,
+  ``cache=True``), and the arrays they receive are borrowed without their reference count
+  (`_borrow`).
+- The calling thread and numba.get_num_threads() - 1 helper threads take tiles one at a
+  time from a shared counter (`_render_tiles`), so tiles of unequal cost and a core taken
+  by another process do not leave a thread idle.
 """
 from __future__ import annotations
 
@@ -52,7 +58,9 @@ NEAREST, BILINEAR_UV, QUADRILINEAR, DEPTH_CORRECTED = range(4)
 P_SHAPE = (P_NS, P_NT, P_NU, P_NV)
 
 TILE_PX = 16
-"""Tile edge in pixels: the unit of culling and of parallel work (see the module docstring)."""
+"""Tile edge in pixels: the unit of culling and of parallel work. Measured on the benchmark
+(frames 0, 6, 11, 17, 22, one thread, CPU time relative to 16): 8 px 1.05, 24 px 1.03,
+32 px 1.05 (smaller tiles repeat the per-tile culling, larger ones cull less)."""
 CULL_PAD = 1e-5
 """Metres added around every box in the tile culling tests: far more than the per-pixel box
 test's own 1e-6 pad plus float rounding, so that culling never drops an object that a
@@ -473,9 +481,10 @@ def _depth_corrected(p, chan, depth, si, o3, d3, lam, ist4, wst4, z0, cov0, pinh
 @intrinsic
 def _borrow(typingctx, arr):
     """The same array (data, shape, strides) without its reference count: numba increfs and
-    decrefs an array's counter atomically whenever it passes the array to a helper (measured:
-    a fifth of a frame's time on one thread, perf on the kernel, and the two threads share the
-    counters' cache lines). Only for arrays that outlive the view: the kernel's arguments."""
+    decrefs an array's counter atomically whenever it passes the array to a helper (measured
+    with perf: a fifth of a frame's time on one thread, and threads share the counters' cache
+    lines). Only for arrays that outlive the view: the renderer's and the frame's arrays,
+    which `FastRenderer.render` holds for the whole call."""
     def codegen(context, builder, sig, args):
         src = context.make_array(arr)(context, builder, value=args[0])
         dst = context.make_array(arr)(context, builder)
@@ -517,6 +526,7 @@ def _dir_to_model(rot, i, x, y, z):
 
 @njit(cache=True, inline="always")
 def _box(boxes, m, o, d, pad):
+    """(t_enter, t_exit) of the line o + t d through model m's box grown by pad; (inf, -inf) if missed."""
     tmin, tmax = -np.inf, np.inf
     for ax in range(3):
         if d[ax] != 0.0:
