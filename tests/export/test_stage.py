@@ -86,4 +86,4 @@ def test_a_missing_or_foreign_input_is_a_one_line_error(tmp_path, capsys):
     with h5py.File(tmp_path / "other.h5", "w") as f:
         f.attrs["format"] = "something-else"
     assert cli(["export", str(tmp_path / "other.h5"), "--output", str(tmp_path / "o")]) == 2
-    assert "other.h5: not an lftools-fields container (format attribute is 'something-else')" in capsys.readouterr().err
+    assert "neither a fields nor a compressed container" in capsys.readouterr().err

@@ -39,8 +39,7 @@ def test_other_files_are_one_line_container_errors(tmp_path):
     other = tmp_path / "other.h5"
     with h5py.File(other, "w") as f:
         f.attrs["format"] = "something-else"
-    # no version attribute either: the checked core refuses it, and the fields reader names the format
-    with pytest.raises(ContainerError, match=r"^other.h5: not an lftools-fields container \(format attribute is 'something-else'\)$"):
+    with pytest.raises(ContainerError, match=r"other.h5: neither a fields nor a compressed container"):
         load_light_fields(other)
     (tmp_path / "text.h5").write_text("not hdf5")
     with pytest.raises(ContainerError, match="text.h5"):
