@@ -82,9 +82,9 @@ demo: setup
 test: setup
 	$(PY) -m pytest
 
-# The structural fuzzer (tests/fuzz) at 20,000 cases; counts in out/fuzz/results.json.
+# The structural fuzzer (tests/fuzz): at least 20,000 cases read (a few scene examples have no TOML form); counts in out/fuzz/results.json.
 fuzz: setup
-	LFTOOLS_FUZZ_EXAMPLES=20000 LFTOOLS_FUZZ_RESULTS=out/fuzz/results.json $(PY) -m pytest tests/fuzz -q -p no:cacheprovider
+	LFTOOLS_FUZZ_EXAMPLES=20500 LFTOOLS_FUZZ_RESULTS=out/fuzz/results.json $(PY) -m pytest tests/fuzz -q -p no:cacheprovider
 
 bench: setup
 	$(LF) bench -o bench
