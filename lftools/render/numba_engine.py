@@ -27,8 +27,9 @@ frozen in lftools/experiments/numba_engine_v0.py, and the bench times both in on
   ``cache=True``), and the arrays they receive are borrowed without their reference count
   (`_borrow`).
 - The calling thread and numba.get_num_threads() - 1 helper threads take tiles one at a
-  time from a shared counter (`_render_tiles`), so tiles of unequal cost and a core taken
-  by another process do not leave a thread idle.
+  time from a shared counter (`_main_tiles`, `_helper_tiles`), so tiles of unequal cost do
+  not leave a thread idle, and the calling thread never waits for a helper that another
+  process keeps off its core.
 """
 from __future__ import annotations
 
@@ -159,7 +160,7 @@ class FastRenderer:
     def kernels_compiled() -> int:
         """Kernel signatures this process compiled instead of loading them from numba's
         on-disk cache (``cache=True``): nonzero after a first frame on a cold cache."""
-        return sum(sum(k.stats.cache_misses.values()) for k in (_render_tiles, _frame_setup, _pack))
+        return sum(sum(k.stats.cache_misses.values()) for k in (_main_tiles, _helper_tiles, _frame_setup, _pack))
 
     def render(self, frame: Frame) -> RenderResult:
         t0 = time.perf_counter()
@@ -190,27 +191,31 @@ class FastRenderer:
                          opt.consistency_cells, float(opt.dc_iterations), 1.0 if opt.dc_coverage == "agreement" else 0.0,
                          *opt.background])
         n = w * h
-        rgb = np.empty((n, 3), np.float32)
-        obj_id = np.full(n, -1, np.int16)
-        shadow = np.zeros((nl, n), np.bool_)
-        cast = np.zeros((nl, n), np.bool_)
-        tout = np.full(n, np.inf)
-        frame_arrays = _frame_setup(origin, view, om, rot, tra, lp, self.boxes)
         tile = self.tile_px
         ntx = -(-w // tile)
         ntiles = ntx * -(-h // tile)
-        args = (np.zeros(1, np.int64), ntx, ntiles, tile, origin, view, w, h, om, rot, tra, order, lp, light_order,
-                self.params, self.chan, self.depth, self.slab_of, self.kinds, self.boxes, self.ambient, self.mode, opts,
-                *frame_arrays, np.zeros((ntiles, 10)), rgb, obj_id, shadow, cast, tout)
-        # This thread and numba.get_num_threads() - 1 helpers take tiles from one counter
-        # until none is left. The calling thread works too: on a loaded machine a helper
-        # that gets no core in time costs nothing, where numba's prange (which waits for
-        # every worker thread it wakes, twice per call) measured slower with two threads
-        # than with one.
-        helpers = [_pool().submit(_render_tiles, *args) for _ in range(numba.get_num_threads() - 1)]
-        _render_tiles(*args)
-        for f in helpers:
-            f.result()
+        helpers = max(0, numba.get_num_threads() - 1)
+        frame_arrays = _frame_setup(origin, view, om, rot, tra, lp, self.boxes)
+        scene = (ntx, tile, origin, view, w, h, om, rot, tra, order, lp, light_order, self.params, self.chan, self.depth,
+                 self.slab_of, self.kinds, self.boxes, self.ambient, self.mode, opts, *frame_arrays,
+                 np.zeros((helpers + 1, 10)))
+        # Every tile writes all of its pixels (`_render_tile`): no output needs clearing. The
+        # helpers render into buffers of their own (index k - 1 for helper k).
+        rgb, obj_id, tout = np.empty((n, 3), np.float32), np.empty(n, np.int16), np.empty(n)
+        shadow, cast = np.empty((nl, n), np.bool_), np.empty((nl, n), np.bool_)
+        h_rgb, h_id, h_t = np.empty((helpers, n, 3), np.float32), np.empty((helpers, n), np.int16), np.empty((helpers, n))
+        h_shadow, h_cast = np.empty((helpers, nl, n), np.bool_), np.empty((helpers, nl, n), np.bool_)
+        nxt, done = np.zeros(1, np.int64), np.zeros(ntiles, np.int64)
+        # This thread and the helpers take tiles from one counter until none is left; then
+        # this thread copies the helpers' finished tiles and renders again, itself, any tile
+        # a helper has not finished. It never waits for a helper: on a loaded machine a
+        # helper that gets no core in time costs nothing (numba's prange, which waits for
+        # every worker thread it wakes, measured slower with two threads than with one).
+        # A late helper writes only into its own buffers, which nothing reads any more.
+        for k in range(1, helpers + 1):
+            _pool().submit(_helper_tiles, nxt, done, k, scene, h_rgb[k - 1], h_id[k - 1], h_shadow[k - 1], h_cast[k - 1],
+                           h_t[k - 1])
+        _main_tiles(nxt, done, scene, rgb, obj_id, shadow, cast, tout, h_rgb, h_id, h_shadow, h_cast, h_t)
         dt = time.perf_counter() - t0
         return RenderResult(rgb=rgb.reshape(h, w, 3), object_id=obj_id.reshape(h, w), shadow=shadow.reshape(nl, h, w),
                             seconds=dt, extra={"t": tout.reshape(h, w), "cast_shadow": cast.reshape(nl, h, w)})
@@ -496,14 +501,16 @@ def _borrow(typingctx, arr):
 
 
 @intrinsic
-def _fetch_add(typingctx, counter, value):
-    """Atomically add value to counter[0] (int64, 1-D); returns the old value."""
+def _fetch_add(typingctx, counter, index, value):
+    """Atomically add value to counter[index] (int64, 1-D) and return the old value;
+    sequentially consistent, so that what a thread wrote before it is seen by the thread
+    that reads the new value (a tile's pixels before its mark in `done`)."""
     def codegen(context, builder, sig, args):
         ary = context.make_array(sig.args[0])(context, builder, value=args[0])
-        ptr = cgutils.get_item_pointer(context, builder, sig.args[0], ary, [context.get_constant(types.intp, 0)])
-        return builder.atomic_rmw("add", ptr, args[1], "monotonic")
+        ptr = cgutils.get_item_pointer(context, builder, sig.args[0], ary, [args[1]])
+        return builder.atomic_rmw("add", ptr, args[2], "seq_cst")
 
-    return types.int64(counter, types.int64), codegen
+    return types.int64(counter, types.intp, types.int64), codegen
 
 
 @njit(cache=True)
@@ -711,40 +718,78 @@ def _frame_setup(origin, view, om, rot, tra, lp, boxes):
 
 
 @njit(cache=True, nogil=True)
-def _render_tiles(nxt, ntx, ntiles, tile, origin, view, w, h, om, rot, tra, view_order, lp, light_order, params, chan, depth,
-                  slab_of, kinds, boxes, ambient, mode, opts, spheres, corners_cam, org_m, light_m, near, scratch, rgb, obj_id,
-                  shadow, cast, tout):
-    """Render tiles until none is left: each thread that calls this takes the next tile from
-    the shared counter nxt[0] (see `FastRenderer.render`)."""
+def _helper_tiles(nxt, done, slot, scene, rgb, obj_id, shadow, cast, tout):
+    """A helper thread: take tiles from the counter nxt[0] until none is left, render each
+    into this helper's own buffers (rgb ... tout, frame-sized), then mark it done[ti] =
+    slot + 1 (slot: this helper's number, 1 and up)."""
+    ntiles = done.shape[0]
     while True:
-        ti = _fetch_add(nxt, 1)
+        ti = _fetch_add(nxt, 0, 1)
         if ti >= ntiles:
             return
-        _render_tile(ti, ntx, tile, origin, view, w, h, om, rot, tra, view_order, lp, light_order, params, chan, depth,
-                     slab_of, kinds, boxes, ambient, mode, opts, spheres, corners_cam, org_m, light_m, near, scratch, rgb,
-                     obj_id, shadow, cast, tout)
+        _render_tile(ti, slot, scene, rgb, obj_id, shadow, cast, tout)
+        _fetch_add(done, ti, slot + 1)
+
+
+@njit(cache=True, nogil=True)
+def _main_tiles(nxt, done, scene, rgb, obj_id, shadow, cast, tout, h_rgb, h_id, h_shadow, h_cast, h_t):
+    """The calling thread: take tiles from the counter like the helpers, rendering into the
+    frame's outputs; then take each helper's finished tile from its buffers (h_*[k - 1] for
+    helper k) and render any other tile itself (one a helper took but has not finished:
+    both renders give the same pixels, and only this one is kept)."""
+    ntiles = done.shape[0]
+    ntx, tile, w, h = scene[0], scene[1], scene[4], scene[5]
+    nl = shadow.shape[0]
+    while True:
+        ti = _fetch_add(nxt, 0, 1)
+        if ti >= ntiles:
+            break
+        _render_tile(ti, 0, scene, rgb, obj_id, shadow, cast, tout)
+        _fetch_add(done, ti, 1)
+    for ti in range(ntiles):
+        mark = _fetch_add(done, ti, 0)
+        if mark == 1:
+            continue
+        if mark == 0:
+            _render_tile(ti, 0, scene, rgb, obj_id, shadow, cast, tout)
+            continue
+        k = mark - 2
+        y0 = ti // ntx * tile
+        x0 = (ti - ti // ntx * ntx) * tile
+        for y in range(y0, min(y0 + tile, h)):
+            for x in range(x0, min(x0 + tile, w)):
+                px = y * w + x
+                rgb[px, 0], rgb[px, 1], rgb[px, 2] = h_rgb[k, px, 0], h_rgb[k, px, 1], h_rgb[k, px, 2]
+                obj_id[px] = h_id[k, px]
+                tout[px] = h_t[k, px]
+                for li in range(nl):
+                    shadow[li, px] = h_shadow[k, li, px]
+                    cast[li, px] = h_cast[k, li, px]
 
 
 @njit(cache=True)
-def _render_tile(ti, ntx, tile, origin, view, w, h, om, rot, tra, view_order, lp, light_order, params, chan, depth, slab_of,
-                 kinds, boxes, ambient, mode, opts, spheres, corners_cam, org_m, light_m, near, scratch, rgb, obj_id, shadow,
-                 cast, tout):
-    """Render tile ti (row-major, ntx tiles a row, tile × tile pixels) into rgb (H·W, 3)
-    float32, obj_id, shadow and cast (lights, H·W), tout: primary visibility of its pixels,
-    then per light the self-shadow and, for the points left lit, the occluders.
+def _render_tile(ti, slot, scene, rgb, obj_id, shadow, cast, tout):
+    """Render tile ti (row-major, tile × tile pixels) into rgb (H·W, 3) float32, obj_id (H·W,)
+    int16, shadow and cast (lights, H·W) bool and tout (H·W,): every pixel of the tile is
+    written. Primary visibility of its pixels, then per light the self-shadow and, for the
+    points left lit, the occluders. slot: the calling thread's row of the scratch array.
 
-    origin: camera position (3,); view: `_pixel_dir`'s camera terms; om, rot, tra: model index
-    and pose of each object; view_order / light_order: object indices nearest the camera /
-    each light first; lp: one row per light (position, colour, direction, on, spot, cos
-    inner, cos outer, inverse square); spheres ... near: `_frame_setup`; scratch: (tiles, 10)
-    float64 for the lookups' outputs; the rest as `FastRenderer` stores them."""
+    scene = (ntx: tiles a row, tile, origin: camera position (3,), view: `_pixel_dir`'s
+    camera terms, w, h, om, rot, tra: model index and pose of each object, view_order and
+    light_order: object indices nearest the camera / each light first, lp: one row per
+    light (position, colour, direction, on, spot, cos inner, cos outer, inverse square),
+    params, chan, depth, slab_of, kinds, boxes, ambient: as `FastRenderer` stores them,
+    mode, opts, then `_frame_setup`'s spheres, corners_cam, org_m, light_m, near, and the
+    scratch array (threads, 10) for the lookups' outputs)."""
+    (ntx, tile, origin, view, w, h, om, rot, tra, view_order, lp, light_order, params, chan, depth, slab_of, kinds, boxes,
+     ambient, mode, opts, spheres, corners_cam, org_m, light_m, near, scratch) = scene
     nobj = om.shape[0]
     nl = lp.shape[0]
     # the arrays that the per-pixel helpers receive, borrowed (see `_borrow`)
     params, chan, depth, slab_of, opts = _borrow(params), _borrow(chan), _borrow(depth), _borrow(slab_of), _borrow(opts)
     view, rot, tra, boxes = _borrow(view), _borrow(rot), _borrow(tra), _borrow(boxes)
-    out = _borrow(scratch[ti, :5])
-    tmp = _borrow(scratch[ti, 5:])
+    out = _borrow(scratch[slot, :5])
+    tmp = _borrow(scratch[slot, 5:])
     ty = ti // ntx
     x0 = (ti - ty * ntx) * tile
     y0 = ty * tile
@@ -752,6 +797,13 @@ def _render_tile(ti, ntx, tile, origin, view, w, h, om, rot, tra, view_order, lp
     y1 = min(y0 + tile, h)
     tw = x1 - x0
     npx = tw * (y1 - y0)
+    for k in range(npx):  # what a pixel shows when nothing hits it and no light is blocked
+        px = (y0 + k // tw) * w + x0 + k % tw
+        obj_id[px] = -1
+        tout[px] = np.inf
+        for li in range(nl):
+            shadow[li, px] = False
+            cast[li, px] = False
     cand = np.empty(nobj, np.int64)
     occ = np.empty(nobj, np.int64)
     pts = np.empty((8, 3))
