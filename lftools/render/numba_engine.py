@@ -797,8 +797,12 @@ def _render_tile(ti, slot, scene, rgb, obj_id, shadow, cast, tout):
     y1 = min(y0 + tile, h)
     tw = x1 - x0
     npx = tw * (y1 - y0)
+    pix = np.empty(npx, np.int64)  # the tile's pixels (row-major) as indices into the frame's arrays
+    for y in range(y0, y1):
+        for x in range(x0, x1):
+            pix[(y - y0) * tw + x - x0] = y * w + x
     for k in range(npx):  # what a pixel shows when nothing hits it and no light is blocked
-        px = (y0 + k // tw) * w + x0 + k % tw
+        px = pix[k]
         obj_id[px] = -1
         tout[px] = np.inf
         for li in range(nl):
@@ -820,11 +824,13 @@ def _render_tile(ti, slot, scene, rgb, obj_id, shadow, cast, tout):
     todo = np.zeros(npx, np.bool_)
     dirs = np.empty((npx, 3))
     pmod = np.empty((npx, 3))  # the hit point in its object's model frame
-    for k in range(npx):  # a loop of its own: the square roots and divisions run 4 or 8 wide
-        dirs[k, 0], dirs[k, 1], dirs[k, 2] = _pixel_dir(view, w, h, x0 + k % tw, y0 + k // tw)
+    for y in range(y0, y1):  # a loop of its own: the square roots and divisions overlap
+        for x in range(x0, x1):
+            k = (y - y0) * tw + x - x0
+            dirs[k, 0], dirs[k, 1], dirs[k, 2] = _pixel_dir(view, w, h, x, y)
     nc = _tile_objects(view, w, h, x0, y0, x1, y1, corners_cam, view_order, cand)
     for k in range(npx):
-        px = (y0 + k // tw) * w + x0 + k % tw
+        px = pix[k]
         dwx, dwy, dwz = dirs[k, 0], dirs[k, 1], dirs[k, 2]
         best_t = np.inf
         best = -1
@@ -887,7 +893,7 @@ def _render_tile(ti, slot, scene, rgb, obj_id, shadow, cast, tout):
             best = best_o[k]
             if best < 0:
                 continue
-            px = (y0 + k // tw) * w + x0 + k % tw
+            px = pix[k]
             pwx, pwy, pwz = pw[k, 0], pw[k, 1], pw[k, 2]
             wx, wy, wz = pwx - lx, pwy - ly, pwz - lz
             scale = light_factor(wx, wy, wz, lp[li, 6], lp[li, 7], lp[li, 8], lp[li, 10] > 0, lp[li, 11], lp[li, 12],
@@ -933,7 +939,7 @@ def _render_tile(ti, slot, scene, rgb, obj_id, shadow, cast, tout):
             if not todo[k]:
                 continue
             best = best_o[k]
-            px = (y0 + k // tw) * w + x0 + k % tw
+            px = pix[k]
             pwx, pwy, pwz = pw[k, 0], pw[k, 1], pw[k, 2]
             wx, wy, wz = pwx - lx, pwy - ly, pwz - lz
             dist_w = math.sqrt(wx * wx + wy * wy + wz * wz)
@@ -981,6 +987,6 @@ def _render_tile(ti, slot, scene, rgb, obj_id, shadow, cast, tout):
                 col[k, c] += lp[li, 3 + c] * alb[k, c] * cos * scale
     for k in range(npx):
         if best_o[k] >= 0:
-            px = (y0 + k // tw) * w + x0 + k % tw
+            px = pix[k]
             for c in range(3):
                 rgb[px, c] = col[k, c]
