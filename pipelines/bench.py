@@ -78,10 +78,6 @@ class Config:
     """Interpolations timed in the render section."""
     numpy_interps: list[str] = field(default_factory=lambda: ["nearest", "bilinear-uv", "quadrilinear", "depth-corrected"])
     """Interpolations also timed with the numpy engine (at 1,1)."""
-    speed_resolutions: list[str] = field(default_factory=lambda: ["320,240", "640,480"])
-    """Frame sizes W,H at which the numba engine is timed against its frozen old version."""
-    old_kernel: bool = True
-    """Pair the numba engine with its frozen pre-[speed] version (render section and profile)."""
     complexity_levels: list[int] = field(default_factory=lambda: [-1, 0, 1, 2, 3])
     """Figure mesh levels: -1 = decimated to a quarter, n >= 0 = n midpoint subdivisions (x4 each)."""
     complexity_frames: list[int] = field(default_factory=lambda: [0, 12])
@@ -94,6 +90,10 @@ class Config:
     """Vectors encoded when timing tree against full search."""
     charts_only: bool = False
     """Redraw the charts from OUTPUT/results.json without measuring anything."""
+    speed_resolutions: list[str] = field(default_factory=lambda: ["320,240", "640,480"])
+    """Frame sizes W,H at which the numba engine is timed against its frozen old version."""
+    old_kernel: bool = True
+    """Pair the numba engine with its frozen pre-[speed] version (render section and profile)."""
 
 
 def _say(msg: str) -> None:
