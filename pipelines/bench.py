@@ -540,6 +540,15 @@ def chart_render(rs: dict, path: Path) -> None:
         ax.plot([], [], "-", color=c, label=interp)
     ax.axvline(33.3, color="k", ls=":", lw=0.8)
     ax.annotate("33 ms (30 fps)", (33.3, 0.02), xycoords=("data", "axes fraction"), fontsize=7)
+    ax.axvline(16.7, color="k", ls=":", lw=0.8)
+    ax.annotate("16.7 ms (60 fps)", (16.7, 0.02), xycoords=("data", "axes fraction"), fontsize=7)
+    speed = rs.get("old_vs_new", {}).get("320x240")
+    base = next((r for v in rs["variants"] if v["source"] == "fields" and v["uv_scale"] == 1 and v["st_scale"] == 1
+                 for r in v["runs"] if r["interp"] == "quadrilinear" and r["engine"] == "numba"), None)
+    if speed and base and speed.get("new_over_old"):
+        # the old kernel draws the same pixels: the default's PSNR, at its paired time
+        ax.plot(base["ratio_to_ref"] * ref / speed["new_over_old"], base["psnr_db"], marker="D", ms=8, ls="none", mfc="none",
+                color="k", label="numba engine before issue 13 (frozen; same pixels)")
     ax.axvline(rs["gt_over_lf"] * ref, color="tab:green", ls="--", lw=0.8)
     ax.annotate("ground truth (open3d ray casting)", (rs["gt_over_lf"] * ref, 0.98), xycoords=("data", "axes fraction"), fontsize=7,
                 va="top",
