@@ -10,9 +10,10 @@ import numpy as np
 import pytest
 
 from lftools.fields.bake import bake_model
-from lftools.codec.blocks import BlockSpec
+from lftools.codec.blocks import BlockSpec, channel_weights, slab_to_blocks
 from lftools.codec.container import (COMPRESSED_FORMAT, COMPRESSED_VERSION, Codec, compress_fields, compress_model, decode_compressed,
                                 decode_model, read_compressed, write_compressed)
+from lftools.codec.entropy import get_coder, unpack_counts
 from lftools.containers import seal
 from lftools.fields.container import ContainerError, Fields, read_fields, write_fields
 from lftools.scene.meshes import load_mesh
@@ -157,10 +158,33 @@ def test_seeded_compression_is_deterministic(scene_fields):
     assert a.codebook_blob == b.codebook_blob and [c.index for c in a.slabs.values()] == [c.index for c in b.slabs.values()]
 
 
+def _stored_indices(cm) -> np.ndarray:
+    """The codeword index of every coded vector, decoded from the model's index streams."""
+    coder, counts = get_coder(cm.codec.coder), unpack_counts(cm.counts_blob, len(cm.codebook))
+    return np.concatenate([coder.decode(cs.index, cs.coded, counts) for cs in cm.slabs.values()])
+
+
 def test_full_search_codec(scene_fields):
-    a = compress_model(scene_fields.models["Ball"], Codec("80", 32, search="full"))
-    b = compress_model(scene_fields.models["Ball"], Codec("80", 32, search="tree"))
-    assert a.stats["psnr_field"] >= b.stats["psnr_field"] - 0.5
+    """search='full' stores every training vector's nearest codeword: the training set's
+    distortion (weighted squared error, brute force over the codebook here, in float64) is
+    the minimum for every vector, and no more than the tree's greedy descent (beam 1) on the
+    same codebook. Block '16' (side depth) has no coverage repair and no canonical zeroing:
+    the stored codebook is the trained one. (The field PSNR is no such measure: on this
+    ball at K = 8 full search has 4% less distortion and 0.9 dB less field PSNR.)"""
+    mf = scene_fields.models["Ball"]
+    tree, full = (compress_model(mf, Codec("16", 8, params={"beam": 1}, search=s)) for s in ("tree", "full"))
+    np.testing.assert_array_equal(tree.codebook, full.codebook)  # one training (same seed), two searches
+    spec = full.codec.block
+    X = np.concatenate([b.vectors[~b.empty] for b in (slab_to_blocks(sf, spec) for sf in mf.slabs.values())])
+    X = X.astype(np.float64)
+    assert len(X) > 4 * len(full.codebook)  # the whole training set (below train_size: no sample)
+    w = channel_weights(spec, mf.diffuse_kind, full.codec.weights)
+    every = (((X[:, None, :] - full.codebook[None].astype(np.float64)) ** 2) * w).sum(axis=2)  # (N, K)
+    d_full = every[np.arange(len(X)), _stored_indices(full)]
+    d_tree = every[np.arange(len(X)), _stored_indices(tree)]
+    np.testing.assert_array_equal(d_full, every.min(axis=1))
+    assert d_full.sum() <= d_tree.sum()
+    assert (d_tree > d_full).any()  # the descent is not exhaustive: the comparison can fail
 
 
 def test_wrong_kind_version_and_truncation_are_one_line_errors(container, scene_fields, tmp_path):

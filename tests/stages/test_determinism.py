@@ -247,8 +247,15 @@ def test_killed_bake_and_compress_never_leave_a_partial_file(work):
 
 
 def test_compress_with_no_table(work, tmp_path):
-    p = lftools("compress", work / "ref" / "a.h5", "-o", tmp_path / "c.h5", "--table", "", cwd=work)
+    """``--table ''`` writes no Table 1 (not even at the default out/table1, relative to the
+    working folder), records ``table: null`` and leaves the container as it is with a table."""
+    # --scene: the fields' scene_file attribute ("a.toml") is relative to the bake's folder
+    p = lftools("compress", work / "ref" / "a.h5", "-o", "c.h5", "--table", "", "--scene", work / "a.toml", cwd=tmp_path)
     assert p.returncode == 0, p.stderr
+    assert sorted(q.relative_to(tmp_path).as_posix() for q in tmp_path.rglob("*")) == ["c.config.json", "c.h5"]
+    assert json.loads((tmp_path / "c.config.json").read_text())["config"]["table"] is None
+    assert (tmp_path / "c.h5").read_bytes() == (work / "ref" / "a_c.h5").read_bytes()
+    assert (work / TABLE).with_suffix(".md").is_file()  # the reference run, with a table, wrote one
 
 
 def test_remove_stale_keeps_live_writers_files(tmp_path):
