@@ -52,8 +52,10 @@ def parse_args(argv=None):
 def main(argv=None) -> int:
     stage, mod, cfg = parse_args(argv)
     from lftools.errors import USER_ERRORS
+    from pipelines.common import check_outputs
 
     try:
+        check_outputs(cfg)  # before any work: a path that cannot be written is refused now
         return int(mod.main(cfg) or 0)
     except USER_ERRORS as e:
         print(f"lftools {stage}: error: {e}", file=sys.stderr)

@@ -513,12 +513,66 @@ def open_container(path, fmt: str, version: int, *, sealed_since: int | None = N
 @contextlib.contextmanager
 def writing(path):
     """``with writing(path) as f:`` a new h5py.File with the checksum user block, written
-    atomically (lftools.atomic) and sealed after it is closed, before the rename."""
+    atomically (lftools.atomic) and sealed after it is closed, before the rename.
+
+    HDF5 writes through a `_FailSafeFile`: a write that fails (no space left on the disk)
+    ends in that OSError here, after HDF5 closed the file (whatever else it led to), and so
+    in lftools.atomic's OutputError, the previous file kept."""
     import h5py
 
     from lftools.atomic import atomic_path
 
     with atomic_path(path) as tmp:
-        with h5py.File(tmp, "w", userblock_size=USERBLOCK) as f:
-            yield f
+        with open(tmp, "r+b", buffering=0) as raw:
+            sink = _FailSafeFile(raw)
+            try:
+                with h5py.File(sink, "w", userblock_size=USERBLOCK) as f:
+                    yield f
+            except Exception:
+                if sink.error is None:
+                    raise
+        if sink.error is not None:
+            raise sink.error
         seal(tmp)
+
+
+class _FailSafeFile:
+    """A file as h5py's file-object driver writes it, whose writes never fail for HDF5.
+
+    The HDF5 library crashes the process when one of its own writes fails (a segfault when
+    the file is closed, on a full 256 KiB tmpfs). Here the first OSError of a write, flush or
+    truncate is kept in `error` and that call, and every later write, is reported to HDF5 as
+    done without touching the file, so that HDF5 finishes and closes cleanly; the caller then
+    raises `error` and throws the file away."""
+
+    def __init__(self, raw):
+        self.raw, self.error = raw, None
+
+    def _guard(self, op, *args, done=None):
+        if self.error is None:
+            try:
+                return op(*args)
+            except OSError as e:
+                self.error = e
+        return done
+
+    def write(self, data) -> int:
+        return self._guard(self.raw.write, data, done=memoryview(data).nbytes)
+
+    def flush(self) -> None:
+        self._guard(self.raw.flush)
+
+    def truncate(self, size=None):
+        return self._guard(self.raw.truncate, size, done=size)
+
+    def readinto(self, buf):
+        return self.raw.readinto(buf)
+
+    def read(self, size=-1):
+        return self.raw.read(size)
+
+    def seek(self, offset, whence=os.SEEK_SET):
+        return self.raw.seek(offset, whence)
+
+    def tell(self) -> int:
+        return self.raw.tell()

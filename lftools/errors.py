@@ -16,8 +16,12 @@ class ContainerError(ValueError):
     """A fields or compressed container cannot be read: one line naming the file."""
 
 
+class OutputError(ValueError):
+    """An output cannot be written (lftools.atomic): one line naming the path and why."""
+
+
 class ConfigError(ValueError):
     """A stage's options are inconsistent."""
 
 
-USER_ERRORS = (SceneError, ContainerError, MeshError, ConfigError, FileNotFoundError)
+USER_ERRORS = (SceneError, ContainerError, MeshError, ConfigError, OutputError, FileNotFoundError)

@@ -12,6 +12,7 @@ HELP = "bake every model's ambient, diffuse and depth fields with open3d ray cas
 class Config:
     POSITIONAL = ("scene",)
     FLAGS = ("bare_cast",)
+    OUTPUTS = {"output": "file"}
 
     scene: Path
     """Scene file (TOML) to bake."""

@@ -42,6 +42,8 @@ SECTIONS = ("rd", "render", "complexity", "throughput")
 
 @dataclass
 class Config:
+    OUTPUTS = {"output": "folder", "work": "folder"}
+
     output: Path = Path("bench")
     """Folder for results.json, the PNG charts and bench.config.json."""
     scene: Path = Path("out/scenes/benchmark/scene.toml")

@@ -13,6 +13,10 @@ docstring under it; `add_config_args` turns the fields into arguments:
   it in ``FLAGS``;
 - short aliases: ``SHORT`` below (``-o`` for ``--output`` in every stage), plus the class's
   own ``SHORT`` mapping; ``METAVAR`` names the values of a tuple (``{"resolution": ("W", "H")}``).
+
+A stage that writes declares its outputs in ``OUTPUTS`` (field name → ``"file"``, ``"folder"``
+or ``"stem"``, a stem being STEM.md and STEM.csv); `check_outputs` checks them all before the
+stage's work starts (lftools.atomic.check_output_path), and lftools.cli calls it.
 """
 from __future__ import annotations
 
@@ -28,7 +32,12 @@ import typing
 from pathlib import Path
 
 from lftools import __version__
-from lftools.atomic import atomic_write_text
+from lftools.atomic import atomic_write_text, check_output_path
+
+OUTPUT_KINDS = ("file", "folder", "stem")
+"""How a Config's OUTPUTS entry is written: one file, files in a folder, STEM.md and STEM.csv."""
+STEM_SUFFIXES = (".md", ".csv")
+"""The files of a "stem" output (Table 1: lftools.codec.table)."""
 
 SHORT = {"output": "-o"}
 """Short aliases every stage shares (field name → flag); a Config's own SHORT adds to them."""
@@ -99,10 +108,13 @@ def add_config_args(parser: argparse.ArgumentParser, cls) -> None:
     positional, flags = tuple(getattr(cls, "POSITIONAL", ())), tuple(getattr(cls, "FLAGS", ()))
     short, metavars = {**SHORT, **getattr(cls, "SHORT", {})}, dict(getattr(cls, "METAVAR", {}))
     for what, given in (("POSITIONAL", positional), ("FLAGS", flags), ("METAVAR", metavars),
-                        ("SHORT", getattr(cls, "SHORT", {}))):
+                        ("SHORT", getattr(cls, "SHORT", {})), ("OUTPUTS", getattr(cls, "OUTPUTS", {}))):
         unknown = [n for n in given if n not in names]
         if unknown:
             raise TypeError(f"{cls.__module__}.{cls.__qualname__}.{what} names no field {unknown[0]!r}")
+    odd = {n: k for n, k in getattr(cls, "OUTPUTS", {}).items() if k not in OUTPUT_KINDS}
+    if odd:
+        raise TypeError(f"{cls.__module__}.{cls.__qualname__}.OUTPUTS: kinds are {OUTPUT_KINDS}, not {odd}")
     for f in dataclasses.fields(cls):
         where = f"{cls.__qualname__}.{f.name}"
         typ, optional = _strip_none(hints[f.name])
@@ -173,6 +185,28 @@ def config_from_args(cls, ns: argparse.Namespace):
             v = tuple(v)
         values[f.name] = v
     return cls(**values)
+
+
+def output_paths(cfg) -> list[tuple[Path, bool]]:
+    """(path, is a folder) of every output a stage's Config names (its class's OUTPUTS; a
+    None or empty value writes nothing): a stem gives its STEM.md and STEM.csv."""
+    out = []
+    for name, kind in getattr(type(cfg), "OUTPUTS", {}).items():
+        value = getattr(cfg, name)
+        if value is None:
+            continue
+        if kind == "stem":
+            out += [(Path(value).with_suffix(x), False) for x in STEM_SUFFIXES]
+        else:
+            out.append((Path(value), kind == "folder"))
+    return out
+
+
+def check_outputs(cfg) -> None:
+    """Refuse, before the stage's work, any output of `cfg` that cannot be written: an
+    OutputError naming the path (lftools.atomic.check_output_path)."""
+    for path, folder in output_paths(cfg):
+        check_output_path(path, folder=folder)
 
 
 def save_config(cfg, path, **extra) -> None:

@@ -22,6 +22,7 @@ HELP = "compress every model's fields (block vectors, tree VQ, entropy-coded ind
 @dataclass
 class Config:
     POSITIONAL = ("fields",)
+    OUTPUTS = {"output": "file", "table": "stem"}
 
     fields: Path
     """Fields container to compress (from `lftools bake`)."""

@@ -29,6 +29,8 @@ HELP = "plan, bake, render and verify every corpus scene (lftools/scene/corpus.p
 
 @dataclass
 class Config:
+    OUTPUTS = {"output": "folder"}
+
     output: Path = Path("out/corpus")
     """Folder for results.json, chart.png and, per scene, its scene, plan and planned scene."""
     scenes: list[str] = field(default_factory=list)

@@ -15,6 +15,7 @@ HELP = ("write every slab as sub-aperture views other light field tools read (HC
 @dataclass
 class Config:
     POSITIONAL = ("input",)
+    OUTPUTS = {"output": "folder"}
 
     input: Path
     """Fields container (out/fields.h5) or compressed container (out/compressed.h5, decoded)."""

@@ -21,6 +21,7 @@ HELP = "choose every model's slabs, uv/st resolution, diffuse channel and codec 
 @dataclass
 class Config:
     POSITIONAL = ("scene",)
+    OUTPUTS = {"output": "file", "scene_out": "file"}
 
     scene: Path
     """Scene file (TOML or JSON) to plan for."""

@@ -14,6 +14,7 @@ HELP = "render the scene's frames from light fields alone (no mesh is read)"
 @dataclass
 class Config:
     POSITIONAL = ("container", "scene")
+    OUTPUTS = {"output": "folder", "animation": "file"}
 
     container: Path
     """Fields container (out/fields.h5) or compressed container (out/compressed.h5)."""

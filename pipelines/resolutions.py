@@ -57,6 +57,7 @@ VARIANTS = {"paper": lambda m: None, "column-st8": _col8, "column-st8+limbs-uv2"
 @dataclass
 class Config:
     POSITIONAL = ("scene",)
+    OUTPUTS = {"output": "folder"}
 
     scene: Path = Path("out/scenes/benchmark/scene.toml")
     """Scene file whose models the variants edit (the benchmark's)."""
@@ -76,6 +77,7 @@ def _stage(*argv) -> int:
 def main(cfg: Config) -> int:
     import tomli_w
 
+    from lftools.atomic import atomic_write_text
     from lftools.errors import ConfigError
     from lftools.fields.container import read_fields
     from lftools.fields.load import describe_fields
@@ -95,7 +97,7 @@ def main(cfg: Config) -> int:
         for m in d["models"].values():  # keep mesh paths valid from the new folder
             if "mesh" in m:
                 m["mesh"] = str((Path(cfg.scene).parent / m["mesh"]).resolve())
-        (out / "scene.toml").write_text(tomli_w.dumps(d))
+        atomic_write_text(out / "scene.toml", tomli_w.dumps(d))
         fields = out / "fields.h5"
         rc = _stage("bake", out / "scene.toml", "-o", fields) or \
             _stage("verify", out / "scene.toml", "--fields", fields, "-o", out / "verify", "--no-sheets")
@@ -109,6 +111,6 @@ def main(cfg: Config) -> int:
         rows.append(row)
         print(json.dumps(row), flush=True)
         fields.unlink()  # hundreds of MB each; the report stays
-    (cfg.output / "results.json").write_text(json.dumps(rows, indent=2) + "\n")
+    atomic_write_text(cfg.output / "results.json", json.dumps(rows, indent=2) + "\n")
     save_config(cfg, cfg.output / "resolutions.config.json")
     return 0

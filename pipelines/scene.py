@@ -32,6 +32,7 @@ SceneName = typing.Literal[SCENES]
 class Config:
     POSITIONAL = ("name",)
     METAVAR = {"resolution": ("W", "H")}
+    OUTPUTS = {"output": "folder"}
 
     name: SceneName = "benchmark"
     """Built-in scene to write (benchmark, or a corpus scene: lftools/scene/corpus.py)."""

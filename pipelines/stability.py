@@ -21,6 +21,7 @@ HELP = "sweep one parameter at a time into trouble (PSNR, shadow IoU vs the grou
 @dataclass
 class Config:
     METAVAR = {"resolution": ("W", "H")}
+    OUTPUTS = {"output": "folder"}
 
     output: Path = Path("out/stability")
     """Folder for results.json and one PNG chart per sweep."""

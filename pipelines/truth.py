@@ -12,6 +12,7 @@ HELP = "render the scene's frames from the posed meshes (open3d ray casting): th
 @dataclass
 class Config:
     POSITIONAL = ("scene",)
+    OUTPUTS = {"output": "folder", "animation": "file"}
 
     scene: Path
     """Scene file (TOML) to render."""

@@ -17,6 +17,7 @@ HELP = "render both ways (ground truth and light field) and write a PSNR / shado
 @dataclass
 class Config:
     POSITIONAL = ("scene",)
+    OUTPUTS = {"output": "folder", "table": "stem"}
 
     scene: Path
     """Scene file to verify."""

@@ -139,7 +139,8 @@ def test_library_imports_no_stage_and_no_experiment():
 
 def test_registry_and_errors_are_leaves():
     for leaf in ("lftools.registry", "lftools.errors", "lftools.atomic", "lftools._exports"):
-        assert GRAPH[leaf] <= {"lftools"}, f"{leaf} imports {sorted(GRAPH[leaf])}"
+        allowed = {"lftools", "lftools.errors"} if leaf == "lftools.atomic" else {"lftools"}  # atomic raises OutputError
+        assert GRAPH[leaf] <= allowed, f"{leaf} imports {sorted(GRAPH[leaf])}"
 
 
 @pytest.mark.parametrize("package", sorted(m for m in MODULES if _is_package(m) and m.startswith("lftools.")))
