@@ -23,14 +23,16 @@ def _load(name):
         raise
 
 
-def build_parser() -> tuple[argparse.ArgumentParser, dict]:
-    """The `lftools` parser and the stage modules it knows (name → module)."""
+def build_parser(only: str | None = None) -> tuple[argparse.ArgumentParser, dict]:
+    """The `lftools` parser and the stage modules it knows (name → module); `only`: just
+    that stage's subcommand (a command line naming a stage imports no other stage module:
+    `lftools bake` refuses an impossible scene well within a second)."""
     from pipelines.common import add_config_args
 
     parser = argparse.ArgumentParser(prog="lftools", description="Light fields of dynamic scenes: bake, compress, render, verify.")
     sub = parser.add_subparsers(dest="stage", required=True)
     mods = {}
-    for name in STAGES:
+    for name in (only,) if only in STAGES else STAGES:
         mod = _load(name)
         if mod is None:
             continue
@@ -43,8 +45,9 @@ def parse_args(argv=None):
     """(stage name, stage module, its Config) of a command line; argparse exits on a bad one."""
     from pipelines.common import config_from_args
 
-    parser, mods = build_parser()
-    ns = parser.parse_args(argv)
+    args = sys.argv[1:] if argv is None else list(argv)
+    parser, mods = build_parser(args[0] if args else None)
+    ns = parser.parse_args(args)
     mod = mods[ns.stage]
     return ns.stage, mod, config_from_args(mod.Config, ns)
 

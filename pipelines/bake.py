@@ -21,14 +21,20 @@ class Config:
     """Bake only these models (default: all)."""
     bare_cast: bool = False
     """Afterwards cast the same rays with a bare cast_rays loop and report both rates."""
+    scheduler: str | None = None
+    """Dask scheduler address (tcp://HOST:PORT): bake the slab chunks on that cluster."""
+    workers: int = 0
+    """Start a Dask LocalCluster of this many worker processes here (0: bake in process)."""
 
 
 def main(cfg: Config) -> int:
     import json
+    import sys
 
-    from lftools.fields.bake import bake_model
+    from lftools.atomic import check_output_path
     from lftools.errors import ConfigError
-    from lftools.fields.container import Fields, write_fields
+    from lftools.fields.estimate import bake_estimate
+    from lftools.fields.stream import bake_to_file
     from lftools.scene.meshes import load_mesh
     from lftools.scene.model import read_scene
 
@@ -40,28 +46,20 @@ def main(cfg: Config) -> int:
     if unknown:
         raise ConfigError(f"no model named {unknown[0]!r} in {cfg.scene.name}")
     models = [scene.models[n] for n in names]
+    est = bake_estimate(models)
+    print(f"lftools bake: {est.line()}", file=sys.stderr)
+    check_output_path(cfg.output, need_bytes=est.output_bytes + est.scratch_bytes)  # before any work
     meshes = {m.name: load_mesh(m) for m in models}  # fail on a bad mesh before any work
-    total = 0
-    from lftools.fields.bake import model_box, make_slabs
-
-    for m in models:
-        c, h = model_box(*meshes[m.name].bounds)
-        total += sum(s.rays for s in make_slabs(c, h, m.bake.slabs, m.bake.uv, m.bake.st, m.bake.st_distance).values())
     t0 = time.perf_counter()
-    out = {}
-    per_model = {}
-    with progress(total=total, desc="bake rays", unit="ray") as bar:
-        for m in models:
-            bar.set_postfix_str(m.name)
-            t = time.perf_counter()
-            out[m.name] = bake_model(m, meshes[m.name], progress=bar.update)
-            per_model[m.name] = {"seconds": time.perf_counter() - t, "rays": out[m.name].rays, "triangles": len(meshes[m.name].triangles)}
+    with cluster_runner(cfg.scheduler, cfg.workers) as runner, progress(total=est.rays, desc="bake rays", unit="ray") as bar:
+        per_model = bake_to_file(cfg.output, scene.name, {"ambient": scene.ambient, "scene_file": str(cfg.scene)}, models,
+                                 meshes, runner=runner, progress=bar.update)
     seconds = time.perf_counter() - t0
-    fields = Fields(models=out, scene_name=scene.name, attrs={"ambient": scene.ambient, "scene_file": str(cfg.scene)})
-    write_fields(cfg.output, fields)
-    stats = {"seconds": seconds, "rays": total, "rays_per_second": total / max(seconds, 1e-9), "models": per_model}
+    total = est.rays
+    stats = {"seconds": seconds, "rays": total, "rays_per_second": total / max(seconds, 1e-9), "models": per_model,
+             "estimate": {"output_bytes": est.output_bytes, "scratch_bytes": est.scratch_bytes, "seconds": est.seconds}}
     if cfg.bare_cast:
-        bare = bare_cast_seconds(models, meshes, out, bar_total=total)
+        bare = bare_cast_seconds(models, meshes, bar_total=total)
         stats.update(bare_cast_seconds=bare, bare_rays_per_second=total / bare, bake_over_bare=bare / seconds)
     save_config(cfg, cfg.output.with_suffix(".config.json"), stats=stats)
     line = {"output": str(cfg.output), "seconds": round(seconds, 2), "rays": total,
@@ -74,13 +72,32 @@ def main(cfg: Config) -> int:
     return 0
 
 
-def bare_cast_seconds(models, meshes, baked, bar_total: int) -> float:
+def cluster_runner(scheduler: str | None, workers: int):
+    """A context giving the bake's chunk runner: in process (no Dask import) unless a
+    scheduler address or a number of local workers is given (lftools.cluster)."""
+    import contextlib
+
+    if not scheduler and not workers:
+        from lftools.fields.stream import SerialRunner
+
+        return contextlib.nullcontext(SerialRunner())
+    from lftools.cluster import dask_client, DaskRunner
+
+    @contextlib.contextmanager
+    def runner():
+        with dask_client(scheduler, workers) as client:
+            yield DaskRunner(client)
+
+    return runner()
+
+
+def bare_cast_seconds(models, meshes, bar_total: int) -> float:
     """Seconds of a bare RaycastingScene.cast_rays loop over exactly the rays the bake cast
     (rays generated before the clock starts: this is the ray casting alone)."""
     import numpy as np
     import open3d as o3d
 
-    from lftools.fields.bake import BATCH_RAYS, raycasting_scene
+    from lftools.fields.bake import BATCH_RAYS, model_layout, raycasting_scene
 
     from .common import progress
 
@@ -88,8 +105,8 @@ def bare_cast_seconds(models, meshes, baked, bar_total: int) -> float:
     with progress(total=bar_total, desc="bare cast_rays", unit="ray") as bar:
         for m in models:
             scene = raycasting_scene(meshes[m.name])
-            for sf in baked[m.name].slabs.values():
-                o, d, _ = sf.slab.grid_rays()
+            for slab in model_layout(m, meshes[m.name])[1].values():
+                o, d, _ = slab.grid_rays()
                 rays = np.concatenate([o, d], axis=-1).reshape(-1, 6).astype(np.float32)
                 t = time.perf_counter()
                 for i in range(0, len(rays), BATCH_RAYS):

@@ -7,7 +7,9 @@ resolved config, and the run's timings: ``stats.models.NAME.train_s`` / ``encode
 Per-model block shape and codewords come from the scene file's [models.NAME.codec]
 (`--scene`, default: the fields container's `scene_file` attribute); `--block` and
 `--codewords` override them per model. Models run in `--workers` (2) forked processes with
-one BLAS/OpenMP thread each, largest first; `--workers 1` runs them in process on both cores.
+one BLAS/OpenMP thread each, largest first; `--workers 1` runs them in process on both cores. `--scheduler ADDRESS` (or `local`: a Dask
+LocalCluster of `--workers` processes here) runs one task per model on a Dask cluster
+(lftools.cluster); the container's bytes are the same.
 """
 from __future__ import annotations
 
@@ -53,13 +55,16 @@ class Config:
     """Seed of training samples and k-means; results depend on it."""
     workers: int = 2
     """Models compressed at once, in forked processes (one BLAS thread each); 1 = in process."""
+    scheduler: str | None = None
+    """Dask scheduler address (tcp://HOST:PORT), or 'local' for a LocalCluster of --workers processes: one task per model."""
 
 
 def main(cfg: Config) -> int:
     import json
 
     from lftools.atomic import atomic_write_text
-    from lftools.codec.compress import compress_models, only_models, resolve_codecs, scene_codec_settings
+    from lftools.codec.compress import (compress_models, compressed_fields, largest_first, only_models, resolve_codecs,
+                                        scene_codec_settings)
     from lftools.codec.container import RUN_STATS, write_compressed
     from lftools.codec.table import COLUMNS, TABLE_NOTES, container_table, format_csv, format_markdown
     from lftools.fields.container import read_fields
@@ -67,7 +72,8 @@ def main(cfg: Config) -> int:
     from .common import progress, save_config
 
     t0 = time.perf_counter()
-    fields = only_models(read_fields(cfg.fields), cfg.models, cfg.fields.name)
+    # On a cluster the tasks read their model from the file; here only its layout is read.
+    fields = only_models(read_fields(cfg.fields, arrays=not cfg.scheduler), cfg.models, cfg.fields.name)
     settings, source, note = scene_codec_settings(fields, cfg.scene)
     if note:
         print(f"lftools compress: note: {note}", file=sys.stderr)
@@ -80,7 +86,14 @@ def main(cfg: Config) -> int:
             if status is None:
                 bar.update(1)
 
-        cf = compress_models(fields, codecs, workers=cfg.workers, progress=report)
+        if cfg.scheduler:
+            from lftools.cluster import compress_on_cluster, dask_client
+
+            with dask_client(cfg.scheduler, cfg.workers) as client:
+                done = compress_on_cluster(client, cfg.fields, largest_first(fields), codecs, progress=report)
+            cf = compressed_fields(fields, done)
+        else:
+            cf = compress_models(fields, codecs, workers=cfg.workers, progress=report)
     write_compressed(cfg.output, cf)
     rows = container_table(cf)
     if cfg.table:

@@ -119,7 +119,7 @@ def _compress_parallel(fields: Fields, codecs: dict, workers: int, progress) -> 
     from concurrent.futures import ProcessPoolExecutor, as_completed
 
     _JOB.update(fields=fields, codecs=codecs)
-    order = sorted(fields.models, key=lambda n: -fields.models[n].rays)
+    order = largest_first(fields)
     out = {}
     try:
         with ProcessPoolExecutor(max_workers=workers, mp_context=mp.get_context("fork")) as pool:
@@ -148,5 +148,16 @@ def compress_models(fields: Fields, codecs: dict, *, workers: int = DEFAULT_WORK
                 progress(name, None)
     else:
         out = _compress_parallel(fields, codecs, workers, progress)
+    return compressed_fields(fields, out)
+
+
+def largest_first(fields: Fields) -> list:
+    """The model names of `fields`, most rays first (the order models are handed out)."""
+    return sorted(fields.models, key=lambda n: -fields.models[n].rays)
+
+
+def compressed_fields(fields: Fields, models: dict) -> CompressedFields:
+    """The CompressedFields of `models` (name → CompressedModel) in the fields' model order,
+    with the fields' root attributes (less format, version and tool)."""
     attrs = {k: v for k, v in fields.attrs.items() if k not in ("format", "version", "tool")}
-    return CompressedFields({n: out[n] for n in fields.models}, fields.scene_name, attrs)
+    return CompressedFields({n: models[n] for n in fields.models}, fields.scene_name, attrs)

@@ -16,7 +16,8 @@ from lftools.scene.model import Model
 from lftools.fields.slabs import Slab, make_slabs, model_box, oct_encode
 
 BATCH_RAYS = 1 << 21
-"""Rays per cast_rays call: large enough to amortise the call, small enough for memory (~200 MB)."""
+"""Rays per chunk (one cast_rays call; at least one st view): large enough to amortise the
+call, small enough for memory (about 56 bytes a ray while a chunk is baked: ~120 MB)."""
 DEPTH_MIN_STEP_FRACTION = 1e-6
 """Smallest depth step, × the slab's st distance D: a flat model's depths differ only by the
 float32 rounding of t_hit (~1e-7 × t), which must not be spread over the whole code range
@@ -45,7 +46,39 @@ def cast(scene, origins: np.ndarray, dirs: np.ndarray) -> dict:
 
 def bake_slab(scene, mesh: MeshData, model: Model, slab: Slab, *, depth_bits: int = 8, diffuse: str = "ratio",
               progress=None, engine: str = "numba") -> SlabFields:
-    """Bake one slab. `progress(n_rays)` is called after each batch.
+    """Bake one slab in memory, chunk by chunk (`bake_chunk`). `progress(n_rays)` is called after each chunk."""
+    shape = slab.shape
+    ambient = np.zeros(shape + (3,), np.uint8)
+    diff = np.zeros(shape if diffuse == "ratio" else shape + (2,), np.uint8)
+    depth_f = np.full(shape, np.nan, np.float32)
+    for si, ti in st_chunks(slab):
+        ambient[si, ti], diff[si, ti], depth_f[si, ti] = bake_chunk(scene, mesh, model, slab, si, ti, diffuse=diffuse, engine=engine)
+        if progress is not None:
+            progress(depth_f[si, ti].size)
+    depth, offset, scale = quantize_depth(depth_f, slab, depth_bits)
+    return SlabFields(slab, ambient, diff, depth, offset, scale, depth_bits)
+
+
+def st_chunks(slab: Slab, max_rays: int | None = None) -> list[tuple[slice, slice]]:
+    """The slab's st views in chunks of at most `max_rays` (default BATCH_RAYS) rays (but at least one view):
+    (s rows, t columns) slices, whole rows of s while a row fits, else runs of t within
+    one row; in s-major order, covering every view once."""
+    max_rays = BATCH_RAYS if max_rays is None else max_rays
+    ns, nt, nu, nv = slab.shape
+    view = nu * nv
+    if nt * view <= max_rays:
+        rows = max(1, max_rays // (nt * view))
+        return [(slice(s0, min(ns, s0 + rows)), slice(0, nt)) for s0 in range(0, ns, rows)]
+    cols = max(1, max_rays // view)
+    return [(slice(s, s + 1), slice(t0, min(nt, t0 + cols))) for s in range(ns) for t0 in range(0, nt, cols)]
+
+
+def bake_chunk(scene, mesh: MeshData, model: Model, slab: Slab, s_index: slice, t_index: slice, *, diffuse: str = "ratio",
+               engine: str = "numba") -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The fields of st rows `s_index` × columns `t_index` of `slab`: ambient (ns, nt, Nu, Nv, 3)
+    uint8, diffuse (ns, nt, Nu, Nv) or (..., 2) uint8, depth (ns, nt, Nu, Nv) float32
+    metres from the uv crossing (NaN = MISS). Every ray is computed on its own, so chunks
+    give the same values as the whole slab.
 
     engine 'numba' generates rays and shades hits in lftools.fields.bake_kernels (meshes with texture
     images fall back to numpy); 'numpy' is the reference it is tested against. Both shade
@@ -53,53 +86,43 @@ def bake_slab(scene, mesh: MeshData, model: Model, slab: Slab, *, depth_bits: in
     """
     from lftools.fields import bake_kernels as bake_fast
 
-    ns, nt, nu, nv = slab.shape
-    shape = slab.shape
-    ambient = np.zeros(shape + (3,), np.uint8)
-    diff = np.zeros(shape if diffuse == "ratio" else shape + (2,), np.uint8)
-    depth_f = np.full(shape, np.nan, np.float32)
-    rows = max(1, BATCH_RAYS // (nt * nu * nv))
+    _, _, nu, nv = slab.shape
+    ss, ts = slab.sample_coords("st")
+    shape = (len(ss[s_index]), len(ts[t_index]), nu, nv)
+    n = int(np.prod(shape))
+    ambient = np.zeros((n, 3), np.uint8)
+    diff = np.zeros((n, 1 if diffuse == "ratio" else 2), np.uint8)
+    depth_f = np.full(n, np.nan, np.float32)
     if engine == "numba" and bake_fast.supported(mesh):
-        _bake_slab_fast(scene, mesh, model, slab, diffuse, rows, ambient, diff, depth_f, progress)
-        depth, offset, scale = quantize_depth(depth_f, slab, depth_bits)
-        return SlabFields(slab, ambient, diff, depth, offset, scale, depth_bits)
-    for s0 in range(0, ns, rows):
-        sl = slice(s0, min(ns, s0 + rows))
-        o, d, length = slab.grid_rays(sl)
-        o, d, length = o.reshape(-1, 3), d.reshape(-1, 3), length.reshape(-1)
-        hit = cast(scene, o, d)
-        t = hit["t_hit"]
-        ok = np.isfinite(t)
-        idx = np.flatnonzero(ok)
-        p = o[idx] + t[idx, None] * d[idx]
-        n, albedo = surface_at(mesh, model, hit["prim"][idx].astype(np.int64), hit["bary"][idx].astype(np.float64), p)
-        blk_amb = np.zeros((len(t), 3), np.uint8)
-        blk_amb[idx] = np.rint(albedo * 255)
-        ambient[sl] = blk_amb.reshape(ambient[sl].shape)
-        if diffuse == "ratio":
-            r = np.zeros(len(t), np.uint8)
-            r[idx] = np.rint(np.minimum(shading.lambert_array(n, d[idx]), 1.0) * 255)
-        else:
-            r = np.zeros((len(t), 2), np.uint8)
-            r[idx] = np.rint((oct_encode(n) + 1) * 127.5)
-        diff[sl] = r.reshape(diff[sl].shape)
-        dep = np.full(len(t), np.nan, np.float32)
-        dep[idx] = t[idx] - length[idx]
-        depth_f[sl] = dep.reshape(depth_f[sl].shape)
-        if progress is not None:
-            progress(len(t))
-    depth, offset, scale = quantize_depth(depth_f, slab, depth_bits)
-    return SlabFields(slab, ambient, diff, depth, offset, scale, depth_bits)
+        _shade_fast(scene, mesh, model, slab, ss[s_index], ts[t_index], diffuse, ambient, diff, depth_f)
+    else:
+        _shade_numpy(scene, mesh, model, slab, s_index, t_index, diffuse, ambient, diff, depth_f)
+    return (ambient.reshape(shape + (3,)), diff.reshape(shape if diffuse == "ratio" else shape + (2,)),
+            depth_f.reshape(shape))
 
 
-def _bake_slab_fast(scene, mesh, model, slab, diffuse, rows, ambient, diff, depth_f, progress):
+def _shade_numpy(scene, mesh, model, slab, s_index, t_index, diffuse, ambient, diff, depth_f):
+    o, d, length = slab.grid_rays(s_index)
+    o, d, length = o[:, t_index].reshape(-1, 3), d[:, t_index].reshape(-1, 3), length[:, t_index].reshape(-1)
+    hit = cast(scene, o, d)
+    t = hit["t_hit"]
+    idx = np.flatnonzero(np.isfinite(t))
+    p = o[idx] + t[idx, None] * d[idx]
+    n, albedo = surface_at(mesh, model, hit["prim"][idx].astype(np.int64), hit["bary"][idx].astype(np.float64), p)
+    ambient[idx] = np.rint(albedo * 255)
+    if diffuse == "ratio":
+        diff[idx, 0] = np.rint(np.minimum(shading.lambert_array(n, d[idx]), 1.0) * 255)
+    else:
+        diff[idx] = np.rint((oct_encode(n) + 1) * 127.5)
+    depth_f[idx] = t[idx] - length[idx]
+
+
+def _shade_fast(scene, mesh, model, slab, ss, ts, diffuse, ambient, diff, depth_f):
     import open3d as o3d
 
     from lftools.fields import bake_kernels as bake_fast
 
-    ns, nt, nu, nv = slab.shape
     us, vs = slab.sample_coords("uv")
-    ss, ts = slab.sample_coords("st")
     tex = model.texture
     empty = np.zeros((1, 3))
     mesh_args = (mesh.vertices, mesh.triangles, mesh.normals if mesh.normals is not None else empty, mesh.normals is not None,
@@ -107,55 +130,89 @@ def _bake_slab_fast(scene, mesh, model, slab, diffuse, rows, ambient, diff, dept
                  shading.TEXTURE_KINDS[None if tex is None else tex.kind], 1.0 if tex is None else float(tex.scale),
                  1 if tex is None else int(tex.axis), np.asarray(tex.colors[0] if tex else (1, 1, 1), np.float64),
                  np.asarray(tex.colors[1] if tex else (1, 1, 1), np.float64), diffuse == "normal")
-    center = np.asarray(slab.center, np.float64)
-    for s0 in range(0, ns, rows):
-        sl = slice(s0, min(ns, s0 + rows))
-        n = (sl.stop - sl.start) * nt * nu * nv
-        rays = np.empty((n, 6), np.float32)
-        length = np.empty(n, np.float64)
-        bake_fast.gen_rays(center, slab.axis, float(slab.sign), slab.distance, ss[sl], ts, us, vs, rays, length)
-        out = scene.cast_rays(o3d.core.Tensor.from_numpy(rays))
-        bake_fast.shade_hits(rays, length, out["t_hit"].numpy(), out["primitive_ids"].numpy(), out["primitive_uvs"].numpy(),
-                             *mesh_args, ambient[sl].reshape(n, 3), diff[sl].reshape(n, -1), depth_f[sl].reshape(n))
-        if progress is not None:
-            progress(n)
+    n = len(depth_f)
+    rays = np.empty((n, 6), np.float32)
+    length = np.empty(n, np.float64)
+    bake_fast.gen_rays(np.asarray(slab.center, np.float64), slab.axis, float(slab.sign), slab.distance, ss, ts, us, vs, rays, length)
+    out = scene.cast_rays(o3d.core.Tensor.from_numpy(rays))
+    bake_fast.shade_hits(rays, length, out["t_hit"].numpy(), out["primitive_ids"].numpy(), out["primitive_uvs"].numpy(),
+                         *mesh_args, ambient, diff, depth_f)
+
+
+def depth_reach(slab: Slab, s_index: slice = slice(None), t_index: slice = slice(None)) -> np.ndarray:
+    """(ns, nt, Nu, Nv) bool over st rows `s_index` × columns `t_index`: the rays a lookup
+    can reach, obliqueness |d_b/d_a| <= DEPTH_RANGE_OBLIQUENESS, i.e. |s - u| and |t - v|
+    both within DEPTH_RANGE_OBLIQUENESS × D (separable masks)."""
+    us, vs = slab.sample_coords("uv")
+    ss, ts = slab.sample_coords("st")
+    lim = DEPTH_RANGE_OBLIQUENESS * slab.distance
+    su = np.abs(ss[s_index, None] - us[None, :]) <= lim  # (ns, Nu)
+    tv = np.abs(ts[t_index, None] - vs[None, :]) <= lim  # (nt, Nv)
+    return su[:, None, :, None] & tv[None, :, None, :]
+
+
+class DepthRange:
+    """Running min and max of depths in metres, over the reachable hits and over all hits,
+    fed chunk by chunk (`add`); `quantizer` then gives the slab's (offset, scale), the
+    same as over the whole slab at once."""
+
+    def __init__(self):
+        self.rel = [np.inf, -np.inf]
+        self.all = [np.inf, -np.inf]
+
+    def add(self, depth_f: np.ndarray, reach: np.ndarray) -> None:
+        """depth_f: float32 metres, NaN = MISS; reach: depth_reach of the same rays."""
+        fin = np.isfinite(depth_f)
+        for acc, vals in ((self.rel, depth_f[reach & fin]), (self.all, depth_f[fin])):
+            if vals.size:
+                acc[0], acc[1] = min(acc[0], float(vals.min())), max(acc[1], float(vals.max()))
+
+    def quantizer(self, slab: Slab, bits: int) -> tuple[float, float]:
+        """(offset lo, scale) in metres: codes 0..2**bits-2 span the reachable hits (all hits
+        when none is reachable; 0 when there is no hit)."""
+        miss = (1 << bits) - 1
+        lo, hi = self.rel if self.rel[0] <= self.rel[1] else self.all
+        lo, hi = (lo, hi) if lo <= hi else (0.0, 0.0)
+        return lo, max((hi - lo) / (miss - 1), DEPTH_MIN_STEP_FRACTION * slab.distance)
+
+
+def depth_codes(depth_f: np.ndarray, lo: float, scale: float, bits: int) -> np.ndarray:
+    """Depth in metres (NaN = MISS) → codes of `bits` bits (uint8, uint16 above 8): round((d - lo) / scale)
+    clipped to 0..2**bits-2; 2**bits - 1 at MISS."""
+    miss = (1 << bits) - 1
+    dtype = np.uint8 if bits <= 8 else np.uint16
+    fin = np.isfinite(depth_f)
+    q = np.full(depth_f.shape, miss, dtype)
+    q[fin] = np.clip(np.rint((depth_f[fin] - lo) / scale), 0, miss - 1).astype(dtype)
+    return q
 
 
 def quantize_depth(depth_f: np.ndarray, slab: Slab, bits: int) -> tuple[np.ndarray, float, float]:
     """Depth in metres (NaN = MISS) → codes; codes 0..2**bits-2 span the relevant hits."""
-    miss = (1 << bits) - 1
-    # Range over the rays a lookup can reach: obliqueness |d_b/d_a| <= DEPTH_RANGE_OBLIQUENESS,
-    # i.e. |s - u| and |t - v| both within DEPTH_RANGE_OBLIQUENESS × D (separable masks).
-    us, vs = slab.sample_coords("uv")
-    ss, ts = slab.sample_coords("st")
-    lim = DEPTH_RANGE_OBLIQUENESS * slab.distance
-    su = np.abs(ss[:, None] - us[None, :]) <= lim  # (Ns, Nu)
-    tv = np.abs(ts[:, None] - vs[None, :]) <= lim  # (Nt, Nv)
-    rel = su[:, None, :, None] & tv[None, :, None, :]
-    fin = np.isfinite(depth_f)
-    vals = depth_f[rel & fin]
-    if vals.size == 0:
-        vals = depth_f[fin]
-    lo, hi = (float(vals.min()), float(vals.max())) if vals.size else (0.0, 0.0)
-    scale = max((hi - lo) / (miss - 1), DEPTH_MIN_STEP_FRACTION * slab.distance)
-    dtype = np.uint8 if bits <= 8 else np.uint16
-    q = np.full(depth_f.shape, miss, dtype)
-    q[fin] = np.clip(np.rint((depth_f[fin] - lo) / scale), 0, miss - 1).astype(dtype)
-    return q, lo, scale
+    rng = DepthRange()
+    rng.add(depth_f, depth_reach(slab))
+    lo, scale = rng.quantizer(slab, bits)
+    return depth_codes(depth_f, lo, scale, bits), lo, scale
 
 
-def bake_model(model: Model, mesh: MeshData, *, progress=None, slab_done=None) -> ModelFields:
-    """Bake every slab of `model` from `mesh` (model frame). Returns its ModelFields."""
+def model_layout(model: Model, mesh: MeshData) -> tuple[ModelFields, dict]:
+    """(the model's ModelFields without slabs, its slabs name → Slab) for `mesh` (model frame)."""
     b = model.bake
     bmin, bmax = mesh.bounds
     center, half = model_box(bmin, bmax)
-    slabs = make_slabs(center, half, b.slabs, b.uv, b.st, b.st_distance)
-    scene = raycasting_scene(mesh)
     mf = ModelFields(name=model.name, bounds_min=bmin, bounds_max=bmax, center=center, half=half, diffuse_kind=b.diffuse,
                      bake={"slabs": list(b.slabs), "uv": list(b.uv), "st": list(b.st), "diffuse": b.diffuse,
                            "depth_bits": b.depth_bits, "st_distance": b.st_distance})
+    return mf, make_slabs(center, half, b.slabs, b.uv, b.st, b.st_distance)
+
+
+def bake_model(model: Model, mesh: MeshData, *, progress=None, slab_done=None) -> ModelFields:
+    """Bake every slab of `model` from `mesh` (model frame) in memory. Returns its ModelFields."""
+    mf, slabs = model_layout(model, mesh)
+    scene = raycasting_scene(mesh)
     for name, slab in slabs.items():
-        mf.slabs[name] = bake_slab(scene, mesh, model, slab, depth_bits=b.depth_bits, diffuse=b.diffuse, progress=progress)
+        mf.slabs[name] = bake_slab(scene, mesh, model, slab, depth_bits=model.bake.depth_bits, diffuse=model.bake.diffuse,
+                                   progress=progress)
         if slab_done is not None:
             slab_done(model.name, name)
     return mf

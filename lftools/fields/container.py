@@ -19,8 +19,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from lftools import __version__
-from lftools.containers import open_container, read_container, writing  # noqa: F401 - open_container: public name
+from lftools.containers import open_container, read_container  # noqa: F401 - open_container: public name
 from lftools.errors import ContainerError  # noqa: F401 - public name of this module
 from lftools.fields.slabs import SLAB_AXES, Slab
 
@@ -101,37 +100,11 @@ class Fields:
 
 
 def write_fields(path, fields: Fields, *, extra_attrs: dict | None = None) -> None:
-    """Write the fields container atomically, sealed with its checksum (formats/fields.md)."""
-    with writing(path) as f:
-        f.attrs["format"] = FIELDS_FORMAT
-        f.attrs["version"] = FIELDS_VERSION
-        f.attrs["tool"] = f"lftools {__version__}"
-        f.attrs["scene"] = fields.scene_name
-        for k, v in {**fields.attrs, **(extra_attrs or {})}.items():
-            if k not in ("format", "version", "tool", "scene"):  # this writer's own (a read file carries them)
-                f.attrs[k] = v
-        models = f.create_group("models")
-        for name, mf in fields.models.items():
-            g = models.create_group(name)
-            write_model_meta(g, mf)
-            sg = g.create_group("slabs")
-            for sname, sf in mf.slabs.items():
-                h = sg.create_group(sname)
-                write_slab_meta(h, sf)
-                for key, units in (("ambient", "albedo x 255, linear RGB"),
-                                   ("diffuse", "cos(theta) x 255" if mf.diffuse_kind == "ratio" else "octahedral normal, (o+1)/2 x 255, model frame"),
-                                   ("depth", "code q: offset + scale*q metres along the unit ray from its uv crossing; q == miss: no hit")):
-                    arr = getattr(sf, key)
-                    # track_times=False: no creation time in the file, so that the same bake
-                    # gives the same bytes (h5py's default today; explicit so it stays so)
-                    ds = h.create_dataset(key, data=arr, chunks=_chunks(arr.shape), compression=None, track_times=False)
-                    ds.attrs["axes"] = "s,t,u,v" + (",c" if arr.ndim == 5 else "")
-                    ds.attrs["units"] = units
+    """Write the fields container atomically, sealed with its checksum (formats/fields.md);
+    through lftools.fields.writer, which a streaming bake writes with too."""
+    from lftools.fields.writer import write_fields as write
 
-
-def _chunks(shape):
-    # One st view per chunk: the renderer and the image-codec baseline read views.
-    return (1, 1) + tuple(shape[2:])
+    write(path, fields, extra_attrs=extra_attrs)
 
 
 def write_model_meta(g, mf: ModelFields) -> None:
@@ -214,18 +187,29 @@ def check_depth_codes(r, where: str, depth: np.ndarray, depth_bits: int) -> None
         raise r.error(where, f"depth code {top} beyond the miss code {(1 << depth_bits) - 1} of {depth_bits}-bit depth")
 
 
-def read_fields(path) -> Fields:
+def read_fields(path, *, models=None, arrays: bool = True) -> Fields:
     """Read a fields container (versions 1 … FIELDS_VERSION); raises ContainerError with a
-    one-line message ``FILE: WHERE: WHAT`` (lftools.containers)."""
+    one-line message ``FILE: WHERE: WHAT`` (lftools.containers).
+
+    models: only these model names (in the file's order; a name the file lacks is an
+    error); arrays False: every slab's geometry and depth attributes, its arrays None (what
+    the compress stage needs to plan; a cluster's tasks then read one model each)."""
     with read_container(path, FIELDS_FORMAT, FIELDS_VERSION, sealed_since=SEALED_SINCE) as r:
-        models = {}
-        for mname, g in r.groups(r.f, "models"):
+        out = {}
+        groups = r.groups(r.f, "models")
+        missing = sorted(set(models or ()) - {n for n, _ in groups})
+        if missing:
+            raise r.error("models", f"no model named {missing[0]!r}")
+        for mname, g in groups:
+            if models is not None and mname not in models:
+                continue
             mf = read_model_meta(r, g, mname)
             for sname, h in r.groups(g, "slabs"):
                 slab, depth = read_slab_meta(r, h, sname, mf)
-                arrs = read_slab_arrays(r, h, slab, mf.diffuse_kind, depth["depth_bits"])
+                arrs = (read_slab_arrays(r, h, slab, mf.diffuse_kind, depth["depth_bits"]) if arrays
+                        else dict.fromkeys(("ambient", "diffuse", "depth")))
                 mf.slabs[sname] = SlabFields(slab, arrs["ambient"], arrs["diffuse"], arrs["depth"], **depth)
-            models[mname] = mf
+            out[mname] = mf
         scene = r.attr(r.f, "scene", str, optional=True, default="")
         attrs = r.plain_attrs(r.f, skip=("scene",))
-        return Fields(models=models, scene_name=scene, attrs=attrs)
+        return Fields(models=out, scene_name=scene, attrs=attrs)

@@ -222,13 +222,13 @@ def test_bad_command_lines_are_refused(argv, capsys):
 
 CONFIG_KEYS = {  # the keys of each stage's saved *.config.json "config" (commit 42c0cee; new ones appended after them)
     "scene": ["name", "output", "frames", "resolution"],
-    "bake": ["scene", "output", "models", "bare_cast"],
+    "bake": ["scene", "output", "models", "bare_cast", "scheduler", "workers"],
     "truth": ["scene", "output", "frames", "half", "png", "animation", "animation_fps", "animation_width"],
     "render": ["container", "scene", "output", "interp", "engine", "frames", "half", "animation", "animation_fps",
                "animation_width"],
     "verify": ["scene", "fields", "compressed", "output", "interp", "engine", "frames", "sheets", "table", "page", "charts"],
     "compress": ["fields", "output", "table", "scene", "models", "block", "codewords", "quantizer", "search", "coder",
-                 "depth_weight", "train_size", "beam", "seed", "workers"],
+                 "depth_weight", "train_size", "beam", "seed", "workers", "scheduler"],
     "plan": ["scene", "output", "scene_out", "target_psnr", "max_mb", "rounds"],
     "stability": ["output", "sweeps", "resolution", "engine"],
     "bench": ["output", "scene", "fields", "compressed", "work", "sections", "frames", "repeat", "rd_sweep", "rd_codewords",

@@ -59,7 +59,7 @@ resolution = [16, 12]
 DRIVER = """\
 import sys
 import lftools.codec.container as C
-import lftools.fields.container as F
+import lftools.fields.writer as W
 
 def announce(mod, name):
     real = getattr(mod, name)
@@ -68,7 +68,7 @@ def announce(mod, name):
         return real(*a, **k)
     setattr(mod, name, wrapped)
 
-announce(F, "write_fields")
+announce(W.FieldsWriter, "open")  # the bake streams into the container from its start
 announce(C, "write_compressed")
 from lftools.cli import main
 sys.exit(main(sys.argv[1:]))

@@ -1,0 +1,122 @@
+"""Dask for what outgrows one machine: the bake's slab chunks and the compress stage's models
+as tasks on a Dask cluster (`lftools bake|compress --scheduler ADDRESS`, or `--workers N`
+for a LocalCluster here). Workers compute and return arrays; this process writes the
+container, taking results in submission order, so the output's bytes are those of the
+in-process path. A worker that dies takes its running tasks with it and the scheduler runs
+them again elsewhere (distributed's `allowed_failures`); tasks carry their inputs (a chunk:
+the model and its mesh; a compressed model: the fields file's path and the model's name),
+so no lost worker holds data that cannot be recomputed. Compress tasks read the fields file
+themselves: on several machines it must be on a shared file system.
+
+Only this module imports dask (and only when a cluster is asked for).
+"""
+from __future__ import annotations
+
+import contextlib
+import hashlib
+from collections import deque
+
+from lftools.errors import ConfigError
+
+IN_FLIGHT_PER_WORKER = 2
+"""Bake chunks submitted ahead per worker: enough to keep every worker busy while this
+process writes, few enough to bound the results waiting here (a chunk is at most
+~BATCH_RAYS × 9 bytes, about 19 MB)."""
+CONNECT_TIMEOUT_S = 20
+"""Seconds to wait for a scheduler before giving up with a one-line error."""
+
+
+@contextlib.contextmanager
+def dask_client(scheduler: str | None = None, workers: int = 0):
+    """A distributed.Client of the scheduler at `scheduler`, or (scheduler None or 'local')
+    of a LocalCluster of `workers` (at least 1) single-threaded worker processes started
+    here and closed afterwards."""
+    from distributed import Client, LocalCluster
+
+    if scheduler and scheduler != "local":
+        try:
+            client = Client(scheduler, timeout=CONNECT_TIMEOUT_S)
+        except (OSError, TimeoutError, ValueError) as e:
+            raise ConfigError(f"--scheduler {scheduler}: cannot connect ({type(e).__name__}: {str(e).splitlines()[0] if str(e) else ''})") from None
+        with client:
+            yield client
+        return
+    with LocalCluster(n_workers=max(1, int(workers)), threads_per_worker=1, processes=True, dashboard_address=None) as cluster, \
+            Client(cluster) as client:
+        yield client
+
+
+def mesh_token(model, mesh) -> str:
+    """A short key for (model, mesh): what a worker's cached raycasting scene is for."""
+    h = hashlib.sha1(model.name.encode())
+    for a in (mesh.vertices, mesh.triangles):
+        h.update(a.tobytes())
+    return h.hexdigest()[:16]
+
+
+_SCENE: dict = {}
+
+
+def bake_chunk_task(token: str, model, mesh, slab, s_index, t_index):
+    """On a worker: lftools.fields.bake.bake_chunk with the worker's cached raycasting scene."""
+    from lftools.fields.bake import bake_chunk, raycasting_scene
+
+    if token not in _SCENE:
+        _SCENE.clear()  # one model's scene at a time
+        _SCENE[token] = raycasting_scene(mesh)
+    return bake_chunk(_SCENE[token], mesh, model, slab, s_index, t_index, diffuse=model.bake.diffuse)
+
+
+class DaskRunner:
+    """lftools.fields.stream's chunk runner on a Dask client."""
+
+    def __init__(self, client):
+        self.client = client
+        self.window = IN_FLIGHT_PER_WORKER * max(1, len(client.scheduler_info().get("workers", {})))
+
+    def chunks(self, model, mesh, slab, chunks):
+        """Yield ((s slice, t slice), (ambient, diffuse, depth_f)) for each chunk, in order,
+        at most `window` chunks in flight."""
+        token = mesh_token(model, mesh)
+        todo, pending = iter(chunks), deque()
+        while True:
+            while len(pending) < self.window:
+                c = next(todo, None)
+                if c is None:
+                    break
+                key = f"bake-{token}-{slab.name}-{'x'.join(map(str, slab.shape))}-{c[0].start}-{c[1].start}"
+                pending.append((c, self.client.submit(bake_chunk_task, token, model, mesh, slab, *c, key=key)))
+            if not pending:
+                return
+            c, fut = pending.popleft()
+            yield c, fut.result()
+            fut.release()
+
+
+def compress_model_task(fields_path: str, name: str, codec):
+    """On a worker: read model `name` from the fields container and compress it with one
+    BLAS/OpenMP thread (as the in-process path's forked workers do; the same bytes)."""
+    from threadpoolctl import threadpool_limits
+
+    from lftools.codec.container import compress_model
+    from lftools.fields.container import read_fields
+
+    with threadpool_limits(limits=1):
+        cm = compress_model(read_fields(fields_path, models=[name]).models[name], codec)
+    cm.quantizer = None  # in-memory training state: not worth sending back
+    return cm
+
+
+def compress_on_cluster(client, fields_path, names, codecs: dict, progress=None) -> dict:
+    """Model name → CompressedModel, one task per model, largest first is the caller's order
+    (`names`); progress(name, None) as each arrives."""
+    from distributed import as_completed
+
+    futs = {client.submit(compress_model_task, str(fields_path), n, codecs[n], key=f"compress-{n}-{codecs[n].seed}"): n
+            for n in names}
+    out = {}
+    for fut in as_completed(futs):
+        out[futs[fut]] = fut.result()
+        if progress:
+            progress(futs[fut], None)
+    return out
