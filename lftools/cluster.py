@@ -95,16 +95,11 @@ class DaskRunner:
 
 def compress_model_task(fields_path: str, name: str, codec):
     """On a worker: read model `name` from the fields container and compress it with one
-    BLAS/OpenMP thread (as the in-process path's forked workers do; the same bytes)."""
-    from threadpoolctl import threadpool_limits
-
-    from lftools.codec.container import compress_model
+    BLAS/OpenMP thread, as the in-process path's forked workers do (the same bytes)."""
+    from lftools.codec.compress import compress_single_threaded
     from lftools.fields.container import read_fields
 
-    with threadpool_limits(limits=1):
-        cm = compress_model(read_fields(fields_path, models=[name]).models[name], codec)
-    cm.quantizer = None  # in-memory training state: not worth sending back
-    return cm
+    return compress_single_threaded(read_fields(fields_path, models=[name]).models[name], codec)
 
 
 def compress_on_cluster(client, fields_path, names, codecs: dict, progress=None) -> dict:

@@ -72,8 +72,9 @@ def main(cfg: Config) -> int:
     from .common import progress, save_config
 
     t0 = time.perf_counter()
-    # On a cluster the tasks read their model from the file; here only its layout is read.
-    fields = only_models(read_fields(cfg.fields, arrays=not cfg.scheduler), cfg.models, cfg.fields.name)
+    # Only the container's layout here: each model is read when it is compressed (by its
+    # worker, forked or on a cluster), so that one model at a time is in memory, not all.
+    fields = only_models(read_fields(cfg.fields, arrays=False), cfg.models, cfg.fields.name)
     settings, source, note = scene_codec_settings(fields, cfg.scene)
     if note:
         print(f"lftools compress: note: {note}", file=sys.stderr)
@@ -93,7 +94,7 @@ def main(cfg: Config) -> int:
                 done = compress_on_cluster(client, cfg.fields, largest_first(fields), codecs, progress=report)
             cf = compressed_fields(fields, done)
         else:
-            cf = compress_models(fields, codecs, workers=cfg.workers, progress=report)
+            cf = compress_models(fields, codecs, workers=cfg.workers, progress=report, source=cfg.fields)
     write_compressed(cfg.output, cf)
     rows = container_table(cf)
     if cfg.table:

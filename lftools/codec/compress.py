@@ -101,25 +101,40 @@ def resolve_codecs(fields: Fields, settings: dict, *, block=(), codewords=(), qu
 _JOB = {}
 
 
-def _compress_one(name):
+def compress_single_threaded(mf, codec):
+    """compress_model with one BLAS/OpenMP thread (two workers on two cores, not four
+    threads fighting), without the fitted quantizer (in-memory training state, not worth
+    sending back): what every worker, forked or on a cluster, runs for a model."""
     from threadpoolctl import threadpool_limits
 
-    # One BLAS/OpenMP thread a worker: two workers on two cores, not four threads fighting.
     with threadpool_limits(limits=1):
-        cm = compress_model(_JOB["fields"].models[name], _JOB["codecs"][name])
-    cm.quantizer = None  # in-memory training state: not worth pickling back
-    return name, cm
+        cm = compress_model(mf, codec)
+    cm.quantizer = None
+    return cm
 
 
-def _compress_parallel(fields: Fields, codecs: dict, workers: int, progress) -> dict:
-    """Models in a pool of `workers` forked processes, largest first (the fields are shared
-    by fork, not pickled). Each model is seeded on its own, so the result does not depend
-    on the order in which they finish."""
+def model_source(fields: Fields, path=None):
+    """name → ModelFields: from `fields` when its arrays are in memory, else each model read
+    from the fields container `path` when it is needed (one model in memory at a time)."""
+    if path is None:
+        return lambda name: fields.models[name]
+    from lftools.fields.container import read_fields
+
+    return lambda name: read_fields(path, models=[name]).models[name]
+
+
+def _compress_one(name):
+    return name, compress_single_threaded(_JOB["load"](name), _JOB["codecs"][name])
+
+
+def _compress_parallel(load, order: list, codecs: dict, workers: int, progress) -> dict:
+    """Models `order` (load: name → ModelFields) in a pool of `workers` forked processes
+    (in-memory fields are shared by fork, not pickled). Each model is seeded on its own, so
+    the result does not depend on the order in which they finish."""
     import multiprocessing as mp
     from concurrent.futures import ProcessPoolExecutor, as_completed
 
-    _JOB.update(fields=fields, codecs=codecs)
-    order = largest_first(fields)
+    _JOB.update(load=load, codecs=codecs)
     out = {}
     try:
         with ProcessPoolExecutor(max_workers=workers, mp_context=mp.get_context("fork")) as pool:
@@ -133,21 +148,26 @@ def _compress_parallel(fields: Fields, codecs: dict, workers: int, progress) -> 
     return out
 
 
-def compress_models(fields: Fields, codecs: dict, *, workers: int = DEFAULT_WORKERS, progress=None) -> CompressedFields:
+def compress_models(fields: Fields, codecs: dict, *, workers: int = DEFAULT_WORKERS, progress=None,
+                    source=None) -> CompressedFields:
     """Every model of `fields` compressed with its codec (codecs: model name → Codec).
 
-    workers > 1: that many forked processes, one BLAS thread each; 1: in this process (the
-    BLAS threads on every core). progress(name, status): a step of a model in process
-    (status a short text), or a model done (status None). The container keeps the fields'
-    model order and root attributes (less format, version and tool)."""
+    workers > 1: that many forked processes, one BLAS thread each, largest model first; 1:
+    in this process (the BLAS threads on every core). progress(name, status): a step of a
+    model in process (status a short text), or a model done (status None). source: the
+    fields container `fields` was read from without its arrays (read_fields(arrays=False)):
+    each model is read from it when its turn comes, so that one model's fields (per worker)
+    are in memory, not the container's. The container keeps the fields' model order and
+    root attributes (less format, version and tool)."""
+    load = model_source(fields, source)
     out = {}
     if workers <= 1 or len(fields.models) == 1:
-        for name, mf in fields.models.items():
-            out[name] = compress_model(mf, codecs[name], progress=(lambda s, n=name: progress(n, s)) if progress else None)
+        for name in fields.models:
+            out[name] = compress_model(load(name), codecs[name], progress=(lambda s, n=name: progress(n, s)) if progress else None)
             if progress:
                 progress(name, None)
     else:
-        out = _compress_parallel(fields, codecs, workers, progress)
+        out = _compress_parallel(load, largest_first(fields), codecs, workers, progress)
     return compressed_fields(fields, out)
 
 

@@ -77,3 +77,20 @@ def test_workers_give_what_the_in_process_run_gives(fields):
     serial = compress_models(fields, codecs, workers=1)
     for name in codecs:
         np.testing.assert_array_equal(serial.models[name].codebook, forked.models[name].codebook)
+
+
+@pytest.mark.parametrize("workers", [1, 2])
+def test_models_read_one_at_a_time_from_the_file_give_the_same_container(fields, tmp_path, workers):
+    """source=: only the layout in memory (read_fields(arrays=False)), each model read when
+    its turn comes; the container's bytes are those of the in-memory fields."""
+    from lftools.codec.container import write_compressed
+    from lftools.fields.container import read_fields, write_fields
+
+    write_fields(tmp_path / "f.h5", fields)
+    codecs = {"Cube": Codec("80", 16), "Ball": Codec("20", 24)}
+    layout = read_fields(tmp_path / "f.h5", arrays=False)
+    assert all(sf.ambient is None for mf in layout.models.values() for sf in mf.slabs.values())
+    write_compressed(tmp_path / "a.h5", compress_models(read_fields(tmp_path / "f.h5"), codecs, workers=workers))
+    write_compressed(tmp_path / "b.h5", compress_models(layout, codecs, workers=workers, source=tmp_path / "f.h5"))
+    assert (tmp_path / "a.h5").read_bytes() == (tmp_path / "b.h5").read_bytes()
+    assert list(read_fields(tmp_path / "f.h5", models=["Ball"]).models) == ["Ball"]

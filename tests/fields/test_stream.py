@@ -121,3 +121,19 @@ def test_check_output_path_refuses_what_cannot_fit(tmp_path, monkeypatch):
     with pytest.raises(ConfigError, match="is a folder"):
         check_output_path(tmp_path)
     assert list(tmp_path.iterdir()) == []
+
+
+def test_the_in_process_path_imports_no_dask(tmp_path):
+    """bake and compress without --scheduler/--workers: no dask or distributed module loaded."""
+    doc = _doc()
+    for m in doc["models"].values():
+        m["codec"] = {"block": [2, 2, 2, 2], "codewords": 8}
+    write_scene(tmp_path / "s.toml", doc)
+    driver = ("import sys; from lftools.cli import main; "
+              f"assert main(['bake', {str(tmp_path / 's.toml')!r}, '-o', {str(tmp_path / 'f.h5')!r}]) == 0; "
+              f"assert main(['compress', {str(tmp_path / 'f.h5')!r}, '-o', {str(tmp_path / 'c.h5')!r}, '--table', '']) == 0; "
+              "print(sorted(m for m in sys.modules if m.split('.')[0] in ('dask', 'distributed')))")
+    p = subprocess.run([sys.executable, "-c", driver], cwd=ROOT, capture_output=True, text=True, timeout=300,
+                       env={"PYTHONPATH": str(ROOT), "LFTOOLS_QUIET": "1", "PATH": "/usr/bin:/bin"})
+    assert p.returncode == 0, p.stderr
+    assert p.stdout.strip().splitlines()[-1] == "[]"
