@@ -18,10 +18,10 @@ from collections import deque
 
 from lftools.errors import ConfigError
 
-IN_FLIGHT_PER_WORKER = 2
-"""Bake chunks submitted ahead per worker: enough to keep every worker busy while this
-process writes, few enough to bound the results waiting here (a chunk is at most
-~BATCH_RAYS × 9 bytes, about 19 MB)."""
+IN_FLIGHT_PER_WORKER = 4
+"""Bake chunks submitted ahead per worker: enough to hide a task's round trip (about 0.1 s
+on the loaded 2-core machine, against 10-30 ms of work for a 9,216-ray chunk), few enough
+to bound the results waiting here (a chunk is at most ~BATCH_RAYS × 9 bytes, ~19 MB)."""
 CONNECT_TIMEOUT_S = 20
 """Seconds to wait for a scheduler before giving up with a one-line error."""
 

@@ -23,6 +23,10 @@ per question (below) and bench.config.json. Sections (``--sections``, all by def
 - ``throughput``: bake rays/s (numba, numpy) against bare cast_rays on the same rays; entropy
   coders' symbols/s; VQ train and encode time against codebook size (from the rd section).
   Charts: throughput.png, vq_time.png.
+- ``scaling`` (only when named): bake and compress throughput of ``--scaling-models`` in
+  process and on Dask LocalClusters of ``--scaling-workers`` workers, paired in one run,
+  outputs checked byte for byte; bytes per task and a note on N machines
+  (lftools.experiments.scaling). No chart.
 
 The machine is shared: every comparison is between two things measured in this run, each
 timing the median of ``--repeat`` runs.
@@ -37,7 +41,9 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 HELP = "benchmarks: rate-distortion, render time vs PSNR, cost vs scene complexity, throughput -> results.json + charts"
-SECTIONS = ("rd", "render", "complexity", "throughput")
+SECTIONS = ("rd", "render", "complexity", "throughput", "scaling")
+DEFAULT_SECTIONS = SECTIONS[:4]
+"""Sections run when --sections is not given (scaling starts Dask clusters: only when named)."""
 
 
 @dataclass
@@ -52,8 +58,8 @@ class Config:
     """Compressed container (`make compress`); when missing, a quick one is built once into --work."""
     work: Path = Path("out/bench")
     """Folder for what the bench builds and reuses (the quick compressed container)."""
-    sections: list[str] = field(default_factory=lambda: list(SECTIONS))
-    """Sections to run: rd, render, complexity, throughput."""
+    sections: list[str] = field(default_factory=lambda: list(DEFAULT_SECTIONS))
+    """Sections to run: rd, render, complexity, throughput (default), scaling."""
     frames: list[int] = field(default_factory=lambda: [0, 11, 22])
     """Frames rendered by the rd and render sections (and timed)."""
     repeat: int = 3
@@ -94,6 +100,12 @@ class Config:
     """Frame sizes W,H at which the numba engine is timed against its frozen old version."""
     old_kernel: bool = True
     """Pair the numba engine with its frozen pre-[speed] version (render section and profile)."""
+    scaling_models: list[str] = field(default_factory=lambda: ["head", "upper_body"])
+    """Models the scaling section bakes and compresses (default: the benchmark's two largest)."""
+    scaling_workers: list[int] = field(default_factory=lambda: [1, 2])
+    """Dask LocalCluster sizes the scaling section pairs with the in-process path."""
+    scaling_train_size: int = 65536
+    """Training vectors per model in the scaling section's compress runs."""
 
 
 def _say(msg: str) -> None:
@@ -441,6 +453,34 @@ def section_throughput(ctx: _Context) -> dict:
     return out
 
 
+def section_scaling(ctx: _Context) -> dict:
+    """Bake and compress throughput in process and on LocalClusters (lftools.experiments.scaling)."""
+    from lftools.codec.compress import only_models, resolve_codecs
+    from lftools.errors import ConfigError
+    from lftools.experiments import scaling as S
+    from lftools.fields.container import read_fields
+
+    cfg = ctx.cfg
+    unknown = [n for n in cfg.scaling_models if n not in ctx.scene.models]
+    if unknown:
+        raise ConfigError(f"--scaling-models: no model named {unknown[0]!r} in {cfg.scene.name}")
+    models = [ctx.scene.models[n] for n in cfg.scaling_models]
+    work = Path(cfg.work)
+    work.mkdir(parents=True, exist_ok=True)
+    layout = only_models(read_fields(cfg.fields, arrays=False), cfg.scaling_models, cfg.fields.name)
+    codecs = resolve_codecs(layout, {n: m.codec for n, m in ctx.scene.models.items()}, train_size=cfg.scaling_train_size)
+    with S.clusters(cfg.scaling_workers) as (clients, start_s):
+        _say(f"scaling: bake {', '.join(cfg.scaling_models)}")
+        bake = S.bake_scaling(ctx.scene, models, {m.name: ctx.meshes[m.name] for m in models}, work, clients,
+                              repeat=cfg.repeat)
+        _say(f"scaling: compress {', '.join(cfg.scaling_models)}")
+        comp = S.compress_scaling(Path(cfg.fields), layout, codecs, work, clients, repeat=cfg.repeat)
+    for p in work.glob("scaling_*.h5"):
+        p.unlink()
+    return {"models": list(cfg.scaling_models), "cluster_start_s": {str(k): v for k, v in start_s.items()},
+            "bake": bake, "compress": comp, "n_machines": S.n_machines_note(bake, comp)}
+
+
 # ---------------------------------------------------------------------------------------
 # Charts
 
@@ -714,7 +754,8 @@ def main(cfg: Config) -> int:
     ctx = _Context(cfg)
     results["fields_load_s"] = ctx.fields_load_s
     order = [s for s in SECTIONS if s in cfg.sections]
-    funcs = {"rd": section_rd, "render": section_render, "complexity": section_complexity, "throughput": section_throughput}
+    funcs = {"rd": section_rd, "render": section_render, "complexity": section_complexity, "throughput": section_throughput,
+             "scaling": section_scaling}
     for name in order:
         load0, ts = os.getloadavg(), time.perf_counter()
         res = funcs[name](ctx)
