@@ -156,28 +156,6 @@ def atomic_write_text(path, text: str) -> None:
     atomic_write_bytes(path, text.encode("utf-8"))
 
 
-def check_output_path(path, *, need_bytes: int | None = None) -> None:
-    """Refuse, before any work, an output that cannot be written: `path` a folder, its
-    nearest existing folder not writable, or (need_bytes given) fewer free bytes there than
-    the output needs. Raises ConfigError ``NAME: output: WHAT``; creates nothing."""
-    import shutil
-
-    from lftools.errors import ConfigError
-
-    path = Path(path)
-    if path.is_dir():
-        raise ConfigError(f"{path.name}: output: {path} is a folder")
-    base = path.absolute().parent
-    while not base.exists() and base != base.parent:
-        base = base.parent
-    if not base.is_dir() or not os.access(base, os.W_OK | os.X_OK):
-        raise ConfigError(f"{path.name}: output: cannot write in {base}")
-    if need_bytes is not None:
-        free = shutil.disk_usage(base).free
-        if need_bytes > free:
-            raise ConfigError(f"{path.name}: output: needs {bytes_words(need_bytes)}, only {bytes_words(free)} free in {base}")
-
-
 def bytes_words(n: int) -> str:
     """A byte count for a message: '8.4 PB', '77.0 GB', '512 B'."""
     for unit, k in (("PB", 1e15), ("TB", 1e12), ("GB", 1e9), ("MB", 1e6), ("kB", 1e3)):

@@ -100,25 +100,30 @@ def test_an_impossible_bake_is_refused_in_one_line_before_any_work(tmp_path):
     p = _bake_cli(tmp_path, doc)
     assert p.returncode == 2, p.stderr
     err = [l for l in p.stderr.splitlines() if "error" in l]
-    assert len(err) == 1 and "f.h5: output: needs" in err[0] and "free in" in err[0], p.stderr
+    assert len(err) == 1 and "f.h5: output: not enough free space" in err[0], p.stderr
     assert "Traceback" not in p.stderr
     assert not (tmp_path / "out").exists()
 
 
 def test_check_output_path_refuses_what_cannot_fit(tmp_path, monkeypatch):
-    import shutil
-    from collections import namedtuple
+    import os
 
     from lftools.atomic import check_output_path
-    from lftools.errors import ConfigError
+    from lftools.errors import OutputError
 
     check_output_path(tmp_path / "a" / "b" / "f.h5", need_bytes=1)  # missing folders are fine
-    usage = namedtuple("usage", "total used free")
-    monkeypatch.setattr(shutil, "disk_usage", lambda p: usage(10 ** 6, 10 ** 6 - 1000, 1000))
+    real = os.statvfs(tmp_path)
+
+    class Full:  # 1000 bytes free for unprivileged writers
+        f_bavail, f_frsize = 1000, 1
+        def __getattr__(self, name):
+            return getattr(real, name)
+
+    monkeypatch.setattr(os, "statvfs", lambda p: Full())
     check_output_path(tmp_path / "f.h5", need_bytes=1000)
-    with pytest.raises(ConfigError, match=r"^f.h5: output: needs 1.0 kB, only 1.0 kB free in "):
+    with pytest.raises(OutputError, match=r"f.h5: output: not enough free space: .* has 1,000 bytes free, 1,001 needed"):
         check_output_path(tmp_path / "f.h5", need_bytes=1001)
-    with pytest.raises(ConfigError, match="is a folder"):
+    with pytest.raises(OutputError, match="is a directory"):
         check_output_path(tmp_path)
     assert list(tmp_path.iterdir()) == []
 

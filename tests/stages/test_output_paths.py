@@ -182,8 +182,15 @@ def test_a_bake_onto_a_disk_that_fills_up_keeps_the_previous_fields(tmp_path):
     large = scene_file(tmp_path / "large.toml", 64, 4)  # 328 kB of rays for a disk of 256 kB
     env = {**os.environ, "LFTOOLS_QUIET": "1"}
 
+    # The bake's preflight (lftools.fields.estimate) would refuse the large bake before it
+    # starts; told that the output is tiny, as if the disk filled up after the check, the
+    # write itself runs out of space.
+    run = ("import sys, dataclasses, lftools.fields.estimate as e; from lftools.cli import main; f = e.bake_estimate; "
+           "e.bake_estimate = lambda m: dataclasses.replace(f(m), output_bytes=1, scratch_bytes=0); "
+           "sys.exit(main(sys.argv[1:]))")
+
     def bake(scene, out):
-        return subprocess.run([str(ROOT / ".venv" / "bin" / "python"), "-m", "lftools.cli", "bake", str(scene), "-o", str(out)],
+        return subprocess.run([str(ROOT / ".venv" / "bin" / "python"), "-c", run, "bake", str(scene), "-o", str(out)],
                               cwd=ROOT, env=env, capture_output=True, text=True, timeout=300)
 
     with tmpfs(tmp_path / "disk", "256k") as d:
@@ -192,7 +199,8 @@ def test_a_bake_onto_a_disk_that_fills_up_keeps_the_previous_fields(tmp_path):
         old = (d / "fields.h5").read_bytes()
         p = bake(large, d / "fields.h5")
         assert p.returncode == 2, p.stderr
-        assert p.stderr.count("\n") == 1 and p.stderr.startswith(f"lftools bake: error: {d / 'fields.h5'}: output: "), p.stderr
+        estimate, error = p.stderr.splitlines()  # the preflight's estimate, then one error line
+        assert estimate.startswith("lftools bake: ") and error.startswith(f"lftools bake: error: {d / 'fields.h5'}: output: "), p.stderr
         assert "No space left on device" in p.stderr and "previous file is kept" in p.stderr
         assert (d / "fields.h5").read_bytes() == old
         assert read_fields(d / "fields.h5").models["ball"].slabs["+z"].slab.shape == (2, 2, 8, 8)  # verifies
