@@ -1,5 +1,6 @@
 """The fuzzer's counts (tests/fuzz/test_fuzz.py COUNTS): by input kind, by mutation and by
-outcome (ok: a valid object; user: a one-line user error), printed at the end of the run
+outcome (ok: a valid object; user: a one-line user error; checksum: a one-line user error
+from the whole-file checksum, before HDF5 parsed anything) and cases/s, printed at the end of the run
 and written as JSON to $LFTOOLS_FUZZ_RESULTS when it is set (`make fuzz`:
 out/fuzz/results.json)."""
 import json
@@ -21,7 +22,9 @@ def summary() -> dict | None:
         by_kind[kind] += n
         by_mutation[f"{kind}/{mutation}"] += n
         by_outcome[f"{kind}/{outcome}"] += n
-    return {"cases": sum(by_kind.values()), "seconds": round(time.perf_counter() - _T0, 1),
+    seconds, cases = time.perf_counter() - _T0, sum(by_kind.values())
+    return {"cases": cases, "seconds": round(seconds, 1), "cases_per_second": round(cases / seconds, 2),
+            "load_average": [round(x, 2) for x in os.getloadavg()],
             "examples_setting": mod.TOTAL, "by_kind": dict(sorted(by_kind.items())),
             "by_outcome": dict(sorted(by_outcome.items())), "by_mutation": dict(sorted(by_mutation.items()))}
 
@@ -32,7 +35,8 @@ def pytest_terminal_summary(terminalreporter, exitstatus, config):
         return
     tr = terminalreporter
     tr.section("fuzz counts")
-    tr.write_line(f"{s['cases']} cases in {s['seconds']} s; by kind {s['by_kind']}; by outcome {s['by_outcome']}")
+    tr.write_line(f"{s['cases']} cases in {s['seconds']} s ({s['cases_per_second']}/s, load {s['load_average']}); "
+                  f"by kind {s['by_kind']}; by outcome {s['by_outcome']}")
     for k, n in s["by_mutation"].items():
         tr.write_line(f"  {k:40s} {n:7d}")
     out = os.environ.get("LFTOOLS_FUZZ_RESULTS")
