@@ -41,7 +41,7 @@ def dask_client(scheduler: str | None = None, workers: int = 0):
         with client:
             yield client
         return
-    with LocalCluster(n_workers=max(1, int(workers)), threads_per_worker=1, processes=True, dashboard_address=None) as cluster, \
+    with LocalCluster(n_workers=max(1, int(workers)), threads_per_worker=1, processes=True, dashboard_address=":0") as cluster, \
             Client(cluster) as client:
         yield client
 
