@@ -35,6 +35,11 @@ class Config:
     """Frames per second of the animation."""
     animation_width: int | None = None
     """Scale the animation's frames to this width in pixels, aspect kept (default: the frames' own)."""
+    coverage: str = "auto"
+    """Hit decision at silhouettes: auto (the baked signed distance where the fields have
+    boundary data, the paper's coverage where not) or classic (always the paper's)."""
+    pinhole: str = "march"
+    """Lookup in 1x1 st slabs: march (ray-march the depth image, other slabs as fallback) or classic."""
 
 
 def main(cfg: Config) -> int:
@@ -54,7 +59,7 @@ def main(cfg: Config) -> int:
     fields = load_light_fields(cfg.container)
     load_s = time.perf_counter() - t
     t = time.perf_counter()
-    renderer = make_renderer(fields, scene.object_models, scene.ambient, RenderOptions(interp=cfg.interp), engine=cfg.engine)
+    renderer = make_renderer(fields, scene.object_models, scene.ambient, RenderOptions(interp=cfg.interp, coverage=cfg.coverage, pinhole=cfg.pinhole), engine=cfg.engine)
     build_s = time.perf_counter() - t
     times, shown = [], []
     for i in progress(frame_indices(scene, cfg.frames), desc="render frames", unit="frame"):

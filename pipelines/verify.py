@@ -40,6 +40,11 @@ class Config:
     """Write index.html: the report as one self-contained page (frame scrubber, every image embedded)."""
     charts: Path | None = Path("bench")
     """Folder whose *.png charts the page embeds (from `lftools bench`; skipped when it does not exist)."""
+    coverage: str = "auto"
+    """Hit decision at silhouettes: auto (the baked signed distance where the fields have
+    boundary data, the paper's coverage where not) or classic (always the paper's)."""
+    pinhole: str = "march"
+    """Lookup in 1x1 st slabs: march (ray-march the depth image, other slabs as fallback) or classic."""
 
 
 def main(cfg: Config) -> int:
@@ -73,7 +78,7 @@ def main(cfg: Config) -> int:
 
     report = verify_scene(scene, meshes, variants, frame_ids=idx, interp=cfg.interp, engine=cfg.engine,
                           scene_label=str(cfg.scene), progress=partial(progress, desc="verify frames", unit="frame"),
-                          on_frame=on_frame)
+                          on_frame=on_frame, coverage=cfg.coverage, pinhole=cfg.pinhole)
     if cfg.table is not None and "compressed" in report:
         write_rendered_table(cfg.compressed, cfg.table, report["compressed"]["per_model_psnr_db"])
     atomic_write_text(cfg.output / "report.json", json.dumps(report, indent=2) + "\n")

@@ -24,6 +24,9 @@ Definitions (H × W frames; "hit" = object_id >= 0):
   instance of the model, and their number, so that a model's PSNR over its own pixels can
   be pooled over frames (a model's share of a frame is small; its own pixels are what its
   fields change).
+- Where the error is (`metrics.error_parts`): the squared error and the pixels whose object
+  differs ('silhouette'), whose shadow differs ('shadow'), and the rest; over the frame and
+  per model (its instances' truth pixels), pooled into shares (`metrics.error_share`).
 
 Every count is a Python int and every squared-error sum is exact (integers in float64,
 `metrics.squared_error_srgb8`), so pooling in any order gives the same numbers.
@@ -34,7 +37,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from lftools.eval.metrics import PSNR_CAP_DB, coverage_diff, psnr_from_mse, squared_error_srgb8
+from lftools.eval.metrics import (PSNR_CAP_DB, coverage_diff, error_parts, error_share, error_split, psnr_from_mse,
+                                  squared_error_srgb8)
 
 EDGE_BAND_PX = 1
 """Half width, pixels, of the band around the truth's shadow edge that the boundary-tolerant
@@ -128,6 +132,10 @@ class FrameComparison:
     """Model name → number of those pixels."""
     lf_ms: float
     truth_ms: float
+    error_split: dict
+    """Part ('silhouette', 'shadow', 'rest': `metrics.error_parts`) → [squared error, pixels]."""
+    model_error_split: dict
+    """Model name → the same over its instances' truth pixels (the models of `model_se`)."""
 
     @property
     def coverage_error(self) -> float:
@@ -167,6 +175,7 @@ def compare_frame(truth, lf, frame=None, *, edge_band_px: int = EDGE_BAND_PX) ->
 
     cast_t, cast_l = truth.extra.get("cast_shadow"), lf.extra.get("cast_shadow")
     model_se, model_px = _per_model(se, truth.object_id, frame)
+    parts = error_parts(truth.object_id, lf.object_id, truth.shadow, lf.shadow)
     return FrameComparison(
         frame=frame.index if frame is not None else None,
         psnr_db=psnr_from_mse(float(se.sum()) / (3 * se.size)) if se.size else PSNR_CAP_DB,
@@ -176,7 +185,9 @@ def compare_frame(truth, lf, frame=None, *, edge_band_px: int = EDGE_BAND_PX) ->
         truth_hit_px=int(np.count_nonzero(hit_t)), either_hit_px=n_either,
         shadows=masks(truth.shadow, lf.shadow),
         cast_shadows=masks(cast_t, cast_l) if cast_t is not None and cast_l is not None else (),
-        model_se=model_se, model_px=model_px, lf_ms=1000 * lf.seconds, truth_ms=1000 * truth.seconds)
+        model_se=model_se, model_px=model_px, lf_ms=1000 * lf.seconds, truth_ms=1000 * truth.seconds,
+        error_split=error_split(se, parts), model_error_split={m: error_split(se, parts, _instances(truth.object_id, frame, m))
+                                                              for m in model_se})
 
 
 def _shadow(name, on, a, b, same, edge_band_px) -> ShadowComparison:
@@ -204,6 +215,11 @@ def edge_band(mask: np.ndarray, px: int) -> np.ndarray:
     if px <= 0:  # scipy's iterations=0 means "until nothing changes", not "no band"
         return np.zeros_like(mask)
     return binary_dilation(mask, iterations=px) & ~binary_erosion(mask, iterations=px)
+
+
+def _instances(object_id: np.ndarray, frame, model: str) -> np.ndarray:
+    """(H, W) bool: the pixels whose object is an instance of `model` in `frame`."""
+    return np.isin(object_id, [i for i, ob in enumerate(frame.objects) if ob.model == model])
 
 
 def _per_model(se: np.ndarray, object_id: np.ndarray, frame) -> tuple[dict, dict]:
@@ -247,6 +263,10 @@ class PooledComparison:
     """Model name → PSNR over that model's pixels in all frames (models with pixels only)."""
     lf_ms_median: float | None
     truth_ms_median: float | None
+    error_share: dict
+    """Part → {"se": share of the squared error, "px": share of the pixels}, all frames."""
+    model_error_share: dict
+    """Model name → the same over that model's pixels in all frames."""
 
     @property
     def min_shadow_iou(self) -> float:
@@ -280,6 +300,8 @@ def pool_frames(frames) -> PooledComparison:
             se[m] = se.get(m, 0.0) + e
             px[m] = px.get(m, 0) + f.model_px[m]
     psnr = [f.psnr_db for f in frames]
+    split = _sum_splits([f.error_split for f in frames])
+    model_split = {m: _sum_splits([f.model_error_split[m] for f in frames if m in f.model_error_split]) for m in se}
     return PooledComparison(
         frames=len(frames), mean_psnr_db=mean(psnr), min_psnr_db=float(np.min(psnr)) if psnr else None,
         psnr_frames=psnr, shadow_iou=iou("shadows"), shadow_iou_band=iou("shadows", "_band"),
@@ -288,4 +310,16 @@ def pool_frames(frames) -> PooledComparison:
         coverage_diff_px_mean=mean([f.coverage_diff_px for f in frames]),
         hit_diff_px_mean=mean([f.hit_diff_px for f in frames]),
         model_psnr_db={m: psnr_from_mse(e / (3 * px[m])) for m, e in se.items()},
-        lf_ms_median=median([f.lf_ms for f in frames]), truth_ms_median=median([f.truth_ms for f in frames]))
+        lf_ms_median=median([f.lf_ms for f in frames]), truth_ms_median=median([f.truth_ms for f in frames]),
+        error_share=error_share(split), model_error_share={m: error_share(v) for m, v in model_split.items()})
+
+
+def _sum_splits(splits) -> dict:
+    """Element-wise sum of `metrics.error_split` dicts."""
+    out = {}
+    for sp in splits:
+        for k, (e, n) in sp.items():
+            acc = out.setdefault(k, [0.0, 0])
+            acc[0] += e
+            acc[1] += n
+    return out

@@ -4,6 +4,11 @@ PSNR is measured on what a person sees: both linear images are encoded to 8-bit 
 (`lftools.render.frames.to_srgb8`) and compared with peak 255. The result is a finite float, capped at
 `PSNR_CAP_DB`, so that identical images give a number a JSON report can hold (JSON has no
 Infinity).
+
+Where the error is (issue [edges]): `error_parts` divides a frame's pixels into those whose
+object differs ('silhouette'), those of the same object whose shadow mask differs for some
+light ('shadow') and the rest; `error_split` sums the squared error over each part and
+`error_share` turns pooled sums into shares.
 """
 from __future__ import annotations
 
@@ -75,3 +80,33 @@ def coverage_diff(obj_a: np.ndarray, obj_b: np.ndarray) -> int:
     if obj_a.shape != obj_b.shape:
         raise ValueError(f"object id images differ in shape: {obj_a.shape} vs {obj_b.shape}")
     return int(np.count_nonzero(obj_a != obj_b))
+
+
+ERROR_PARTS = ("silhouette", "shadow", "rest")
+"""The parts of a frame `error_parts` divides it into, in report order."""
+
+
+def error_parts(truth_object_id: np.ndarray, lf_object_id: np.ndarray, truth_shadow: np.ndarray,
+                lf_shadow: np.ndarray) -> dict:
+    """{part: (H, W) bool} over ERROR_PARTS, disjoint and covering the frame: 'silhouette'
+    where the object ids (H, W) differ, 'shadow' where they agree but the shadow masks
+    (L, H, W) differ for some light, 'rest' elsewhere."""
+    obj = np.asarray(truth_object_id) != np.asarray(lf_object_id)
+    sh = ~obj & (np.asarray(truth_shadow, bool) != np.asarray(lf_shadow, bool)).any(axis=0)
+    return {"silhouette": obj, "shadow": sh, "rest": ~obj & ~sh}
+
+
+def error_split(se: np.ndarray, parts: dict, within: np.ndarray | None = None) -> dict:
+    """{part: [squared error, pixels]} of per-pixel squared errors se (H, W)
+    (`squared_error_srgb8`) over each of `parts` (`error_parts`), optionally only within the
+    (H, W) bool mask `within`. Sums are exact (integers in float64), so they pool in any order."""
+    return {k: [float(se[m if within is None else m & within].sum()),
+                int(np.count_nonzero(m if within is None else m & within))] for k, m in parts.items()}
+
+
+def error_share(split: dict) -> dict:
+    """{part: {"se": share of the squared error, "px": share of the pixels}} of summed
+    `error_split`s; every share 0 when there is no error (or no pixel)."""
+    se = sum(v[0] for v in split.values())
+    px = sum(v[1] for v in split.values())
+    return {k: {"se": v[0] / se if se else 0.0, "px": v[1] / px if px else 0.0} for k, v in split.items()}

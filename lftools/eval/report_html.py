@@ -379,10 +379,13 @@ def _models_section(blocks) -> str:
         for _, b in blocks:
             v = b.get("per_model_psnr_db", {}).get(m)
             bar = f'<span class=bar style="width:{100 * min(v, top) / top:.1f}%"></span>' if v is not None and top > 0 else ""
-            cells.append(f"<td>{bar}<span class=val>{_fmt(v, '.2f', ' dB')}</span></td>")
+            share = b.get("per_model_error_share", {}).get(m)
+            split = (" <span class=note>" + " · ".join(f"{esc(k)} {100 * x['se']:.0f}%" for k, x in share.items()) + "</span>"
+                     if share else "")
+            cells.append(f"<td>{bar}<span class=val>{_fmt(v, '.2f', ' dB')}</span>{split}</td>")
         body.append(f"<tr><th scope=row>{esc(m)}</th>{''.join(cells)}</tr>")
     return (f"<section id=models><h2>Per model</h2><p class=note>PSNR over the pixels whose ground-truth object is an "
-            f"instance of the model, all frames; worst first.</p><table class=models><thead><tr><th>model</th>{head}</tr>"
+            f"instance of the model, all frames, and where its squared error is (error split); worst first.</p><table class=models><thead><tr><th>model</th>{head}</tr>"
             f"</thead><tbody>{''.join(body)}</tbody></table></section>")
 
 

@@ -6,7 +6,8 @@ decoded compressed container, ...), compares each render with the truth
 (`lftools.eval.compare.compare_frame`) and returns the report (`verification_report`): per
 frame and pooled over the frames, PSNR on 8-bit sRGB, shadow IoU per light (strict, cast
 shadow, outside the edge band), coverage error, ms per frame of each renderer measured in
-the same run, and per-model PSNR over each model's own pixels. `report_markdown` writes it
+the same run, per-model PSNR over each model's own pixels, and where the squared error is
+(summary.error_share and per_model_error_share: silhouette, shadow, rest; lftools.eval.metrics). `report_markdown` writes it
 as text and `lftools.eval.report_html.report_page` as a page. The `verify` stage
 (pipelines/verify.py) loads the inputs, calls these and writes report.json, report.md,
 index.html and the sheets.
@@ -16,7 +17,7 @@ Nothing here reads or writes a file.
 from __future__ import annotations
 
 from lftools.eval.compare import EDGE_BAND_PX, compare_frame, pool_frames
-from lftools.eval.metrics import PSNR_CAP_DB
+from lftools.eval.metrics import ERROR_PARTS, PSNR_CAP_DB
 
 PSNR_NOTE = f"8-bit sRGB, peak 255, all pixels (capped at {PSNR_CAP_DB:g} dB)"
 """What the report's PSNR figures are (report["psnr"])."""
@@ -27,7 +28,8 @@ SHADOW_NOTE = ("pixels inside the light's cone that it does not reach (facing aw
 
 
 def verify_scene(scene, meshes: dict, variants: dict, *, frame_ids=None, interp: str = "quadrilinear",
-                 engine: str = "numba", scene_label: str | None = None, progress=None, on_frame=None) -> dict:
+                 engine: str = "numba", scene_label: str | None = None, progress=None, on_frame=None,
+                 coverage: str = "auto", pinhole: str = "march") -> dict:
     """Render `frame_ids` (default: all) both ways and return the report (`verification_report`).
 
     scene: lftools.scene.model.Scene; meshes: model name → MeshData (for the ground truth);
@@ -35,14 +37,15 @@ def verify_scene(scene, meshes: dict, variants: dict, *, frame_ids=None, interp:
     first is the report's main block, the others go under report[label]. progress: wraps the
     iterable of frame ids (e.g. a progress bar). on_frame(i, truth, renders): called after
     frame i with the truth's RenderResult and {label: RenderResult} (e.g. to write a sheet).
+    coverage, pinhole: RenderOptions.coverage and .pinhole of the light field renders.
     """
     from lftools.render.reference import RenderOptions, make_renderer
     from lftools.render.truth import TruthRenderer
 
     ids = list(range(len(scene.frames))) if frame_ids is None else list(frame_ids)
     truth_r = TruthRenderer(scene, meshes)
-    renderers = {k: make_renderer(v, scene.object_models, scene.ambient, RenderOptions(interp=interp), engine=engine)
-                 for k, v in variants.items()}
+    options = RenderOptions(interp=interp, coverage=coverage, pinhole=pinhole)
+    renderers = {k: make_renderer(v, scene.object_models, scene.ambient, options, engine=engine) for k, v in variants.items()}
     comparisons = {k: [] for k in renderers}
     for i in (progress(ids) if progress is not None else ids):
         fr = scene.frames[i]
@@ -66,7 +69,7 @@ def verification_report(comparisons: dict, *, scene_label: str, interp: str) -> 
     for n, label in enumerate(labels):
         pooled = pool_frames(comparisons[label])
         block = {"summary": summary(pooled), "frames": [frame_row(c) for c in comparisons[label]],
-                 "per_model_psnr_db": pooled.model_psnr_db}
+                 "per_model_psnr_db": pooled.model_psnr_db, "per_model_error_share": pooled.model_error_share}
         if n == 0:
             report.update(block)
         else:
@@ -94,7 +97,13 @@ def summary(p) -> dict:
             "shadow_iou": p.shadow_iou, "min_shadow_iou_per_frame": p.min_shadow_iou_per_frame,
             "cast_shadow_iou": p.cast_shadow_iou, "shadow_iou_outside_edge_band": p.shadow_iou_band,
             "lf_ms_per_frame": p.lf_ms_median, "gt_ms_per_frame": p.truth_ms_median,
-            "coverage_diff_px_mean": p.coverage_diff_px_mean, "frames": p.frames}
+            "coverage_diff_px_mean": p.coverage_diff_px_mean, "frames": p.frames, "error_share": p.error_share}
+
+
+def _share_row(label: str, share: dict, *cells: str) -> str:
+    """A Markdown row: label, cells, then 'se% / px%' of each of ERROR_PARTS in `share`."""
+    parts = [f"{100 * share[k]['se']:.1f}% / {100 * share[k]['px']:.2f}%" if k in share else "" for k in ERROR_PARTS]
+    return "| " + " | ".join([label, *cells, *parts]) + " |"
 
 
 def report_markdown(report: dict) -> str:
@@ -118,8 +127,13 @@ def report_markdown(report: dict) -> str:
         for f in block["frames"]:
             sh = ", ".join(f"{k} {v['iou']:.2f}" for k, v in f["shadow"].items())
             lines.append(f"| {f['frame']} | {f['psnr_db']:.2f} | {f['coverage_diff_px']} | {f['ms']:.0f} | {f['gt_ms']:.0f} | {sh} |")
+        lines += ["", "Where the squared error is (share of the squared error / share of the pixels): pixels whose "
+                  "object differs (silhouette), whose shadow differs (shadow), the rest:", "",
+                  "| pixels | " + " | ".join(ERROR_PARTS) + " |", "|---|" + "---:|" * len(ERROR_PARTS),
+                  _share_row("all", s["error_share"])]
         lines += ["", "Per model (pixels whose ground-truth object is an instance of it):", "",
-                  "| model | PSNR dB |", "|---|---:|"]
-        lines += [f"| {m} | {v:.2f} |" for m, v in sorted(block["per_model_psnr_db"].items())]
+                  "| model | PSNR dB | " + " | ".join(ERROR_PARTS) + " |", "|---|---:|" + "---:|" * len(ERROR_PARTS)]
+        lines += [_share_row(m, block["per_model_error_share"][m], f"{v:.2f}")
+                  for m, v in sorted(block["per_model_psnr_db"].items())]
         lines.append("")
     return "\n".join(lines)

@@ -1,28 +1,17 @@
-"""Silhouettes and shadow edges below one sample: a study of boundary reconstructions (issue [edges]).
+"""Silhouettes and shadow edges below one sample: the study of boundary reconstructions (issue [edges]).
 
-Prototype, not library: the reconstructions here are switched on in `EdgeRenderer`, a
-subclass of the numpy reference renderer (`lftools.render.reference.LightFieldRenderer`);
-the reference itself is unchanged. Every lookup of a model's fields (the view ray, the
-self-shadow ray and the cast-shadow ray of every occluder) goes through one method,
-`EdgeRenderer._slab_lookup`, so shadows use the same coverage decision as the silhouettes.
+The reconstruction the study recommends is the product (lftools.render.reference:
+RenderOptions.coverage 'auto' with SlabFields.boundary, pinhole 'march'; docs/edges-study.md
+§5); what is here renders the study's other variants with it:
 
-Coverage reconstructions (`EdgeOptions.coverage`):
-
-- ``classic``: the paper's, as the reference renders it: quadrilinear weights of the samples
-  that hit, hit when they reach 1/2.
-- ``sdf``: a baked per-ray signed distance to the silhouette in the uv plane of its own st
-  view (`lftools.fields.boundary`), interpolated quadrilinearly and thresholded at 0; the
-  values (colour, ratio, depth) are still blended over the samples that hit.
-- ``coarse-sdf``: the same, with the distance computed from the baked hit flags alone (no
-  new data; isolates interpolating a distance from knowing where the edge is).
-
-`EdgeOptions.pinhole` = 'march': a 1x1 st slab (not flat) is ray-marched through its one
-depth image (`pinhole_march`), reading that image's silhouette from its boundary data when
-there is some, instead of the reference's depth correction.
-
-`EdgeOptions.pinhole_fallback`: a 1x1 st slab is one perspective image; a ray that misses
-in the slab chosen for its direction is looked up in the model's other slabs, best facing
-first (reprojection by depth into the other pinholes: the surface the chosen one never sees).
+- ``EdgeOptions.coverage``: which boundary data the fields carry (`study_fields`):
+  ``classic`` none (the paper's coverage); ``sdf`` the baked per-ray signed distance to the
+  silhouette (`lftools.fields.boundary`), quantised at `bits` / `radius_cells`;
+  ``coarse-sdf`` a distance computed from the baked hit flags alone (no new data; isolates
+  interpolating a distance from knowing where the edge is), every slab but the 1x1 ones.
+- ``EdgeOptions.pinhole``: RenderOptions.pinhole ('classic' | 'march', with the slab fallback).
+- ``EdgeOptions.grazing_cells``: a self-shadow reading of 'ratio' models left out of the
+  product (`EdgeRenderer`).
 
 `main()` (``python -m lftools.experiments.edges``) bakes the boundary data of the benchmark
 into /tmp/edges/ (once), renders every variant against cached ground-truth frames and
@@ -33,21 +22,17 @@ from __future__ import annotations
 import argparse
 import json
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 
 import numpy as np
 
-from lftools.fields.boundary import (BOUNDARY_BITS, BOUNDARY_FACTOR, BOUNDARY_RADIUS_CELLS, band_cells,
-                                     dequantize_boundary, quantize_boundary)
-from lftools.fields.slabs import choose_slab
-from lftools.render.reference import (LightFieldRenderer, RenderOptions, _axis_corners, _blend, _box_hits, _combine,
-                                      check_render_inputs,
-                                      _uv_corners, lookup, view_order)
+from lftools.fields.boundary import BOUNDARY_BITS, BOUNDARY_FACTOR, BOUNDARY_RADIUS_CELLS, band_cells, quantize_boundary
+from lftools.fields.container import Fields
+from lftools.render.reference import (LightFieldRenderer, RenderOptions, check_render_inputs, is_flat, is_pinhole,
+                                      with_boundary)
 
 COVERAGES = ("classic", "sdf", "coarse-sdf")
-FALLBACK_MIN_SCORE = 0.05
-"""A fallback slab must face the ray by at least this cosine (its uv crossing is finite)."""
 
 
 @dataclass(frozen=True)
@@ -59,10 +44,8 @@ class EdgeOptions:
     radius_cells: float = BOUNDARY_RADIUS_CELLS
     """Clamp of the signed distance, uv cells."""
     pinhole: str = "classic"
-    """Lookup in 1x1 st slabs: 'classic' (the reference: depth-corrected from the plain
-    lookup's depth, only where the plain lookup has coverage) or 'march' (`pinhole_march`)."""
-    pinhole_fallback: bool = False
-    """Look rays that miss in a 1x1 st slab up in the model's other slabs."""
+    """RenderOptions.pinhole: 'classic' (depth-corrected, agreement coverage) or 'march'
+    (`lftools.render.reference.pinhole_march` and the fallback to the other pinhole slabs)."""
     grazing_cells: float = 0.0
     """Self-shadow lookups of 'ratio' models: where the line from the light misses the model
     by less than this many uv cells (interpolated distance; classic: 2 × (coverage - 1/2)),
@@ -73,12 +56,6 @@ class EdgeOptions:
     """cos θ of a grazing point (see grazing_cells): lit for the shadow mask, dark in colour.
     Not the samples' ratio: near a curved silhouette cos θ rises like the square root of the
     distance from it, so the samples inside read far more than P gets (a light leak)."""
-    march_steps: int = 24
-    """pinhole 'march': samples along the ray's part inside the model box."""
-    march_tol_cells: float = 1.5
-    """pinhole 'march': agreement tolerance, uv cells (plus two depth steps)."""
-    march_refine: int = 6
-    """pinhole 'march': bisection steps on the first crossing."""
 
 
 def coarse_boundary(hit: np.ndarray, *, radius_cells: float = BOUNDARY_RADIUS_CELLS, cell_uv=(1.0, 1.0)) -> np.ndarray:
@@ -97,280 +74,60 @@ def coarse_boundary(hit: np.ndarray, *, radius_cells: float = BOUNDARY_RADIUS_CE
     return out
 
 
-def sdf_lookup(lut, table: np.ndarray, codes: np.ndarray, origins, dirs, *, mode: str, want_chan: bool):
-    """`reference.lookup` with the hit decided by the interpolated signed distance.
+def study_fields(fields: Fields, edge: EdgeOptions, boundary: dict | None = None) -> Fields:
+    """`fields` with the boundary codes of variant `edge` in SlabFields.boundary (no other
+    array copied): coverage 'sdf' quantises `boundary` ({model: {slab: float32 signed
+    distance, cells}}; slabs without one get none), 'coarse-sdf' derives it from the hit
+    flags of every slab but the 1x1 ones, 'classic' removes any."""
+    def codes(mname, sname, sf):
+        if edge.coverage == "sdf":
+            sdf = (boundary or {}).get(mname, {}).get(sname)
+        elif edge.coverage == "coarse-sdf" and not (is_pinhole(sf, 0.0, None) or is_flat(sf, 0.0, None)):
+            s = sf.slab
+            cell_uv = (2 * s.uv_half[0] / s.uv_res[0], 2 * s.uv_half[1] / s.uv_res[1])
+            sdf = coarse_boundary(sf.hit, radius_cells=edge.radius_cells, cell_uv=cell_uv)
+        else:
+            sdf = None
+        if sdf is None:
+            return replace(sf, boundary=None, boundary_bits=0)
+        return replace(sf, boundary=quantize_boundary(sdf, bits=edge.bits, radius_cells=edge.radius_cells),
+                       boundary_bits=edge.bits, boundary_radius_cells=edge.radius_cells)
 
-    codes: (R,) uint8 boundary codes of the slab (flat, the _Lut order); table: (2**bits,)
-    float32 their distances in cells. Returns hit, t, chan (or None), sdf (N,) in cells.
-    """
-    s = lut.slab
-    u, v, ss, tt, lam = s.intersect(origins, dirs)
-    gu, gv, gs, gt = s.to_grid(u, v, ss, tt)
-    ns, nt = s.st_res
-    nuv = s.uv_res[0] * s.uv_res[1]
-    st_mode = "nearest" if mode in ("nearest", "bilinear-uv") else "linear"
-    i_s, w_s = _axis_corners(gs, ns, st_mode)
-    i_t, w_t = _axis_corners(gt, nt, st_mode)
-    st_idx, st_w = _combine(i_s, w_s, i_t, w_t, nt)
-    uv_idx, uv_w, inside = _uv_corners(lut, gu, gv, mode)
-    idx = (st_idx[:, :, None] * nuv + uv_idx[:, None, :]).reshape(len(u), -1)
-    w = (st_w[:, :, None] * uv_w[:, None, :]).reshape(len(u), -1)
-    valid = np.broadcast_to(inside[:, None], idx.shape)
-    _, depth, chan, cov = _blend(lut, idx, w, valid, want_chan)
-    # Off the grid the ray misses: the distance there is the clamp's (outside).
-    dist = np.where(valid, table[codes[idx]], table[0])
-    sdf = (w * dist).sum(axis=1)
-    hit = (sdf > 0) & (cov > 0)
-    return hit, lam + depth, chan, sdf
+    models = {n: replace(mf, slabs={k: codes(n, k, sf) for k, sf in mf.slabs.items()}) for n, mf in fields.models.items()}
+    return replace(fields, models=models)
 
 
-def pinhole_march(lut, o, d, t0, t1, *, steps: int, refine: int, tol: float, want_chan: bool, table=None, codes=None):
-    """Ray-march a line through a 1x1 st slab's depth image (reprojection by depth).
-
-    Points P(λ) = o + λ d, λ from t0 to t1 (N,) (the line's part inside the model box), are
-    projected into the slab's single perspective image from its st point S; the image's
-    depth (bilinear, coverage-aware) puts the surface seen through P at distance z from S.
-    P is *behind* that surface when it hits there and z <= |P - S|. The first step that goes
-    behind is refined by bisection; the line hits when the surface there agrees with P
-    (|z - |P - S|| <= tol). A line that goes behind a surface S sees in front of P (a part
-    of the model S never sees, or the space behind it) does not agree: it misses in this
-    slab, and `EdgeRenderer` asks the model's other slabs. With the slab's boundary codes
-    (and their table), the image's own silhouette is the interpolated distance's zero.
-
-    Returns hit (N,), t (N,) ray parameter of the surface, chan (N, C) or None.
-    """
-    s = lut.slab
-    a = s.axis
-    b0, b1 = s.in_plane
-    c = np.asarray(s.center)
-    ss, ts = s.sample_coords("st")
-    S = s.plane_point("st", ss[0], ts[0])
-    nu, nv = s.uv_res
-
-    def probe(lam, want):
-        p = o + lam[:, None] * d
-        k = p - S
-        length = np.linalg.norm(k, axis=1)
-        k = k / length[:, None]
-        lam_k = (c[a] - S[a]) / k[:, a]
-        gu = (S[b0] + lam_k * k[:, b0] - c[b0] + s.uv_half[0]) / (2 * s.uv_half[0]) * nu - 0.5
-        gv = (S[b1] + lam_k * k[:, b1] - c[b1] + s.uv_half[1]) / (2 * s.uv_half[1]) * nv - 0.5
-        idx, w, inside = _uv_corners(lut, gu, gv, "linear")
-        valid = np.broadcast_to(inside[:, None], idx.shape)
-        hk, dep, chan, cov = _blend(lut, idx, w, valid, want)
-        if codes is not None:
-            hk = ((w * np.where(valid, table[codes[idx]], table[0])).sum(axis=1) > 0) & (cov > 0)
-        err = np.where(hk, lam_k + dep - length, np.inf)  # > 0: P in front of the surface S sees
-        return hk & (err <= 0), err, chan
-
-    n = len(o)
-    frac = np.arange(steps + 1) / steps
-    lams = t0[:, None] + (t1 - t0)[:, None] * frac[None, :]
-    behind = np.zeros((n, steps + 1), bool)
-    for j in range(steps + 1):
-        behind[:, j] = probe(lams[:, j], False)[0]
-    first = np.argmax(behind, axis=1)
-    found = behind[np.arange(n), first]
-    lo = np.where(first > 0, lams[np.arange(n), np.maximum(first - 1, 0)], t0)
-    hi = lams[np.arange(n), first]
-    for _ in range(refine):
-        mid = 0.5 * (lo + hi)
-        b, _, _ = probe(mid, False)
-        lo, hi = np.where(b, lo, mid), np.where(b, mid, hi)
-    b, err, chan = probe(hi, want_chan)
-    hit = found & b & (np.abs(err) <= tol)
-    return hit, hi, chan
+def render_options(edge: EdgeOptions, interp: str) -> RenderOptions:
+    """The RenderOptions that render variant `edge` from its `study_fields`."""
+    return RenderOptions(interp=interp, coverage="classic" if edge.coverage == "classic" else "auto", pinhole=edge.pinhole)
 
 
 class EdgeRenderer(LightFieldRenderer):
-    """The reference renderer with a switchable coverage reconstruction (EdgeOptions).
+    """The reference renderer with the study-only grazing reading (EdgeOptions.grazing_cells).
 
-    boundary: {model: {slab: (Ns, Nt, Nu, Nv) float32 signed distance, cells}} for
-    coverage 'sdf', quantised here by `edge.bits` / `edge.radius_cells` (slabs without one
-    use the classic lookup; a pinhole's is read by its ray-march, pinhole='march').
-    coverage 'coarse-sdf' derives the distance of every slab but the 1x1 ones from the hit flags.
-    share: another LightFieldRenderer of the same fields whose prepared models are reused
-    (the prepared arrays are ~25 B/ray; one copy serves every variant).
+    share: another LightFieldRenderer of the same fields (but for their boundary codes) whose
+    prepared arrays are reused (~25 B/ray; one copy serves every variant).
     """
 
     def __init__(self, fields, object_models, ambient, options: RenderOptions | None = None, *,
-                 edge: EdgeOptions = EdgeOptions(), boundary: dict | None = None, share: LightFieldRenderer | None = None):
+                 edge: EdgeOptions = EdgeOptions(), share: LightFieldRenderer | None = None):
         if share is None:
             super().__init__(fields, object_models, ambient, options)
         else:
             self.options = options or share.options
             check_render_inputs(fields, object_models, self.options)
-            self.models, self.object_models, self.ambient = share.models, share.object_models, share.ambient
+            self.models = {n: replace(m, luts={k: with_boundary(lut, fields.models[n].slabs[k], self.options)
+                                               for k, lut in m.luts.items()}) for n, m in share.models.items()}
+            self.object_models, self.ambient = share.object_models, share.ambient
         if edge.coverage not in COVERAGES:
             raise ValueError(f"unknown coverage {edge.coverage!r}; choose from {', '.join(COVERAGES)}")
         self.edge = edge
-        self.codes = {}
-        levels = 1 << edge.bits
-        self.table = dequantize_boundary(np.arange(levels), bits=edge.bits, radius_cells=edge.radius_cells)
-        if edge.coverage == "sdf":
-            for mname, slabs in (boundary or {}).items():
-                if mname not in self.models:
-                    continue
-                for sname, sdf in slabs.items():
-                    self.codes[(mname, sname)] = quantize_boundary(sdf, bits=edge.bits, radius_cells=edge.radius_cells).reshape(-1)
-        elif edge.coverage == "coarse-sdf":
-            for mname, m in self.models.items():
-                for sname, lut in m.luts.items():
-                    if lut.pinhole or lut.flat:
-                        continue
-                    s = lut.slab
-                    cu, cv = 2 * s.uv_half[0] / s.uv_res[0], 2 * s.uv_half[1] / s.uv_res[1]
-                    sdf = coarse_boundary(lut.hit.reshape(s.shape), radius_cells=edge.radius_cells, cell_uv=(cu, cv))
-                    self.codes[(mname, sname)] = quantize_boundary(sdf, bits=edge.bits, radius_cells=edge.radius_cells).reshape(-1)
 
-    # -- the one lookup every ray goes through ------------------------------------------------
-
-    def _lookup_one(self, m, name, o, d, want_chan):
-        lut = m.luts[name]
-        if lut.pinhole and self.edge.pinhole == "march":
-            t0, t1 = _box_hits(o, d, m.bmin, m.bmax, pad=1e-6)
-            t0 = np.maximum(t0, 0.0)
-            ok = t1 >= t0
-            hit = np.zeros(len(o), bool)
-            t = np.full(len(o), np.inf)
-            chan = np.zeros((len(o), lut.chan.shape[1])) if want_chan else None
-            sel = np.flatnonzero(ok)
-            if sel.size:
-                tol = self.edge.march_tol_cells * lut.cell + 2 * lut.step
-                h_, t_, c_ = pinhole_march(lut, o[sel], d[sel], t0[sel], t1[sel], steps=self.edge.march_steps,
-                                           refine=self.edge.march_refine, tol=tol, want_chan=want_chan, table=self.table,
-                                           codes=self.codes.get((m.name, name)))
-                hit[sel], t[sel] = h_, t_
-                if want_chan:
-                    chan[sel] = c_
-            return hit, t, chan, np.where(hit, 1.0, -np.inf)
-        codes = self.codes.get((m.name, name))
-        if codes is not None and not lut.pinhole:
-            return sdf_lookup(lut, self.table, codes, o, d, mode=self.options.interp, want_chan=want_chan)
-        hit, t, chan, cov = lookup(lut, o, d, mode=self.options.interp, want_chan=want_chan, options=self.options)
-        return hit, t, chan, 2 * (cov - 0.5)
-
-    def _slab_lookup(self, m, o, d, *, want_chan: bool, skip=None):
-        """Lookup of model-frame lines (unit d) in the slab chosen per ray, then, for rays that
-        miss in a pinhole slab, in the other slabs best facing first (`pinhole_fallback`).
-
-        skip: optional (n_slabs,) bool, slabs whose rays are not looked up (their caller
-        handles them). Returns hit, t, chan (N, C) or None, used (N,) slab index (-1: none), names,
-        margin (N,): how far inside the silhouette, uv cells (see EdgeOptions.grazing_cells).
-        """
-        n = len(o)
-        idx, names = choose_slab(d, m.slabs)
-        hit = np.zeros(n, bool)
-        margin = np.full(n, -np.inf)
-        t = np.full(n, np.inf)
-        nc = 5 if m.kind == "normal" else 4
-        chan = np.zeros((n, nc)) if want_chan else None
-        used = idx.copy()
-        for k, name in enumerate(names):
-            sel = np.flatnonzero(idx == k)
-            if sel.size == 0 or (skip is not None and skip[k]):
-                continue
-            h_, t_, c_, g_ = self._lookup_one(m, name, o[sel], d[sel], want_chan)
-            hit[sel], t[sel], margin[sel] = h_, t_, g_
-            if want_chan:
-                chan[sel] = c_
-        pin = np.array([m.luts[nm].pinhole for nm in names])
-        if self.edge.pinhole_fallback and pin.any() and len(names) > 1:
-            dn = d / np.linalg.norm(d, axis=1, keepdims=True)
-            scores = np.stack([-m.slabs[nm].sign * dn[:, m.slabs[nm].axis] for nm in names], axis=1)
-            order = np.argsort(-scores, axis=1, kind="stable")
-            todo = (~hit) & (idx >= 0) & pin[np.maximum(idx, 0)]
-            for rank in range(1, len(names)):
-                alt = order[:, rank]
-                ok = todo & (scores[np.arange(n), alt] > FALLBACK_MIN_SCORE) & pin[alt]
-                for k in np.unique(alt[ok]):
-                    sel = np.flatnonzero(ok & (alt == k))
-                    h_, t_, c_, g_ = self._lookup_one(m, names[k], o[sel], d[sel], want_chan)
-                    got = sel[h_]
-                    hit[got], t[got], used[got], margin[got] = True, t_[h_], k, g_[h_]
-                    if want_chan:
-                        chan[got] = c_[h_]
-                    todo[got] = False
-        return hit, t, chan, used, names, margin
-
-    # -- the reference's three callers, through _slab_lookup --------------------------------
-
-    def _view_lookup(self, m, o, d):
-        hit, t, chan, _, _, _ = self._slab_lookup(m, o, d, want_chan=True)
-        return hit, t, chan
-
-    def _light_lookup(self, m, lm, pm, normals):
-        wv = pm - lm[None]
-        dist = np.linalg.norm(wv, axis=1)
-        wd = wv / np.maximum(dist, 1e-12)[:, None]
-        names = list(m.slabs)
-        # A flat surface cannot shadow itself: cos θ from its stored normal, no lookup.
-        skip = np.array([normals is not None and m.luts[nm].flat for nm in names])
-        org = np.broadcast_to(lm, pm.shape)
-        hit, t_surf, chan, used, names, margin = self._slab_lookup(m, org, wd, want_chan=normals is None, skip=skip)
-        if normals is None:
-            graze = ~hit & (used >= 0) & (margin > -self.edge.grazing_cells)
-            cos = np.where(hit, chan[:, 3], np.where(graze, self.edge.grazing_cos, 0.0))
-        else:
-            cos = np.where(used >= 0, np.clip(-(normals * wd).sum(axis=1), 0, None), 0.0)
-        step = np.array([m.luts[nm].step for nm in names])[np.maximum(used, 0)]
-        cell = np.array([m.luts[nm].cell for nm in names])[np.maximum(used, 0)]
-        c = np.clip(cos, 1e-3, 1.0)
-        tan = np.minimum(np.sqrt(1 - c * c) / c, self.options.shadow_slope_max)
-        bias = self.options.shadow_bias_steps * step + self.options.shadow_bias_cells * cell * tan
-        vis = ~(hit & (used >= 0) & (t_surf < dist - bias))
-        return cos, vis
-
-    def _occluders(self, frame, light, px, o, d, best_t, best_obj, vis):
-        if px.size == 0:
-            return
-        objs = frame.objects
-        pw = o[px] + best_t[px, None] * d[px]
-        lw = light.position
-        for j in view_order(objs, {n: (m.bmin, m.bmax) for n, m in self.models.items()}, lw):
-            ob = objs[j]
-            m = self.models[ob.model]
-            todo = np.flatnonzero(vis[px] & (best_obj[px] != j))
-            if todo.size == 0:
-                break
-            lm = ob.pose.inverse_apply(lw[None])[0]
-            pm = ob.pose.inverse_apply(pw[todo])
-            seg = pm - lm[None]
-            dist = np.linalg.norm(seg, axis=1)
-            wd = seg / np.maximum(dist, 1e-12)[:, None]
-            tmin, tmax = _box_hits(np.broadcast_to(lm, seg.shape), wd, m.bmin, m.bmax, pad=1e-6)
-            cand = np.flatnonzero((tmax >= np.maximum(tmin, 0)) & (tmin < dist))
-            if cand.size == 0:
-                continue
-            hit, t_surf, _, used, names, _ = self._slab_lookup(m, np.broadcast_to(lm, (cand.size, 3)), wd[cand], want_chan=False)
-            gap = self.options.occluder_bias_cells * np.array([m.luts[nm].cell for nm in names])[np.maximum(used, 0)]
-            blocked = hit & (used >= 0) & (t_surf > 0) & (t_surf < dist[cand] - gap)
-            vis[px[todo[cand[blocked]]]] = False
-
-
-# ---------------------------------------------------------------------------------------
-# Metrics (the split of the squared error; every other figure is lftools.eval's)
-
-
-def error_split(truth, lf) -> dict:
-    """Squared error (8-bit sRGB) of a frame split by where it is: pixels whose object
-    differs ('silhouette'), pixels of the same object whose shadow mask differs for some
-    light ('shadow'), and the rest. Returns {part: [squared error, pixels]}."""
-    from lftools.render.frames import to_srgb8
-
-    a, b = to_srgb8(truth.rgb).astype(np.float64), to_srgb8(lf.rgb).astype(np.float64)
-    se = ((a - b) ** 2).sum(axis=-1)
-    obj = truth.object_id != lf.object_id
-    sh = ~obj & (truth.shadow != lf.shadow).any(axis=0)
-    rest = ~obj & ~sh
-    return {k: [float(se[m].sum()), int(m.sum())] for k, m in (("silhouette", obj), ("shadow", sh), ("rest", rest))}
-
-
-def share_of(split_acc: dict) -> dict:
-    """{part: share of the squared error, share of the pixels} from summed error_split()s."""
-    se = sum(v[0] for v in split_acc.values()) or 1.0
-    px = sum(v[1] for v in split_acc.values()) or 1
-    return {k: {"se": v[0] / se, "px": v[1] / px} for k, v in split_acc.items()}
+    def _ratio_cos(self, hit, chan, used, margin):
+        if self.edge.grazing_cells <= 0:
+            return super()._ratio_cos(hit, chan, used, margin)
+        graze = ~hit & (used >= 0) & (margin > -self.edge.grazing_cells)
+        return np.where(hit, chan[:, 3], np.where(graze, self.edge.grazing_cos, 0.0))
 
 
 # ---------------------------------------------------------------------------------------
@@ -439,7 +196,7 @@ SCENE = Path("out/scenes/benchmark/scene.toml")
 FIELDS = Path("out/fields.h5")
 COMPRESSED = Path("out/compressed.h5")
 WORK = Path("/tmp/edges")
-MARCH = dict(pinhole="march", pinhole_fallback=True)
+MARCH = dict(pinhole="march")
 
 VARIANTS = {
     # name: (EdgeOptions, interp, needs baked boundary data)
@@ -524,22 +281,16 @@ def boundary_stream_bytes(boundary: dict, variant: EdgeOptions, level: int = 9) 
 def evaluate(renderers: dict, scene, truths: dict, frame_ids) -> dict:
     """Render every frame with every renderer, the order rotating per frame (a change of the
     machine's load hits all alike); the figures of `lftools verify` (lftools.eval.compare and
-    lftools.eval.verify.summary) plus error_split."""
+    lftools.eval.verify.summary, error_share included)."""
     from lftools.eval.compare import compare_frame, pool_frames
     from lftools.eval.verify import frame_row, summary
 
     names = list(renderers)
     comps = {n: [] for n in names}
-    split = {n: {} for n in names}
     for j, i in enumerate(frame_ids):
         fr, truth = scene.frames[i], truths[i]
         for n in names[j % len(names):] + names[:j % len(names)]:
-            lf = renderers[n].render(fr)
-            comps[n].append(compare_frame(truth, lf, fr))
-            for k, v in error_split(truth, lf).items():
-                acc = split[n].setdefault(k, [0.0, 0])
-                acc[0] += v[0]
-                acc[1] += v[1]
+            comps[n].append(compare_frame(truth, renderers[n].render(fr), fr))
     ref = [c.lf_ms for c in comps[names[0]]]
     out = {}
     for n in names:
@@ -547,7 +298,7 @@ def evaluate(renderers: dict, scene, truths: dict, frame_ids) -> dict:
         s = summary(pooled)
         s["ms_ratio"] = float(np.median([c.lf_ms / b for c, b in zip(comps[n], ref)]))
         out[n] = {"summary": s, "frames": [frame_row(c) for c in comps[n]], "per_model_psnr_db": pooled.model_psnr_db,
-                  "error_share": share_of(split[n])}
+                  "error_share": s["error_share"], "per_model_error_share": pooled.model_error_share}
     return out
 
 
@@ -570,6 +321,17 @@ def markdown_table(results: dict, raw_mb: dict) -> str:
     return "\n".join(lines)
 
 
+def variant_renderers(scene, fields, names, boundary) -> dict:
+    """{name: EdgeRenderer} of VARIANTS `names` over `fields` with the boundary data
+    `boundary` (`read_boundary`), all sharing the first one's prepared arrays."""
+    out, base = {}, None
+    for n in names:
+        eo, interp, _ = VARIANTS[n]
+        out[n] = base = EdgeRenderer(study_fields(fields, eo, boundary), scene.object_models, scene.ambient,
+                                     render_options(eo, interp), edge=eo, share=base)
+    return out
+
+
 def run_study(cfg: StudyConfig, progress=print) -> dict:
     from lftools.fields.container import read_fields
     from lftools.scene.model import read_scene
@@ -587,18 +349,9 @@ def run_study(cfg: StudyConfig, progress=print) -> dict:
             write_boundary(bpath, b, {"factor": cfg.factor, "radius_cells": 8.0})
             progress(f"boundary bake: {time.perf_counter() - t0:.1f} s")
         boundary = read_boundary(bpath)
-    base = None
-    renderers, raw_mb = {}, {}
+    renderers = variant_renderers(scene, fields, cfg.variants, boundary)
     base_bytes = 5 * sum(mf.rays for mf in fields.models.values())
-    for n in cfg.variants:
-        eo, interp, _ = VARIANTS[n]
-        opts = RenderOptions(interp=interp)
-        if base is None:
-            base = EdgeRenderer(fields, scene.object_models, scene.ambient, opts, edge=eo, boundary=boundary)
-            renderers[n] = base
-        else:
-            renderers[n] = EdgeRenderer(fields, scene.object_models, scene.ambient, opts, edge=eo, boundary=boundary, share=base)
-        raw_mb[n] = (base_bytes + boundary_bytes(fields, eo)) / 1e6
+    raw_mb = {n: (base_bytes + boundary_bytes(fields, VARIANTS[n][0])) / 1e6 for n in cfg.variants}
     for r in renderers.values():  # untimed warm-up
         r.render(scene.frames[cfg.frames[0]])
     results = evaluate(renderers, scene, truths, cfg.frames)
@@ -610,14 +363,7 @@ def run_study(cfg: StudyConfig, progress=print) -> dict:
         from lftools.codec.container import decode_compressed
 
         dec = decode_compressed(cfg.compressed_file)
-        pick = [cfg.variants[0], cfg.variants[-1]]
-        cr, cbase = {}, None
-        for n in pick:
-            eo, interp, _ = VARIANTS[n]
-            kw = dict(edge=eo, boundary=boundary)
-            cr[n] = cbase = EdgeRenderer(dec, scene.object_models, scene.ambient, RenderOptions(interp=interp),
-                                         **kw, share=cbase) if cbase else \
-                EdgeRenderer(dec, scene.object_models, scene.ambient, RenderOptions(interp=interp), **kw)
+        cr = variant_renderers(scene, dec, [cfg.variants[0], cfg.variants[-1]], boundary)
         out["compressed"] = evaluate(cr, scene, truths, cfg.frames)
     return out
 

@@ -44,6 +44,14 @@ class SlabFields:
     depth_offset: float
     depth_scale: float
     depth_bits: int = 8
+    boundary: np.ndarray | None = None
+    """(Ns, Nt, Nu, Nv) uint8 codes of the signed distance to the silhouette
+    (lftools.fields.boundary.quantize_boundary), None = no boundary data. Invariant:
+    ``(boundary >= 2**(boundary_bits-1)) == hit``."""
+    boundary_bits: int = 0
+    """Bits of the boundary codes: 0 when `boundary` is None, else 1..8 (8 as baked)."""
+    boundary_radius_cells: float = 2.0
+    """Clamp R of the quantised distance, uv cells (the larger cell side)."""
 
     @property
     def depth_miss(self) -> int:

@@ -23,15 +23,26 @@ light coordinates; here d1 is P's own signed distance along the light ray (docs/
 
 Interpolation never blends a MISS sample into a hit (that would draw a halo): each method
 returns a coverage in [0, 1] from the weights of the samples that hit; the ray hits when the
-coverage reaches 1/2, and values are averaged over hit samples only.
+coverage reaches 1/2 (the paper's), and values are averaged over hit samples only.
+
+Silhouettes below one sample (issue [edges], docs/edges-study.md §5): under
+``RenderOptions.coverage = "auto"`` a slab with boundary data (SlabFields.boundary: the
+per-ray signed distance to the silhouette, lftools.fields.boundary) decides the hit by the
+distance interpolated with the same weights, > 0, instead of the coverage; under
+``pinhole = "march"`` a 1x1 st slab is ray-marched through its one depth image
+(`pinhole_march`) and lines it misses go to the model's other pinhole slabs. The view ray,
+the self-shadow line and every occluder's line go through the one model-level lookup
+(`LightFieldRenderer._slab_lookup`), so shadow edges move with the silhouettes. "classic"
+for both renders the paper's modes, pixel for pixel as before.
 """
 from __future__ import annotations
 
 import time
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 
+from lftools.fields.boundary import dequantize_boundary
 from lftools.fields.container import Fields, ModelFields
 from lftools.render.result import RenderResult
 from lftools.scene.model import Frame
@@ -40,6 +51,13 @@ from lftools.fields.slabs import Slab, choose_slab, oct_decode
 from lftools.shading import lambert_array
 
 INTERPOLATORS = ("nearest", "bilinear-uv", "quadrilinear", "depth-corrected")
+COVERAGES = ("auto", "classic")
+"""RenderOptions.coverage: the hit decision of a lookup."""
+PINHOLES = ("march", "classic")
+"""RenderOptions.pinhole: the lookup in 1x1 st slabs."""
+FALLBACK_MIN_SCORE = 0.05
+"""pinhole 'march': a fallback slab must face the line by at least this cosine (its uv
+crossing is finite)."""
 DC_CONVERGED = 1e-3
 """depth-corrected: a ray whose residual is below this × the agreement tolerance has converged."""
 
@@ -68,6 +86,21 @@ class RenderOptions:
     """depth-corrected: secant steps that move P along the view ray onto the surface."""
     background: tuple = (0.0, 0.0, 0.0)
     """Linear RGB of pixels that hit nothing."""
+    coverage: str = "auto"
+    """Hit decision of a lookup: 'auto': the interpolated baked signed distance to the
+    silhouette > 0 (and some sample hits) where the slab has boundary data
+    (SlabFields.boundary), the paper's coverage >= 1/2 where it has none; 'classic': always
+    the paper's (docs/edges-study.md §5)."""
+    pinhole: str = "march"
+    """Lookup in 1x1 st slabs that are not flat: 'march' (`pinhole_march` through the one
+    depth image, then the model's other slabs best facing first for lines that miss) or
+    'classic' (depth correction of the plain lookup, agreement coverage)."""
+    march_steps: int = 24
+    """pinhole 'march': samples along the line's part inside the model box."""
+    march_tol_cells: float = 1.5
+    """pinhole 'march': agreement tolerance, uv cells (plus two depth steps)."""
+    march_refine: int = 6
+    """pinhole 'march': bisection steps on the first crossing."""
 
 
 @dataclass
@@ -82,6 +115,8 @@ class _Lut:
     cell: float  # uv cell size, metres (the larger of the two axes)
     pinhole: bool = False  # st is 1x1: a single perspective image
     flat: bool = False  # every hit on the uv plane
+    bnd: np.ndarray | None = None  # (R,) uint8 boundary codes (coverage 'auto' and the slab has them), else None
+    table: np.ndarray | None = None  # (2**bits,) float32: boundary code → signed distance, uv cells
 
 
 @dataclass
@@ -111,7 +146,21 @@ def is_pinhole(sf, cell: float, options: RenderOptions) -> bool:
     return tuple(sf.slab.st_res) == (1, 1) and not is_flat(sf, cell, options)
 
 
+def boundary_table(bits: int, radius_cells: float) -> np.ndarray:
+    """(2**bits,) float32: every boundary code's signed distance to the silhouette, uv cells."""
+    return dequantize_boundary(np.arange(1 << bits), bits=bits, radius_cells=radius_cells)
+
+
+def with_boundary(lut: _Lut, sf, options: RenderOptions) -> _Lut:
+    """lut with the boundary codes of its SlabFields sf under coverage 'auto' (where sf has
+    them), without any under 'classic'; the other arrays are shared, not copied."""
+    if options.coverage == "auto" and sf.boundary is not None:
+        return replace(lut, bnd=sf.boundary.reshape(-1), table=boundary_table(sf.boundary_bits, sf.boundary_radius_cells))
+    return replace(lut, bnd=None, table=None)
+
+
 def prepare_model(mf: ModelFields, options: RenderOptions) -> _Model:
+    """A model's slabs as flat lookup arrays (_Lut); boundary codes only under coverage 'auto'."""
     luts, slabs = {}, {}
     for name, sf in mf.slabs.items():
         amb = sf.ambient.reshape(-1, 3).astype(np.float32) / 255.0
@@ -122,8 +171,9 @@ def prepare_model(mf: ModelFields, options: RenderOptions) -> _Model:
         depth = sf.depth_m().reshape(-1).astype(np.float32)
         s = sf.slab
         cell = float(max(2 * s.uv_half[0] / s.uv_res[0], 2 * s.uv_half[1] / s.uv_res[1]))
-        luts[name] = _Lut(s, np.concatenate([amb, dif], axis=1), depth, np.isfinite(depth), float(sf.depth_scale), cell,
-                          pinhole=is_pinhole(sf, cell, options), flat=is_flat(sf, cell, options))
+        lut = _Lut(s, np.concatenate([amb, dif], axis=1), depth, np.isfinite(depth), float(sf.depth_scale), cell,
+                   pinhole=is_pinhole(sf, cell, options), flat=is_flat(sf, cell, options))
+        luts[name] = with_boundary(lut, sf, options)
         slabs[name] = s
     return _Model(mf.name, mf.diffuse_kind, np.asarray(mf.bounds_min, float), np.asarray(mf.bounds_max, float), luts, slabs)
 
@@ -180,12 +230,24 @@ def _blend(lut: _Lut, idx, w, valid, want_chan: bool):
     return hit, depth, chan, cov
 
 
+def _sdf(lut: _Lut, idx, w, valid):
+    """Interpolated signed distance to the silhouette (N,), uv cells, > 0 inside, of samples
+    idx (N, K) with weights w (N, K); samples off the grid read the clamp's outside value."""
+    return (w * np.where(valid, lut.table[lut.bnd[idx]], lut.table[0])).sum(axis=1)
+
+
 def lookup(lut: _Lut, origins: np.ndarray, dirs: np.ndarray, *, mode: str = "quadrilinear", want_chan: bool = True,
            options: RenderOptions | None = None):
     """Interpolate a slab along lines (model frame). dirs must be unit, facing the slab.
 
+    The hit: with boundary codes (lut.bnd) the interpolated signed distance is > 0 and some
+    sample hits; without, the coverage reaches 1/2 (the paper's). Values are blended over
+    the samples that hit either way. A pinhole slab (1x1 st, not flat) is depth-corrected
+    here (pinhole 'classic'; 'march' goes through `pinhole_march`, LightFieldRenderer._lookup_one).
     Returns hit (N,) bool, t (N,) ray parameter of the surface point (metres from origin along
-    dirs), chan (N, C) float (ambient RGB then diffuse), coverage (N,).
+    dirs), chan (N, C) float (ambient RGB then diffuse), margin (N,): how far inside the
+    silhouette the line passes, > 0 for a hit (the signed distance in uv cells with boundary
+    codes, else 2 × (coverage - 1/2)).
     """
     options = options or RenderOptions()
     s = lut.slab
@@ -206,15 +268,22 @@ def lookup(lut: _Lut, origins: np.ndarray, dirs: np.ndarray, *, mode: str = "qua
         # A 1x1 st slab is one perspective depth image: without reprojection through the
         # depth every lookup off the uv plane reads another surface point, and coverage
         # read at the ray's own uv crossing is not the silhouette.
-        hit, depth, chan, cov = _depth_corrected(lut, origins, dirs, lam, st_idx, st_w, depth, cov, chan, options,
+        hit, depth, chan, cov = _depth_corrected(lut, origins, dirs, lam, st_idx, st_w, depth, cov, hit, chan, options,
                                                  coverage="agreement")
-    elif mode == "depth-corrected":
-        hit, depth, chan, cov = _depth_corrected(lut, origins, dirs, lam, st_idx, st_w, depth, cov, chan, options,
+        return hit, lam + depth, (chan if want_chan else None), 2 * (cov - 0.5)
+    margin = 2 * (cov - 0.5)
+    if lut.bnd is not None:
+        margin = _sdf(lut, idx, w, valid)
+        hit = (margin > 0) & (cov > 0)
+    if mode == "depth-corrected":
+        hit, depth, chan, cov = _depth_corrected(lut, origins, dirs, lam, st_idx, st_w, depth, cov, hit, chan, options,
                                                  coverage=options.dc_coverage)
-    return hit, lam + depth, (chan if want_chan else None), cov
+        if lut.bnd is None or options.dc_coverage == "agreement":
+            margin = 2 * (cov - 0.5)
+    return hit, lam + depth, (chan if want_chan else None), margin
 
 
-def _depth_corrected(lut: _Lut, o, d, lam, st_idx, st_w, z0, cov0, chan0, options: RenderOptions, coverage: str):
+def _depth_corrected(lut: _Lut, o, d, lam, st_idx, st_w, z0, cov0, hit0, chan0, options: RenderOptions, coverage: str):
     """Lumigraph-style depth correction.
 
     For each of the 4 neighbouring st samples k, find the uv where the ray from st sample k
@@ -224,7 +293,8 @@ def _depth_corrected(lut: _Lut, o, d, lam, st_idx, st_w, z0, cov0, chan0, option
     sample that sees another surface is occluded there and is not blended. P starts at the
     quadrilinear depth and moves along the view ray by secant steps (`dc_iterations`).
     With coverage 'agreement' the ray hits when the agreeing st weight reaches 1/2, so silhouettes come from the
-    depth field itself rather than from coverage blended across the coarse st grid.
+    depth field itself rather than from coverage blended across the coarse st grid; with
+    'quadrilinear' the plain lookup's hit0 (N,) decides (its coverage, or its signed distance).
     """
     s = lut.slab
     a = s.axis
@@ -301,14 +371,73 @@ def _depth_corrected(lut: _Lut, o, d, lam, st_idx, st_w, z0, cov0, chan0, option
     chan = np.einsum("nk,nkc->nc", wa, ck.reshape(n, kst, -1)) / norm[:, None]
     z = z + (wa * err).sum(axis=1) / norm
     if coverage == "quadrilinear":
-        # Coverage from the quadrilinear blend; corrected values where samples agree.
-        hit = cov0 >= 0.5 - 1e-9
+        # The plain lookup's hit decision; corrected values where samples agree.
+        hit = hit0
         fall = hit & (cov <= 0)
         z = np.where(fall, z0, z)
         chan = np.where(fall[:, None], chan0, chan)
         return hit, z, chan, cov0
     hit = started & (cov >= 0.5 - 1e-9)
     return hit, z, chan, cov
+
+
+def pinhole_march(lut: _Lut, o, d, t0, t1, *, steps: int, refine: int, tol: float, want_chan: bool):
+    """Ray-march lines through a 1x1 st slab's depth image (reprojection by depth).
+
+    Points P(λ) = o + λ d (o, d (N, 3), d unit), λ from t0 to t1 (N,) (the line's part inside
+    the model box), are projected into the slab's single perspective image from its st point
+    S; the image's depth (bilinear, coverage-aware) puts the surface seen through P at
+    distance z from S. P is *behind* that surface when it hits there and z <= |P - S|. The
+    first of `steps` + 1 samples that goes behind is refined by `refine` bisection steps; the
+    line hits when the surface there agrees with P (|z - |P - S|| <= tol, metres). A line
+    that goes behind a surface S sees in front of P (a part of the model S never sees, or the
+    space behind it) does not agree: it misses in this slab, and
+    LightFieldRenderer._slab_lookup asks the model's other slabs. With boundary codes
+    (lut.bnd) the image's own silhouette is the interpolated distance's zero.
+
+    Returns hit (N,), t (N,) ray parameter of the surface, chan (N, C) or None.
+    """
+    s = lut.slab
+    a = s.axis
+    b0, b1 = s.in_plane
+    c = np.asarray(s.center)
+    ss, ts = s.sample_coords("st")
+    S = s.plane_point("st", ss[0], ts[0])
+    nu, nv = s.uv_res
+
+    def probe(lam, want):
+        p = o + lam[:, None] * d
+        k = p - S
+        length = np.linalg.norm(k, axis=1)
+        k = k / length[:, None]
+        lam_k = (c[a] - S[a]) / k[:, a]
+        gu = (S[b0] + lam_k * k[:, b0] - c[b0] + s.uv_half[0]) / (2 * s.uv_half[0]) * nu - 0.5
+        gv = (S[b1] + lam_k * k[:, b1] - c[b1] + s.uv_half[1]) / (2 * s.uv_half[1]) * nv - 0.5
+        idx, w, inside = _uv_corners(lut, gu, gv, "linear")
+        valid = np.broadcast_to(inside[:, None], idx.shape)
+        hk, dep, chan, cov = _blend(lut, idx, w, valid, want)
+        if lut.bnd is not None:
+            hk = (_sdf(lut, idx, w, valid) > 0) & (cov > 0)
+        err = np.where(hk, lam_k + dep - length, np.inf)  # > 0: P in front of the surface S sees
+        return hk & (err <= 0), err, chan
+
+    n = len(o)
+    frac = np.arange(steps + 1) / steps
+    lams = t0[:, None] + (t1 - t0)[:, None] * frac[None, :]
+    behind = np.zeros((n, steps + 1), bool)
+    for j in range(steps + 1):
+        behind[:, j] = probe(lams[:, j], False)[0]
+    first = np.argmax(behind, axis=1)
+    found = behind[np.arange(n), first]
+    lo = np.where(first > 0, lams[np.arange(n), np.maximum(first - 1, 0)], t0)
+    hi = lams[np.arange(n), first]
+    for _ in range(refine):
+        mid = 0.5 * (lo + hi)
+        b, _, _ = probe(mid, False)
+        lo, hi = np.where(b, lo, mid), np.where(b, mid, hi)
+    b, err, chan = probe(hi, want_chan)
+    hit = found & b & (np.abs(err) <= tol)
+    return hit, hi, chan
 
 
 # ---------------------------------------------------------------------------------------
@@ -346,6 +475,10 @@ def check_render_inputs(fields: Fields, object_models: dict, options: RenderOpti
 
     if options.interp not in INTERPOLATORS:
         raise ConfigError(f"unknown interpolation {options.interp!r}; choose from {', '.join(INTERPOLATORS)}")
+    if options.coverage not in COVERAGES:
+        raise ConfigError(f"unknown coverage {options.coverage!r}; choose from {', '.join(COVERAGES)}")
+    if options.pinhole not in PINHOLES:
+        raise ConfigError(f"unknown pinhole lookup {options.pinhole!r}; choose from {', '.join(PINHOLES)}")
     missing = sorted({m for m in object_models.values() if m not in fields.models})
     if missing:
         raise ContainerError(f"the container has no light fields for model(s) {', '.join(missing)}")
@@ -354,9 +487,13 @@ def check_render_inputs(fields: Fields, object_models: dict, options: RenderOpti
 class LightFieldRenderer:
     """Render frames of a dynamic scene from light fields alone.
 
+    EDGE_MODES: it renders every RenderOptions.coverage and .pinhole (make_renderer).
+
     fields: the baked (or decoded) light fields; object_models: object name → model name
     (from the scene); ambient: (3,) ambient colour.
     """
+
+    EDGE_MODES = True
 
     def __init__(self, fields: Fields, object_models: dict, ambient, options: RenderOptions | None = None):
         self.options = options or RenderOptions()
@@ -438,19 +575,74 @@ class LightFieldRenderer:
 
     # -- internals ---------------------------------------------------------------------------
 
-    def _view_lookup(self, m: _Model, o: np.ndarray, d: np.ndarray):
-        """Nearest surface along model-frame rays (unit d). Returns hit, t, chan (N, C)."""
+    def _lookup_one(self, m: _Model, name: str, o: np.ndarray, d: np.ndarray, want_chan: bool):
+        """Lookup of model-frame lines (unit d) in slab `name` of model m: `pinhole_march` for
+        a pinhole slab under pinhole 'march', else `lookup`. Returns hit, t, chan or None, margin (N,)."""
+        lut = m.luts[name]
+        if not (lut.pinhole and self.options.pinhole == "march"):
+            return lookup(lut, o, d, mode=self.options.interp, want_chan=want_chan, options=self.options)
+        t0, t1 = _box_hits(o, d, m.bmin, m.bmax, pad=1e-6)
+        t0 = np.maximum(t0, 0.0)
+        hit = np.zeros(len(o), bool)
+        t = np.full(len(o), np.inf)
+        chan = np.zeros((len(o), lut.chan.shape[1])) if want_chan else None
+        sel = np.flatnonzero(t1 >= t0)
+        if sel.size:
+            tol = self.options.march_tol_cells * lut.cell + 2 * lut.step
+            h_, t_, c_ = pinhole_march(lut, o[sel], d[sel], t0[sel], t1[sel], steps=self.options.march_steps,
+                                       refine=self.options.march_refine, tol=tol, want_chan=want_chan)
+            hit[sel], t[sel] = h_, t_
+            if want_chan:
+                chan[sel] = c_
+        return hit, t, chan, np.where(hit, 1.0, -np.inf)
+
+    def _slab_lookup(self, m: _Model, o: np.ndarray, d: np.ndarray, *, want_chan: bool, skip=None):
+        """The one lookup of a model's fields that the view, self-shadow and occluder lookups
+        share (so shadow edges move with the silhouettes): model-frame lines (unit d) in the
+        slab chosen per line (`choose_slab`); under pinhole 'march', lines that miss in a
+        pinhole slab are looked up in the model's other pinhole slabs, best facing first.
+
+        skip: optional (n_slabs,) bool, slabs whose lines are not looked up (their caller
+        handles them). Returns hit (N,), t (N,), chan (N, C) or None, used (N,) index into names
+        of the slab that answered (-1: none faces the line), names, margin (N,) (`lookup`).
+        """
         n = len(o)
         idx, names = choose_slab(d, m.slabs)
         hit = np.zeros(n, bool)
+        margin = np.full(n, -np.inf)
         t = np.full(n, np.inf)
-        chan = np.zeros((n, 5 if m.kind == "normal" else 4))
+        chan = np.zeros((n, 5 if m.kind == "normal" else 4)) if want_chan else None
+        used = idx.copy()
         for k, name in enumerate(names):
             sel = np.flatnonzero(idx == k)
-            if sel.size == 0:
+            if sel.size == 0 or (skip is not None and skip[k]):
                 continue
-            h_, t_, c_, _ = lookup(m.luts[name], o[sel], d[sel], mode=self.options.interp, options=self.options)
-            hit[sel], t[sel], chan[sel] = h_, t_, c_
+            h_, t_, c_, g_ = self._lookup_one(m, name, o[sel], d[sel], want_chan)
+            hit[sel], t[sel], margin[sel] = h_, t_, g_
+            if want_chan:
+                chan[sel] = c_
+        pin = np.array([m.luts[nm].pinhole for nm in names])
+        if self.options.pinhole == "march" and pin.any() and len(names) > 1:
+            dn = d / np.linalg.norm(d, axis=1, keepdims=True)
+            scores = np.stack([-m.slabs[nm].sign * dn[:, m.slabs[nm].axis] for nm in names], axis=1)
+            order = np.argsort(-scores, axis=1, kind="stable")
+            todo = (~hit) & (idx >= 0) & pin[np.maximum(idx, 0)]
+            for rank in range(1, len(names)):
+                alt = order[:, rank]
+                ok = todo & (scores[np.arange(n), alt] > FALLBACK_MIN_SCORE) & pin[alt]
+                for k in np.unique(alt[ok]):
+                    sel = np.flatnonzero(ok & (alt == k))
+                    h_, t_, c_, g_ = self._lookup_one(m, names[k], o[sel], d[sel], want_chan)
+                    got = sel[h_]
+                    hit[got], t[got], used[got], margin[got] = True, t_[h_], k, g_[h_]
+                    if want_chan:
+                        chan[got] = c_[h_]
+                    todo[got] = False
+        return hit, t, chan, used, names, margin
+
+    def _view_lookup(self, m: _Model, o: np.ndarray, d: np.ndarray):
+        """Nearest surface along model-frame rays (unit d). Returns hit, t, chan (N, C)."""
+        hit, t, chan, _, _, _ = self._slab_lookup(m, o, d, want_chan=True)
         return hit, t, chan
 
     def _light_lookup(self, m: _Model, lm: np.ndarray, pm: np.ndarray, normals: np.ndarray | None):
@@ -458,34 +650,34 @@ class LightFieldRenderer:
         wv = pm - lm[None]
         dist = np.linalg.norm(wv, axis=1)
         wd = wv / np.maximum(dist, 1e-12)[:, None]
-        idx, names = choose_slab(wd, m.slabs)
+        names = list(m.slabs)
+        # A flat surface cannot shadow itself: cos θ from its stored normal, no lookup.
+        skip = np.array([normals is not None and m.luts[nm].flat for nm in names])
+        # The ratio channel is cos θ for a light anywhere on this line (no falloff baked).
+        hit, t_surf, chan, used, _, margin = self._slab_lookup(m, np.broadcast_to(lm, pm.shape), wd,
+                                                               want_chan=normals is None, skip=skip)
+        faced = used >= 0
         cos = np.zeros(len(pm))
-        vis = np.ones(len(pm), bool)
-        for k, name in enumerate(names):
-            sel = np.flatnonzero(idx == k)
-            if sel.size == 0:
-                continue
-            lut = m.luts[name]
-            if normals is not None and lut.flat:
-                # A flat surface cannot shadow itself: cos θ from its stored normal, no lookup.
-                cos[sel] = lambert_array(normals[sel], wd[sel])
-                continue
-            org = np.broadcast_to(lm, (sel.size, 3))
-            # The ratio channel is cos θ for a light anywhere on this line (no falloff baked).
-            hit, t_surf, chan, _ = lookup(lut, org, wd[sel], mode=self.options.interp, want_chan=normals is None,
-                                          options=self.options)
-            if normals is None:
-                cos[sel] = np.where(hit, chan[:, 3], 0.0)
-            else:
-                cos[sel] = lambert_array(normals[sel], wd[sel])
-            # d1 = P's own distance from the light along the line; t_surf the first hit's.
-            # The bias grows with the slope of the surface seen from the light: a neighbouring
-            # sample one uv cell away sits cell·tan(θ) deeper (or shallower).
-            c = np.clip(cos[sel], 1e-3, 1.0)
-            tan = np.minimum(np.sqrt(1 - c * c) / c, self.options.shadow_slope_max)
-            bias = self.options.shadow_bias_steps * lut.step + self.options.shadow_bias_cells * lut.cell * tan
-            vis[sel] = ~(hit & (t_surf < dist[sel] - bias))
+        if normals is None:
+            cos = self._ratio_cos(hit, chan, used, margin)
+        else:
+            cos[faced] = lambert_array(normals[faced], wd[faced])
+        # d1 = P's own distance from the light along the line; t_surf the first hit's.
+        # The bias grows with the slope of the surface seen from the light: a neighbouring
+        # sample one uv cell away sits cell·tan(θ) deeper (or shallower).
+        k = np.maximum(used, 0)
+        step = np.array([m.luts[nm].step for nm in names])[k]
+        cell = np.array([m.luts[nm].cell for nm in names])[k]
+        c = np.clip(cos, 1e-3, 1.0)
+        tan = np.minimum(np.sqrt(1 - c * c) / c, self.options.shadow_slope_max)
+        bias = self.options.shadow_bias_steps * step + self.options.shadow_bias_cells * cell * tan
+        vis = ~(hit & faced & (t_surf < dist - bias))
         return cos, vis
+
+    def _ratio_cos(self, hit, chan, used, margin):
+        """cos θ of 'ratio' model points from their self-shadow lookup (`_slab_lookup`'s
+        hit, chan, used, margin): the ratio channel where the line hits the model, else 0."""
+        return np.where(hit, chan[:, 3], 0.0)
 
     def _occluders(self, frame: Frame, light, px, o, d, best_t, best_obj, vis):
         """Clear vis[px] where another object's depth field has a hit between light and P."""
@@ -509,28 +701,51 @@ class LightFieldRenderer:
             cand = np.flatnonzero((tmax >= np.maximum(tmin, 0)) & (tmin < dist))
             if cand.size == 0:
                 continue
-            idx, names = choose_slab(wd[cand], m.slabs)
-            for k, name in enumerate(names):
-                sel = cand[idx == k]
-                if sel.size == 0:
-                    continue
-                lut = m.luts[name]
-                hit, t_surf, _, _ = lookup(lut, np.broadcast_to(lm, (sel.size, 3)), wd[sel], mode=self.options.interp,
-                                           want_chan=False, options=self.options)
-                gap = self.options.occluder_bias_cells * lut.cell
-                blocked = hit & (t_surf > 0) & (t_surf < dist[sel] - gap)
-                vis[px[todo[sel[blocked]]]] = False
+            hit, t_surf, _, used, names, _ = self._slab_lookup(m, np.broadcast_to(lm, (cand.size, 3)), wd[cand],
+                                                               want_chan=False)
+            gap = self.options.occluder_bias_cells * np.array([m.luts[nm].cell for nm in names])[np.maximum(used, 0)]
+            blocked = hit & (used >= 0) & (t_surf > 0) & (t_surf < dist[cand] - gap)
+            vis[px[todo[cand[blocked]]]] = False
+
+
+def edge_modes_used(fields: Fields, object_models: dict, options: RenderOptions) -> list[str]:
+    """The [edges] modes that `options` switch on for the models the objects use: 'coverage
+    auto' where a slab has boundary data, 'pinhole march' where a slab is a pinhole. Empty
+    when the options render these fields as the classic modes do."""
+    out = []
+    slabs = [sf for m in sorted(set(object_models.values())) for sf in fields.models[m].slabs.values()]
+    if options.coverage == "auto" and any(sf.boundary is not None for sf in slabs):
+        out.append("coverage 'auto'")
+    if options.pinhole == "march" and any(is_pinhole(sf, 0.0, options) for sf in slabs):
+        out.append("pinhole 'march'")
+    return out
 
 
 def make_renderer(fields: Fields, object_models: dict, ambient, options: RenderOptions | None = None, *,
                   engine: str = "numba"):
     """The light field renderer by engine name: 'numba' (fast, lftools.render.numba_engine) or
-    'numpy' (this module, the reference the fast one is tested against)."""
+    'numpy' (this module, the reference the fast one is tested against).
+
+    An engine class without a true `EDGE_MODES` attribute renders the classic modes only:
+    where `edge_modes_used` names a mode for these fields, the numpy reference renders them
+    instead, with a one-line note on stderr (not under LFTOOLS_QUIET)."""
+    import os
+    import sys
+
     from lftools.errors import ConfigError
     from lftools.registry import renderer_class
 
+    options = options or RenderOptions()
     try:
         cls = renderer_class(engine)
     except ValueError as e:
         raise ConfigError(str(e)) from None
+    if not getattr(cls, "EDGE_MODES", False):
+        check_render_inputs(fields, object_models, options)
+        modes = edge_modes_used(fields, object_models, options)
+        if modes:
+            if not os.environ.get("LFTOOLS_QUIET"):
+                print(f"lftools: note: engine {engine!r} has no {' or '.join(modes)}: rendering with the numpy reference",
+                      file=sys.stderr)
+            cls = LightFieldRenderer
     return cls(fields, object_models, ambient, options)

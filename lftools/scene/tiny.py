@@ -121,3 +121,33 @@ def bake_doc(doc: dict):
     meshes = {n: load_mesh(m) for n, m in scene.models.items()}
     fields = Fields({n: bake_model(m, meshes[n]) for n, m in scene.models.items()}, scene_name=scene.name)
     return scene, fields, meshes
+
+
+EDGE_CAMERA = {"position": [0.4, 1.2, 3.2], "target": [0.0, 0.3, 0.0], "fov_deg": 45, "resolution": [128, 96]}
+"""The camera of the silhouette scenes (`ball_on_floor`, `column_on_floor`, `box_on_floor`)."""
+EDGE_FLOOR = {"procedural": {"kind": "plane", "size": [4.0, 4.0], "resolution": 3}, "color": [0.8, 0.8, 0.8],
+              "bake": {"slabs": ["+z"], "uv": [128, 128], "st": [1, 1], "diffuse": "normal"}}
+"""Their untextured floor (uv 128², one slab): its edges are the objects' shadows alone."""
+
+
+def _edge_doc(name: str, model: dict, translation, rotation=(0, 0, 0), frames=None) -> dict:
+    """A silhouette scene: the floor, one object `name` of `model` posed on it, one point light."""
+    return scene_doc({"floor": EDGE_FLOOR, name: model},
+                     {"floor": {"model": "floor", **FLOOR_POSE},
+                      name: {"model": name, "translation": list(translation), "rotation": list(rotation)}},
+                     {"lamp": point_light([1.0, 3.0, 1.5])}, EDGE_CAMERA, frames)
+
+
+def ball_on_floor() -> dict:
+    """The silhouette study's ball (r 0.5 m, uv 24², st 8², six slabs) resting on the floor."""
+    return _edge_doc("ball", {"procedural": {"kind": "sphere", "radius": 0.5, "resolution": 60}, "color": [0.9, 0.5, 0.3],
+                              "bake": {"uv": [24, 24], "st": [8, 8]}}, (0, 0.5, 0))
+
+
+def column_on_floor() -> dict:
+    """A round column (r 0.25 m, 1.2 m) baked the paper's way: four side slabs with a 1x1 st
+    grid each (pinholes), uv 64 × 128, normal channel."""
+    return _edge_doc("column", {"procedural": {"kind": "cylinder", "radius": 0.25, "length": 1.2, "resolution": 48},
+                                "color": [0.7, 0.7, 0.75],
+                                "bake": {"slabs": ["+x", "-x", "+z", "-z"], "uv": [64, 128], "st": [1, 1],
+                                         "diffuse": "normal"}}, (0, 0.6, 0), (0, 30, 0))

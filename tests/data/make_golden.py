@@ -54,6 +54,33 @@ def main() -> None:
                         attrs={"ambient": np.array([0.2, 0.2, 0.2]), "scene_file": "golden.toml"})
         write_compressed(out, compress_fields(fields, {"Ball": Codec("80", 8), "Raw": Codec("80", 0)}))
         print(out.name, digest(decode_compressed(out)))
+    out = HERE / "render_classic.npz"
+    if not out.exists():
+        np.savez_compressed(out, **classic_renders())
+        print(out.name, sorted(np.load(out)))
+
+
+CLASSIC_CASES = {"ball": ("ball_on_floor", "quadrilinear"), "ball_nearest": ("ball_on_floor", "nearest"),
+                 "column": ("column_on_floor", "quadrilinear"), "column_dc": ("column_on_floor", "depth-corrected")}
+"""render_classic.npz: case → (lftools.scene.tiny scene builder, interpolation), frame 0."""
+
+
+def classic_renders() -> dict:
+    """{case_layer: array} of the numpy reference's frame 0 for every CLASSIC_CASES entry
+    with coverage and pinhole 'classic' (layers rgb, object_id, shadow, cast_shadow). The
+    frozen file was written by the renderer before the [edges] modes existed (main 619901b):
+    the classic options must keep reproducing it bit for bit."""
+    from lftools.render.reference import LightFieldRenderer, RenderOptions
+    from lftools.scene import tiny
+
+    out = {}
+    for case, (builder, interp) in CLASSIC_CASES.items():
+        scene, fields, _ = tiny.bake_doc(getattr(tiny, builder)())
+        r = LightFieldRenderer(fields, scene.object_models, scene.ambient,
+                               RenderOptions(interp=interp, coverage="classic", pinhole="classic")).render(scene.frames[0])
+        for k, v in (("rgb", r.rgb), ("object_id", r.object_id), ("shadow", r.shadow), ("cast_shadow", r.extra["cast_shadow"])):
+            out[f"{case}_{k}"] = v
+    return out
 
 
 if __name__ == "__main__":

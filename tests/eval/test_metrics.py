@@ -79,3 +79,25 @@ def test_squared_error_srgb8_is_per_pixel_sum_over_channels():
     assert se[0, 1] == 255 ** 2 + 188 ** 2 and se.sum() == se[0, 1]
     with pytest.raises(ValueError):
         squared_error_srgb8(a, b[:1])
+
+
+def test_error_split_divides_the_frame_and_its_squared_error():
+    from lftools.eval.metrics import error_parts, error_share, error_split, squared_error_srgb8
+
+    rng = np.random.default_rng(0)
+    a, b = rng.random((6, 8, 3)), rng.random((6, 8, 3))
+    oa, ob = rng.integers(-1, 2, (6, 8)), rng.integers(-1, 2, (6, 8))
+    sa, sb = rng.random((2, 6, 8)) < 0.5, rng.random((2, 6, 8)) < 0.5
+    se = squared_error_srgb8(a, b)
+    parts = error_parts(oa, ob, sa, sb)
+    assert sum(m.astype(int) for m in parts.values()).tolist() == np.ones((6, 8), int).tolist()  # a partition
+    np.testing.assert_array_equal(parts["silhouette"], oa != ob)
+    np.testing.assert_array_equal(parts["shadow"], (oa == ob) & (sa != sb).any(axis=0))
+    split = error_split(se, parts)
+    assert sum(v[0] for v in split.values()) == se.sum() and sum(v[1] for v in split.values()) == se.size
+    share = error_share(split)
+    assert abs(sum(v["se"] for v in share.values()) - 1) < 1e-12
+    assert share["silhouette"]["px"] == (oa != ob).mean()
+    within = rng.random((6, 8)) < 0.5
+    assert error_split(se, parts, within)["rest"] == [float(se[parts["rest"] & within].sum()), int((parts["rest"] & within).sum())]
+    assert error_share({"rest": [0.0, 0]}) == {"rest": {"se": 0.0, "px": 0.0}}

@@ -138,13 +138,19 @@ def test_page_holds_every_figure_and_every_panel(rendered):
     # Self-contained: no URL with a scheme other than data:, nothing fetched from elsewhere.
     assert not re.search(r"(?:src|href)=\"(?!data:|report\.json|report\.md)", page)
     assert "http://" not in page and "https://" not in page and "//cdn" not in page
-    assert "Error split" not in page  # this report has no error_share
+    split = page[page.index("<section id=error-split>"):]
+    split = split[:split.index("</section>")]
+    se = report["summary"]["error_share"]["silhouette"]["se"]
+    assert re.search(rf"<th scope=row>silhouette / se</th><td>.*?{100 * se:.1f}%", split)
+    for model, share in report["per_model_error_share"].items():
+        assert re.search(rf"<th scope=row>{model}</th><td>.*?silhouette {100 * share['silhouette']['se']:.0f}%", page), model
 
 
 def test_error_split_is_shown_when_the_summary_has_one(rendered):
     report, panels = rendered
     report = json.loads(json.dumps(report))
     report["summary"]["error_share"] = {"silhouette": 0.625, "shading": 0.25, "shadow": {"lamp": 0.1, "spot": 0.025}}
+    del report["compressed"]["summary"]["error_share"]
     page = page_of(report, panels)
     section = page[page.index("<section id=error-split>"):]
     section = section[:section.index("</section>")]

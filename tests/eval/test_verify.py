@@ -10,6 +10,7 @@ import numpy as np
 import pytest
 
 from lftools.eval.metrics import psnr_srgb8
+from lftools.render.frames import to_srgb8
 from lftools.scene import tiny
 
 TIMINGS = ("ms", "gt_ms", "lf_ms_per_frame", "gt_ms_per_frame")
@@ -47,14 +48,21 @@ def test_report_figures_are_those_of_the_renders(baked):
     report = verify_scene(scene, meshes, {"fields": fields, "again": fields}, interp="quadrilinear", engine="numpy",
                           scene_label="tiny.toml", on_frame=lambda i, truth, renders: seen.append((i, sorted(renders))))
     assert seen == [(0, ["again", "fields"]), (1, ["again", "fields"])]
-    assert list(report) == ["scene", "interp", "psnr", "shadow_mask", "summary", "frames", "per_model_psnr_db", "again"]
+    assert list(report) == ["scene", "interp", "psnr", "shadow_mask", "summary", "frames", "per_model_psnr_db",
+                            "per_model_error_share", "again"]
     json.dumps(report, allow_nan=False)  # strict JSON
 
     tr = TruthRenderer(scene, meshes)
     lfr = LightFieldRenderer(fields, scene.object_models, scene.ambient)
     psnr, inter, union = [], 0, 0
+    sil_se = total_se = ball_sil_px = ball_px = 0
     for fr, row in zip(scene.frames, report["frames"]):
         gt, lf = tr.render(fr), lfr.render(fr)
+        se = ((to_srgb8(gt.rgb).astype(float) - to_srgb8(lf.rgb).astype(float)) ** 2).sum(axis=-1)
+        sil = gt.object_id != lf.object_id
+        ball = gt.object_id == [o.model for o in fr.objects].index("ball")
+        sil_se, total_se = sil_se + se[sil].sum(), total_se + se.sum()
+        ball_sil_px, ball_px = ball_sil_px + (sil & ball).sum(), ball_px + ball.sum()
         psnr.append(psnr_srgb8(gt.rgb, lf.rgb))
         assert row["frame"] == fr.index and row["psnr_db"] == psnr[-1]
         assert row["coverage_diff_px"] == int((gt.object_id != lf.object_id).sum())
@@ -69,12 +77,17 @@ def test_report_figures_are_those_of_the_renders(baked):
     assert s["frames"] == 2 and s["mean_psnr_db"] == pytest.approx(np.mean(psnr)) and s["min_psnr_db"] == min(psnr)
     assert s["shadow_iou"]["lamp"] == inter / union
     assert s["shadow_iou"]["spot"] == report["frames"][0]["shadow"]["spot"]["iou"]  # pooled over the frame it is on
-    assert set(report["per_model_psnr_db"]) == {"floor", "ball"}
+    assert set(report["per_model_psnr_db"]) == {"floor", "ball"} == set(report["per_model_error_share"])
+    assert s["error_share"]["silhouette"]["se"] == pytest.approx(sil_se / total_se) and 0 < sil_se < total_se
+    assert report["per_model_error_share"]["ball"]["silhouette"]["px"] == pytest.approx(ball_sil_px / ball_px)
+    assert sum(v["px"] for v in s["error_share"].values()) == pytest.approx(1)
     # The same fields rendered again give the same figures.
-    assert without_timings(report["again"]) == without_timings({k: report[k] for k in ("summary", "frames", "per_model_psnr_db")})
+    assert without_timings(report["again"]) == without_timings({k: report[k] for k in ("summary", "frames", "per_model_psnr_db",
+                                                                                      "per_model_error_share")})
     md = report_markdown(report)
     assert "## Rendered from light fields" in md and "## Rendered from again" in md
     assert f"{s['mean_psnr_db']:.2f} dB" in md
+    assert f"| all | {100 * s['error_share']['silhouette']['se']:.1f}% / " in md
 
 
 def test_stage_writes_the_librarys_report(baked, tmp_path):

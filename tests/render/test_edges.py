@@ -1,0 +1,155 @@
+"""The [edges] modes of the numpy reference renderer (RenderOptions.coverage / pinhole)
+against a frozen render of the paper's classic modes, the ground truth and an analytic edge."""
+import sys
+from pathlib import Path
+
+import numpy as np
+
+from lftools.render.reference import LightFieldRenderer, RenderOptions
+from lftools.scene import tiny
+
+DATA = Path(__file__).resolve().parents[1] / "data"
+sys.path.insert(0, str(DATA))
+from make_golden import CLASSIC_CASES  # noqa: E402
+
+CLASSIC = dict(coverage="classic", pinhole="classic")
+
+
+def test_classic_options_reproduce_the_frozen_render_bit_for_bit():
+    frozen = np.load(DATA / "render_classic.npz")
+    for case, (builder, interp) in CLASSIC_CASES.items():
+        scene, fields, _ = tiny.bake_doc(getattr(tiny, builder)())
+        r = LightFieldRenderer(fields, scene.object_models, scene.ambient,
+                               RenderOptions(interp=interp, **CLASSIC)).render(scene.frames[0])
+        for k, v in (("rgb", r.rgb), ("object_id", r.object_id), ("shadow", r.shadow), ("cast_shadow", r.extra["cast_shadow"])):
+            np.testing.assert_array_equal(v, frozen[f"{case}_{k}"], err_msg=f"{case} {k}")
+
+
+def with_boundary(fields, meshes):
+    """`fields` with every slab's boundary codes baked (lftools.fields.boundary, 8 bits, R 2)."""
+    from dataclasses import replace
+
+    from lftools.fields.bake import raycasting_scene
+    from lftools.fields.boundary import bake_boundary, quantize_boundary
+
+    models = {}
+    for n, mf in fields.models.items():
+        rs = raycasting_scene(meshes[n])
+        slabs = {k: replace(sf, boundary=quantize_boundary(bake_boundary(rs, sf.slab, sf.hit), bits=8, radius_cells=2.0),
+                            boundary_bits=8, boundary_radius_cells=2.0) for k, sf in mf.slabs.items()}
+        models[n] = replace(mf, slabs=slabs)
+    return replace(fields, models=models)
+
+
+def mismatches(scene, fields, meshes, options):
+    """(silhouette px, shadow-mask px of the first light) of frame 0 against the ground truth."""
+    from lftools.render.truth import TruthRenderer
+
+    fr = scene.frames[0]
+    gt = TruthRenderer(scene, meshes).render(fr)
+    lf = LightFieldRenderer(fields, scene.object_models, scene.ambient, options).render(fr)
+    return int((lf.object_id != gt.object_id).sum()), int((lf.shadow[0] != gt.shadow[0]).sum())
+
+
+def test_baked_distance_puts_silhouettes_and_shadow_edges_closer_to_the_truth():
+    scene, fields, meshes = tiny.bake_doc(tiny.ball_on_floor())
+    edged = with_boundary(fields, meshes)
+    sil_c, sh_c = mismatches(scene, edged, meshes, RenderOptions(**CLASSIC))
+    sil_a, sh_a = mismatches(scene, edged, meshes, RenderOptions())
+    assert sil_c > 20  # the classic coverage has a silhouette error to remove here
+    # Measured when written: silhouette 48 → 30 px of the ball's ~1000, shadow 74 → 42 of ~400.
+    # What is left is the curved silhouette between st views 13 cm apart and the 60-segment ball.
+    assert sil_a <= 0.75 * sil_c, (sil_c, sil_a)
+    assert sh_a <= 0.75 * sh_c, (sh_c, sh_a)
+
+
+def test_fields_without_boundary_data_render_as_classic_under_auto():
+    # v1 / v2 containers carry no boundary: 'auto' is the paper's coverage there.
+    scene, fields, _ = tiny.bake_doc(tiny.ball_on_floor())
+    fr = scene.frames[0]
+    a = LightFieldRenderer(fields, scene.object_models, scene.ambient, RenderOptions(coverage="auto")).render(fr)
+    b = LightFieldRenderer(fields, scene.object_models, scene.ambient, RenderOptions(coverage="classic")).render(fr)
+    np.testing.assert_array_equal(a.rgb, b.rgb)
+    np.testing.assert_array_equal(a.shadow, b.shadow)
+
+
+def test_a_container_v1_renders_as_classic_under_auto():
+    from lftools.fields.container import read_fields
+    from lftools.scene.model import scene_from_dict
+
+    fields = read_fields(DATA / "fields_v1.h5")
+    assert all(sf.boundary is None for mf in fields.models.values() for sf in mf.slabs.values())
+    scene = scene_from_dict(tiny.scene_doc({"cube": tiny.box((1.0, 0.5, 0.25))}, {"cube": {"model": "cube", "rotation": [20, 30, 0]}},
+                                           {"lamp": tiny.point_light([1.0, 2.0, 2.0])}, tiny.camera([0.8, 0.6, 2.0])))
+    fr = scene.frames[0]
+    a = LightFieldRenderer(fields, scene.object_models, scene.ambient, RenderOptions()).render(fr)
+    b = LightFieldRenderer(fields, scene.object_models, scene.ambient, RenderOptions(**CLASSIC)).render(fr)
+    assert (a.object_id >= 0).sum() > 100
+    np.testing.assert_array_equal(a.rgb, b.rgb)
+    np.testing.assert_array_equal(a.object_id, b.object_id)
+
+
+def test_pinhole_march_finds_the_sides_no_single_pinhole_sees():
+    from lftools.render.truth import TruthRenderer
+
+    scene, fields, meshes = tiny.bake_doc(tiny.column_on_floor())
+    fr = scene.frames[0]
+    gt = TruthRenderer(scene, meshes).render(fr)
+    col = [i for i, o in enumerate(fr.objects) if o.model == "column"]
+    truth = np.isin(gt.object_id, col)
+
+    def column(options):
+        return np.isin(LightFieldRenderer(fields, scene.object_models, scene.ambient, options).render(fr).object_id, col)
+
+    miss_c = int((truth & ~column(RenderOptions(**CLASSIC))).sum())
+    got = column(RenderOptions(coverage="classic"))
+    miss, extra = int((truth & ~got).sum()), int((got & ~truth).sum())
+    assert miss_c > 0.05 * truth.sum()  # the classic pinhole lookup loses a side of the column
+    assert miss + extra < 0.02 * truth.sum(), (miss_c, miss, extra, int(truth.sum()))
+
+
+PLATE = np.array([0.3, 0.2, 0.03])
+"""Half extents of the plate of the straight-edge case, metres: its silhouette edges lie
+3 cm off its +z slab's uv plane, so they move by ~0.4 uv cells between st views (parallax
+within the boundary clamp R = 2 cells)."""
+
+
+def silhouette_distance_px(camera, half) -> np.ndarray:
+    """(H, W) signed distance, pixels, from each pixel centre to the silhouette of the
+    axis-aligned box of half extents `half` at the origin (> 0 inside): the convex hull of
+    its 8 corners projected through the pinhole camera; and (H, W) the distance to the
+    nearest corner of that hull, pixels."""
+    from scipy.spatial import ConvexHull
+
+    fwd, right, up, hw, hh = camera.basis()
+    w, h = camera.resolution
+    v = np.array([[sx, sy, sz] for sx in (-1, 1) for sy in (-1, 1) for sz in (-1, 1)]) * half - camera.position
+    px = np.stack([((v @ right) / (v @ fwd) / hw + 1) / 2 * w - 0.5, (1 - (v @ up) / (v @ fwd) / hh) / 2 * h - 0.5], 1)
+    hull = px[ConvexHull(px).vertices]
+    p = np.stack(np.meshgrid(np.arange(w), np.arange(h)), -1).astype(float)
+    near, cross = np.full((h, w), np.inf), []
+    for a, b in zip(hull, np.roll(hull, -1, axis=0)):
+        e = b - a
+        f = np.clip(((p - a) @ e) / (e @ e), 0, 1)
+        near = np.minimum(near, np.linalg.norm(p - a - f[..., None] * e, axis=-1))
+        cross.append(e[0] * (p[..., 1] - a[1]) - e[1] * (p[..., 0] - a[0]))
+    cross = np.stack(cross)
+    inside = (cross > 0).all(0) | (cross < 0).all(0)
+    return np.where(inside, near, -near), np.linalg.norm(p[None] - hull[:, None, None], axis=-1).min(axis=0)
+
+
+def test_a_straight_edge_moving_with_parallax_lands_within_a_tenth_of_a_pixel():
+    frames = [{"camera": tiny.frame_camera(p)} for p in ([0.5, 0.4, 1.6], [-0.4, -0.3, 1.4])]
+    doc = tiny.scene_doc({"plate": tiny.box(tuple(2 * PLATE), uv=32, st=8)}, {"plate": {"model": "plate"}},
+                         {"lamp": tiny.point_light([1.0, 2.0, 2.0])}, tiny.camera([0, 0, 2], resolution=(160, 120)), frames)
+    scene, fields, meshes = tiny.bake_doc(doc)
+    edged = with_boundary(fields, meshes)
+    for fr in scene.frames:
+        dist, to_corner = silhouette_distance_px(fr.camera, PLATE)
+        corner = to_corner < 3  # pixels; near a corner the distance is radial, not linear in u, v: left out
+        wrong = {}
+        for name, options in (("classic", RenderOptions(**CLASSIC)), ("auto", RenderOptions())):
+            hit = LightFieldRenderer(edged, scene.object_models, scene.ambient, options).render(fr).object_id >= 0
+            wrong[name] = (hit != (dist > 0)) & ~corner
+        assert np.abs(dist[wrong["classic"]]).max() > 0.5  # the paper's coverage misplaces this edge
+        assert np.abs(dist[wrong["auto"]]).max(initial=0) <= 0.1, np.sort(np.abs(dist[wrong["auto"]]))[-5:]
