@@ -13,7 +13,8 @@ per question (below) and bench.config.json. Sections (``--sections``, all by def
   Charts: rd_field.png, rd_rendered.png.
 - ``render``: ms per 320×240 frame against rendered PSNR for every interpolation at re-baked
   uv/st resolutions, from the fields and from the compressed container (load time too);
-  numba against numpy in the same run; the numba engine against its frozen pre-[speed]
+  numba against numpy in the same run (the paper's coverage and pinhole lookups), and the
+  numpy reference in the [edges] modes (coverage auto, pinhole march) at uv x1, st x1; the numba engine against its frozen pre-[speed]
   version (lftools/experiments/numba_engine_v0.py) at each of ``--speed-resolutions``, paired,
   wall and CPU time, with a check that both draw the same pixels; where a frame's time goes,
   for both kernels in the same loop. Chart: render_time.png.
@@ -191,7 +192,7 @@ def section_rd(ctx: _Context) -> dict:
            "rendered_psnr": "PSNR (8-bit sRGB) pooled over the pixels of the model's instances in the ground truth; "
                             "only that model's fields replaced by the decoded ones; numba engine, quadrilinear",
            "bits": "bits_per_ray_fixed: the paper's fixed-length accounting; bits_per_ray_coded: bytes stored"}
-    base = make_renderer(fields, scene.object_models, scene.ambient, RenderOptions(), engine="numba")
+    base = make_renderer(fields, scene.object_models, scene.ambient, RenderOptions(**B.PAPER_MODES), engine="numba")
     spec = _sweep_spec(cfg.rd_sweep, fields)
     first = spec[0][0] if spec else None
     for name, blocks in spec:
@@ -308,7 +309,7 @@ def section_render(ctx: _Context) -> dict:
     # The default configuration (fields as baked, quadrilinear, numba) is rendered alongside
     # every other measurement (lftools.experiments.bench.paired_ms): each point's time is also a ratio to
     # it, which a change of the machine's load does not move.
-    ref = make_renderer(ctx.fields, scene.object_models, scene.ambient, RenderOptions(), engine="numba")
+    ref = make_renderer(ctx.fields, scene.object_models, scene.ambient, RenderOptions(**B.PAPER_MODES), engine="numba")
     gt = TruthRenderer(scene, ctx.meshes)
     _say("render: light field against ground truth")
     pair = B.paired_ms({"lf": ref, "gt": gt}, scene, cfg.frames, repeat=cfg.repeat)
@@ -338,6 +339,11 @@ def section_render(ctx: _Context) -> dict:
                 _say(f"render: numpy engine {interp}")
                 var["runs"].append(B.render_eval(fields, scene, cfg.frames, truths, interp=interp, engine="numpy",
                                                  repeat=cfg.repeat, reference=ref))
+            # The [edges] modes (the numpy reference renders them; quadrilinear): the baked
+            # signed distance where the fields carry boundary data, the pinhole ray-march.
+            _say("render: numpy engine, coverage auto + pinhole march")
+            var["runs"].append(B.render_eval(fields, scene, cfg.frames, truths, engine="numpy", options=RenderOptions(),
+                                             repeat=cfg.repeat, reference=ref))
         for run in var["runs"]:
             ref_ms += run.get("ref_ms_frames", [])
         out["variants"].append(var)
@@ -362,7 +368,7 @@ def section_render(ctx: _Context) -> dict:
     if cfg.old_kernel:
         # The engine before issue 13, frozen, timed in the same loops as the current one.
         _say("render: the numba engine against its frozen old version")
-        old = B.old_engine()(ctx.fields, scene.object_models, scene.ambient, RenderOptions())
+        old = B.old_engine()(ctx.fields, scene.object_models, scene.ambient, RenderOptions(**B.PAPER_MODES))
         out["old_vs_new"] = B.old_vs_new(ref, old, scene, cfg.frames, resolutions=_resolutions(cfg.speed_resolutions),
                                          repeat=max(cfg.repeat, 5))
     figure = {p.model for p in SKELETON.values()} & set(scene.models)
@@ -393,7 +399,7 @@ def section_complexity(ctx: _Context) -> dict:
 
         raise ConfigError("complexity: none of the models to refine is in the scene (--complexity-models)")
     frames = list(cfg.complexity_frames)
-    lf = make_renderer(ctx.fields, scene.object_models, scene.ambient, RenderOptions(), engine="numba")
+    lf = make_renderer(ctx.fields, scene.object_models, scene.ambient, RenderOptions(**B.PAPER_MODES), engine="numba")
     out = {"frames": frames, "figure_models": figure, "fields": "base fields reused at every level (midpoint "
            "subdivision leaves the surface where it was; the decimated level moves it, so its PSNR is not comparable)",
            "levels": []}
@@ -517,6 +523,10 @@ def chart_rd(rd: dict, path: Path, *, y: str, ylabel: str, title: str) -> None:
     plt.close(fig)
 
 
+EDGES_MARKER = "P"
+"""render_time.png: the marker of runs in the [edges] modes (coverage auto, pinhole march)."""
+
+
 def chart_render(rs: dict, path: Path) -> None:
     plt = _plt()
     fig, ax = plt.subplots(figsize=(8.5, 5.5))
@@ -530,12 +540,15 @@ def chart_render(rs: dict, path: Path) -> None:
         for run in var["runs"]:
             c = INTERP_COLORS.get(run["interp"], None)
             numpy_ = run["engine"] == "numpy"
-            ax.plot(run["ratio_to_ref"] * ref, run["psnr_db"], marker="x" if numpy_ else mk, ls="none", ms=7 if not numpy_ else 8,
-                    mfc="none" if comp else c, color=c)
+            edges = run.get("coverage", "classic") != "classic"
+            ax.plot(run["ratio_to_ref"] * ref, run["psnr_db"], marker=EDGES_MARKER if edges else "x" if numpy_ else mk, ls="none",
+                    ms=7 if not numpy_ else 8, mfc="none" if comp else c, color=c)
     for key, mk in markers.items():
         ax.plot([], [], marker=mk, ls="none", color="k", mfc="none" if key == "compressed" else "k",
                 label=key if key != "compressed" else "from the compressed container (uv x1, st x1)")
     ax.plot([], [], marker="x", ls="none", color="k", label="numpy engine (uv x1, st x1)")
+    ax.plot([], [], marker=EDGES_MARKER, ls="none", color="k",
+            label="numpy engine, coverage auto (baked signed distance) + pinhole march (uv x1, st x1)")
     for interp, c in INTERP_COLORS.items():
         ax.plot([], [], "-", color=c, label=interp)
     ax.axvline(33.3, color="k", ls=":", lw=0.8)

@@ -324,8 +324,9 @@ def summarize_comparison(rows: list[dict]) -> dict:
 
 
 def _run(variant: dict, interp: str, engine: str = "numba"):
+    """The variant's run of `interp` on `engine` in the paper's modes (`PAPER_MODES`), or None."""
     for r in variant.get("runs", []):
-        if r["interp"] == interp and r["engine"] == engine:
+        if r["interp"] == interp and r["engine"] == engine and r.get("coverage", "classic") == "classic":
             return r
     return None
 
@@ -401,6 +402,10 @@ def headlines(sections: dict) -> dict:
 
 
 INTERP_ORDER = ("nearest", "bilinear-uv", "quadrilinear", "depth-corrected")
+PAPER_MODES = {"coverage": "classic", "pinhole": "classic"}
+"""RenderOptions of the paper's coverage and pinhole lookups: every numba-engine measurement
+here renders them (make_renderer would hand other modes to the numpy reference, if the numba
+engine lacks them); the [edges] modes are measured as their own runs (`render_eval` options)."""
 
 
 # ---------------------------------------------------------------------------------------
@@ -527,14 +532,15 @@ def render_eval(fields: Fields | None, scene, frame_ids, truths: dict, *, interp
     Returns init_s (renderer construction; 0 when a built `renderer` is passed instead of
     fields), ms (median over frames of the per-frame median of `repeat` renders, after one
     untimed warm-up render), ms_frames, psnr_db (mean whole-frame PSNR), model_psnr_db
-    {model: PSNR pooled over that model's ground-truth pixels} for `models`,
+    {model: PSNR pooled over that model's ground-truth pixels} for `models`, the options'
+    coverage and pinhole (default: `PAPER_MODES`),
     coverage_diff_px (mean pixels whose hit/miss differs from the truth). With a
     `reference` renderer (e.g. the default configuration) it is timed alongside
     (`paired_ms`): ref_ms and ratio_to_ref = median per-frame ms / ref ms."""
     from lftools.eval.compare import compare_frame, pool_frames
     from lftools.render.reference import RenderOptions, make_renderer
 
-    opts = options or RenderOptions(interp=interp)
+    opts = options or RenderOptions(interp=interp, **PAPER_MODES)
     if options is not None and options.interp != interp:
         opts = replace(options, interp=interp)
     t = time.perf_counter()
@@ -543,7 +549,7 @@ def render_eval(fields: Fields | None, scene, frame_ids, truths: dict, *, interp
     ids = list(frame_ids)
     timing = paired_ms({"x": r, **({"ref": reference} if reference is not None else {})}, scene, ids, repeat=repeat)
     pooled = pool_frames(compare_frame(truths[i], timing["x"]["last"][i], scene.frames[i]) for i in ids)
-    out = {"interp": opts.interp, "engine": engine, "init_s": init_s, "ms": timing["x"]["ms"],
+    out = {"interp": opts.interp, "engine": engine, "coverage": opts.coverage, "pinhole": opts.pinhole, "init_s": init_s, "ms": timing["x"]["ms"],
            "ms_frames": timing["x"]["ms_frames"], "psnr_db": pooled.mean_psnr_db, "psnr_frames": pooled.psnr_frames,
            "coverage_diff_px": pooled.hit_diff_px_mean,
            "model_psnr_db": {m: pooled.model_psnr_db.get(m) for m in models}, "frames": ids}

@@ -97,6 +97,13 @@ def study_fields(fields: Fields, edge: EdgeOptions, boundary: dict | None = None
     return replace(fields, models=models)
 
 
+def with_baked_boundary(scene, fields: Fields, meshes: dict | None = None, edge: EdgeOptions = EdgeOptions(coverage="sdf")) -> Fields:
+    """`fields` with every slab's boundary codes baked from the meshes (`bake_fields_boundary`,
+    clamped at edge.radius_cells) and quantised at edge.bits: the product's recommended data
+    at the defaults (8 bits, R 2)."""
+    return study_fields(fields, edge, bake_fields_boundary(scene, fields, radius_cells=edge.radius_cells, meshes=meshes))
+
+
 def render_options(edge: EdgeOptions, interp: str) -> RenderOptions:
     """The RenderOptions that render variant `edge` from its `study_fields`."""
     return RenderOptions(interp=interp, coverage="classic" if edge.coverage == "classic" else "auto", pinhole=edge.pinhole)
@@ -135,11 +142,11 @@ class EdgeRenderer(LightFieldRenderer):
 
 
 def bake_fields_boundary(scene, fields, *, factor: int = BOUNDARY_FACTOR, radius_cells: float = 8.0, progress=None,
-                         models=None) -> dict:
+                         models=None, meshes=None) -> dict:
     """{model: {slab: sdf}} for every slab of `fields` (of `models`, default all), re-casting
     (radius_cells: the clamp of what is kept, wider than any the study quantises with, so
     that one bake serves the sweep over clamps)
-    the models' meshes from `scene`. A flat 1x1 slab's silhouette is the same from every
+    the models' meshes (`meshes`: model name → MeshData, default loaded from `scene`). A flat 1x1 slab's silhouette is the same from every
     viewpoint, so its one view's distance serves every lookup; a pinhole's (1x1, not flat)
     is its single viewpoint's only, which is what its ray-march reads (`pinhole_march`)."""
     from lftools.fields.bake import raycasting_scene
@@ -154,7 +161,7 @@ def bake_fields_boundary(scene, fields, *, factor: int = BOUNDARY_FACTOR, radius
         for sname, sf in mf.slabs.items():
             s = sf.slab
             if rscene is None:
-                rscene = raycasting_scene(load_mesh(scene.models[mname]))
+                rscene = raycasting_scene(meshes[mname] if meshes is not None else load_mesh(scene.models[mname]))
             t0 = time.perf_counter()
             out.setdefault(mname, {})[sname] = bake_boundary(rscene, s, sf.hit, factor=factor, radius_cells=radius_cells)
             if progress is not None:

@@ -584,12 +584,20 @@ def sweep_partly_outside(*, offsets=None, resolution=RESOLUTION, engine: str = "
     return sw
 
 
-def sweep_silhouettes(*, st_list=(2, 4, 8, 16), resolution=RESOLUTION, engine: str = "numpy") -> Sweep:
-    """Silhouettes of a ball and a cube at every interpolation mode as the st grid coarsens."""
-    from lftools.render.reference import INTERPOLATORS, RenderOptions
+SILHOUETTE_MODES = ("nearest", "bilinear-uv", "quadrilinear", "depth-corrected", "sdf")
+"""The modes of `sweep_silhouettes` (a point's "interp"): the interpolations with the paper's
+coverage, and 'sdf': quadrilinear with baked boundary codes (8 bits, R 2), coverage 'auto'."""
 
-    sw = Sweep("silhouettes", "Silhouettes at every interpolation mode", "st", "st samples per axis",
-               notes="striped ball r=0.5 m and checkered cube 1 m, uv 32², camera 3 m away at 30° azimuth, light behind it")
+
+def sweep_silhouettes(*, st_list=(2, 4, 8, 16), resolution=RESOLUTION, engine: str = "numpy") -> Sweep:
+    """Silhouettes of a ball and a cube at every mode (SILHOUETTE_MODES) as the st grid coarsens."""
+    from lftools.experiments.edges import with_baked_boundary
+    from lftools.render.reference import RenderOptions
+
+    modes = SILHOUETTE_MODES
+    sw = Sweep("silhouettes", "Silhouettes at every mode", "st", "st samples per axis",
+               notes="striped ball r=0.5 m and checkered cube 1 m, uv 32², camera 3 m away at 30° azimuth, light behind it; "
+                     "mode 'sdf': quadrilinear with the baked signed distance to the silhouette (8 bits, clamp 2 cells)")
     t0 = time.perf_counter()
     cam = tiny.camera(3.0 * _unit([math.sin(math.radians(30)), 0.35, math.cos(math.radians(30))]), resolution=resolution)
     for st in st_list:
@@ -599,13 +607,17 @@ def sweep_silhouettes(*, st_list=(2, 4, 8, 16), resolution=RESOLUTION, engine: s
             try:
                 baked = tiny.bake_doc(doc)
             except Exception as e:
-                sw.points += [measure_failed(e, st=int(st), object=obj, interp=m) for m in INTERPOLATORS]
+                sw.points += [measure_failed(e, st=int(st), object=obj, interp=m) for m in modes]
                 continue
-            for m in INTERPOLATORS:
-                pair = Pair(*baked, options=RenderOptions(interp=m), engine=engine)
+            for m in modes:
+                scene, fields, meshes = baked
+                if m == "sdf":
+                    pair = Pair(scene, with_baked_boundary(scene, fields, meshes), meshes, options=RenderOptions(), engine=engine)
+                else:
+                    pair = Pair(*baked, options=RenderOptions(interp=m, coverage="classic"), engine=engine)
                 sw.points.append(measure(pair, 0, st=int(st), object=obj, interp=m))
     per = {}
-    for m in INTERPOLATORS:
+    for m in modes:
         for obj in ("ball", "cube"):
             pts = [p for p in sw.points if p.get("interp") == m and p.get("object") == obj]
             # walk from fine st to coarse: where does the coverage error pass its limit?
@@ -615,7 +627,7 @@ def sweep_silhouettes(*, st_list=(2, 4, 8, 16), resolution=RESOLUTION, engine: s
             per[f"{obj}/{m}"]["coverage_error_by_st"] = {str(p["st"]): p.get("coverage_error") for p in pts}
     worst = max((p for p in sw.points if p.get("error") is None), key=lambda p: p["coverage_error"], default=None)
     best8 = {m: max((p["coverage_error"] for p in sw.points if p.get("st") == 8 and p.get("interp") == m
-                     and p.get("error") is None), default=None) for m in INTERPOLATORS}
+                     and p.get("error") is None), default=None) for m in modes}
     sw.threshold = {"value": None, "parameter": "st", "metric": "coverage_error", "limit": COVERAGE_LIMIT, "per_mode": per,
                     "coverage_error_at_st8": best8,
                     "summary": "coverage error at st 8: " + ", ".join(f"{m} {v:.1%}" for m, v in best8.items() if v is not None)

@@ -5,6 +5,7 @@ from pathlib import Path
 
 import numpy as np
 
+from lftools.experiments.edges import with_baked_boundary
 from lftools.render.reference import LightFieldRenderer, RenderOptions
 from lftools.scene import tiny
 
@@ -25,22 +26,6 @@ def test_classic_options_reproduce_the_frozen_render_bit_for_bit():
             np.testing.assert_array_equal(v, frozen[f"{case}_{k}"], err_msg=f"{case} {k}")
 
 
-def with_boundary(fields, meshes):
-    """`fields` with every slab's boundary codes baked (lftools.fields.boundary, 8 bits, R 2)."""
-    from dataclasses import replace
-
-    from lftools.fields.bake import raycasting_scene
-    from lftools.fields.boundary import bake_boundary, quantize_boundary
-
-    models = {}
-    for n, mf in fields.models.items():
-        rs = raycasting_scene(meshes[n])
-        slabs = {k: replace(sf, boundary=quantize_boundary(bake_boundary(rs, sf.slab, sf.hit), bits=8, radius_cells=2.0),
-                            boundary_bits=8, boundary_radius_cells=2.0) for k, sf in mf.slabs.items()}
-        models[n] = replace(mf, slabs=slabs)
-    return replace(fields, models=models)
-
-
 def mismatches(scene, fields, meshes, options):
     """(silhouette px, shadow-mask px of the first light) of frame 0 against the ground truth."""
     from lftools.render.truth import TruthRenderer
@@ -53,7 +38,7 @@ def mismatches(scene, fields, meshes, options):
 
 def test_baked_distance_puts_silhouettes_and_shadow_edges_closer_to_the_truth():
     scene, fields, meshes = tiny.bake_doc(tiny.ball_on_floor())
-    edged = with_boundary(fields, meshes)
+    edged = with_baked_boundary(scene, fields, meshes)
     sil_c, sh_c = mismatches(scene, edged, meshes, RenderOptions(**CLASSIC))
     sil_a, sh_a = mismatches(scene, edged, meshes, RenderOptions())
     assert sil_c > 20  # the classic coverage has a silhouette error to remove here
@@ -143,7 +128,7 @@ def test_a_straight_edge_moving_with_parallax_lands_within_a_tenth_of_a_pixel():
     doc = tiny.scene_doc({"plate": tiny.box(tuple(2 * PLATE), uv=32, st=8)}, {"plate": {"model": "plate"}},
                          {"lamp": tiny.point_light([1.0, 2.0, 2.0])}, tiny.camera([0, 0, 2], resolution=(160, 120)), frames)
     scene, fields, meshes = tiny.bake_doc(doc)
-    edged = with_boundary(fields, meshes)
+    edged = with_baked_boundary(scene, fields, meshes)
     for fr in scene.frames:
         dist, to_corner = silhouette_distance_px(fr.camera, PLATE)
         corner = to_corner < 3  # pixels; near a corner the distance is radial, not linear in u, v: left out
