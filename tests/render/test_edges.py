@@ -138,3 +138,34 @@ def test_a_straight_edge_moving_with_parallax_lands_within_a_tenth_of_a_pixel():
             wrong[name] = (hit != (dist > 0)) & ~corner
         assert np.abs(dist[wrong["classic"]]).max() > 0.5  # the paper's coverage misplaces this edge
         assert np.abs(dist[wrong["auto"]]).max(initial=0) <= 0.1, np.sort(np.abs(dist[wrong["auto"]]))[-5:]
+
+
+def test_an_engine_without_the_edge_modes_hands_them_to_the_reference(monkeypatch, capsys):
+    import lftools.registry
+    from lftools.render.reference import edge_modes_used, make_renderer
+
+    class ClassicOnly(LightFieldRenderer):
+        EDGE_MODES = False
+
+    monkeypatch.setattr(lftools.registry, "renderer_class", lambda name: ClassicOnly)
+    monkeypatch.delenv("LFTOOLS_QUIET", raising=False)
+    scene, fields, _ = tiny.bake_doc(tiny.column_on_floor())
+    args = (fields, scene.object_models, scene.ambient)
+    assert edge_modes_used(fields, scene.object_models, RenderOptions()) == ["pinhole 'march'"]
+    assert type(make_renderer(*args, RenderOptions(), engine="x")) is LightFieldRenderer
+    assert "has no pinhole 'march': rendering with the numpy reference" in capsys.readouterr().err
+    assert type(make_renderer(*args, RenderOptions(pinhole="classic"), engine="x")) is ClassicOnly
+    ball, bfields, _ = tiny.bake_doc(tiny.ball_on_floor())  # no pinhole, no boundary data: nothing to hand over
+    assert type(make_renderer(bfields, ball.object_models, ball.ambient, RenderOptions(), engine="x")) is ClassicOnly
+    assert capsys.readouterr().err == ""
+
+
+def test_unknown_modes_are_config_errors():
+    import pytest
+
+    from lftools.errors import ConfigError
+
+    scene, fields, _ = tiny.bake_doc(tiny.ball_on_floor())
+    for bad in (dict(coverage="sdf"), dict(pinhole="reproject")):
+        with pytest.raises(ConfigError, match="unknown"):
+            LightFieldRenderer(fields, scene.object_models, scene.ambient, RenderOptions(**bad))
