@@ -93,7 +93,7 @@ class RenderOptions:
     the paper's (docs/edges-study.md §5)."""
     pinhole: str = "march"
     """Lookup in 1x1 st slabs that are not flat: 'march' (`pinhole_march` through the one
-    depth image, then the model's other slabs best facing first for lines that miss) or
+    depth image, then the model's other pinhole slabs best facing first for lines that miss) or
     'classic' (depth correction of the plain lookup, agreement coverage)."""
     march_steps: int = 24
     """pinhole 'march': samples along the line's part inside the model box."""

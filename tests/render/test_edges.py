@@ -4,6 +4,7 @@ import sys
 from pathlib import Path
 
 import numpy as np
+import pytest
 
 from lftools.experiments.edges import with_baked_boundary
 from lftools.render.reference import LightFieldRenderer, RenderOptions
@@ -58,11 +59,12 @@ def test_fields_without_boundary_data_render_as_classic_under_auto():
     np.testing.assert_array_equal(a.shadow, b.shadow)
 
 
-def test_a_container_v1_renders_as_classic_under_auto():
+@pytest.mark.parametrize("version", [1, 2])
+def test_a_frozen_container_renders_as_classic_under_auto(version):
     from lftools.fields.container import read_fields
     from lftools.scene.model import scene_from_dict
 
-    fields = read_fields(DATA / "fields_v1.h5")
+    fields = read_fields(DATA / f"fields_v{version}.h5")
     assert all(sf.boundary is None for mf in fields.models.values() for sf in mf.slabs.values())
     scene = scene_from_dict(tiny.scene_doc({"cube": tiny.box((1.0, 0.5, 0.25))}, {"cube": {"model": "cube", "rotation": [20, 30, 0]}},
                                            {"lamp": tiny.point_light([1.0, 2.0, 2.0])}, tiny.camera([0.8, 0.6, 2.0])))
@@ -161,8 +163,6 @@ def test_an_engine_without_the_edge_modes_hands_them_to_the_reference(monkeypatc
 
 
 def test_unknown_modes_are_config_errors():
-    import pytest
-
     from lftools.errors import ConfigError
 
     scene, fields, _ = tiny.bake_doc(tiny.ball_on_floor())
