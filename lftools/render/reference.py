@@ -395,7 +395,8 @@ def pinhole_march(lut: _Lut, o, d, t0, t1, *, steps: int, refine: int, tol: floa
     LightFieldRenderer._slab_lookup asks the model's other slabs. With boundary codes
     (lut.bnd) the image's own silhouette is the interpolated distance's zero.
 
-    Returns hit (N,), t (N,) ray parameter of the surface, chan (N, C) or None.
+    Returns hit (N,), t (N,) ray parameter of the surface (where hit), chan (N, C) (where
+    hit; 0 elsewhere) or None.
     """
     s = lut.slab
     a = s.axis
@@ -405,8 +406,8 @@ def pinhole_march(lut: _Lut, o, d, t0, t1, *, steps: int, refine: int, tol: floa
     S = s.plane_point("st", ss[0], ts[0])
     nu, nv = s.uv_res
 
-    def probe(lam, want):
-        p = o + lam[:, None] * d
+    def probe(lam, want, sel):
+        p = o[sel] + lam[:, None] * d[sel]
         k = p - S
         length = np.linalg.norm(k, axis=1)
         k = k / length[:, None]
@@ -424,19 +425,34 @@ def pinhole_march(lut: _Lut, o, d, t0, t1, *, steps: int, refine: int, tol: floa
     n = len(o)
     frac = np.arange(steps + 1) / steps
     lams = t0[:, None] + (t1 - t0)[:, None] * frac[None, :]
-    behind = np.zeros((n, steps + 1), bool)
+    # The first sample behind a surface; a line is not probed further once it has one.
+    first = np.zeros(n, np.int64)
+    todo = np.arange(n)
     for j in range(steps + 1):
-        behind[:, j] = probe(lams[:, j], False)[0]
-    first = np.argmax(behind, axis=1)
-    found = behind[np.arange(n), first]
-    lo = np.where(first > 0, lams[np.arange(n), np.maximum(first - 1, 0)], t0)
-    hi = lams[np.arange(n), first]
-    for _ in range(refine):
-        mid = 0.5 * (lo + hi)
-        b, _, _ = probe(mid, False)
-        lo, hi = np.where(b, lo, mid), np.where(b, mid, hi)
-    b, err, chan = probe(hi, want_chan)
-    hit = found & b & (np.abs(err) <= tol)
+        if todo.size == 0:
+            break
+        b = probe(lams[todo, j], False, todo)[0]
+        first[todo[b]] = j
+        todo = todo[~b]
+    found = np.ones(n, bool)
+    found[todo] = False
+    f = np.flatnonzero(found)  # only these can hit: refined by bisection
+    hit = np.zeros(n, bool)
+    hi = lams[:, 0].copy()
+    chan = np.zeros((n, lut.chan.shape[1])) if want_chan else None
+    if f.size:
+        fj = first[f]
+        lo = np.where(fj > 0, lams[f, np.maximum(fj - 1, 0)], t0[f])
+        top = lams[f, fj]
+        for _ in range(refine):
+            mid = 0.5 * (lo + top)
+            b, _, _ = probe(mid, False, f)
+            lo, top = np.where(b, lo, mid), np.where(b, mid, top)
+        b, err, ch = probe(top, want_chan, f)
+        hit[f] = b & (np.abs(err) <= tol)
+        hi[f] = top
+        if want_chan:
+            chan[f] = ch
     return hit, hi, chan
 
 
