@@ -7,6 +7,10 @@ tests/data/compressed_vN.h5 (a 0.1 m sphere, slabs +x and -z at K = 8, and +y ra
 2×2 st), N the version this lftools writes. A file that exists is never rewritten: it is the
 frozen example of its version, and the tests check that it keeps opening and decoding to
 the digest recorded when it was made (printed here). Procedural meshes, seeded codecs.
+
+tests/data/fields_v2_render.npz: the numpy reference's frame of fields_v2.h5 (`render_golden`),
+recorded before version 3 (boundary data) existed: a file without boundary data must keep
+rendering exactly so (the paper's classic coverage).
 """
 from __future__ import annotations
 
@@ -28,7 +32,24 @@ def digest(fields) -> str:
             sf = fields.models[n].slabs[s]
             for k in ("ambient", "diffuse", "depth"):
                 h.update(getattr(sf, k).tobytes())
+            if getattr(sf, "boundary", None) is not None:
+                h.update(sf.boundary.tobytes())
     return h.hexdigest()
+
+
+def render_golden(path, engine: str = "numpy"):
+    """(rgb (48, 64, 3) float32, object_id (48, 64) int16) of the frozen fields file `path`
+    (the cube of `main`), posed and lit by a tiny scene, rendered with default options."""
+    from lftools.fields.container import read_fields
+    from lftools.render.reference import make_renderer
+    from lftools.scene import tiny
+    from lftools.scene.model import scene_from_dict
+
+    doc = tiny.scene_doc({"cube": tiny.box((1.0, 0.5, 0.25))}, {"cube": {"model": "cube", "rotation": [20, 30, 0]}},
+                         {"key": tiny.point_light([2.0, 3.0, 2.5])}, tiny.camera([0.8, 0.6, 1.0]))
+    scene = scene_from_dict(doc)
+    res = make_renderer(read_fields(path), scene.object_models, scene.ambient, engine=engine).render(scene.frames[0])
+    return res.rgb.astype(np.float32), res.object_id.astype(np.int16)
 
 
 def main() -> None:
@@ -47,6 +68,11 @@ def main() -> None:
         box = bake("cube", {"kind": "box", "size": [1.0, 0.5, 0.25]}, ("+x", "-x", "+y", "-y", "+z", "-z"))
         write_fields(out, Fields({"cube": box}, scene_name="tiny", attrs={"ambient": np.array([0.1, 0.2, 0.3])}))
         print(out.name, digest(read_fields(out)))
+    out = HERE / "fields_v2_render.npz"
+    if not out.exists() and FIELDS_VERSION == 2:
+        rgb, oid = render_golden(HERE / "fields_v2.h5")
+        np.savez_compressed(out, rgb=rgb, object_id=oid)
+        print(out.name, int((oid >= 0).sum()), "pixels of the cube")
     out = HERE / f"compressed_v{COMPRESSED_VERSION}.h5"
     if not out.exists():
         ball = {"kind": "sphere", "radius": 0.1}

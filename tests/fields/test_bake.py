@@ -117,6 +117,25 @@ def test_frozen_file_of_every_version_still_opens(version):
     assert h.hexdigest() == FROZEN_FIELDS[version]
 
 
+@pytest.mark.parametrize("engine", ["numpy", "numba"])
+def test_frozen_version_2_file_renders_as_it_did_before_boundary_data(engine):
+    """tests/data/fields_v2_render.npz was rendered from fields_v2.h5 by the numpy reference
+    before version 3 (boundary data) existed (tests/data/make_golden.py): a file without
+    boundary data renders with the paper's classic coverage, pixel for pixel, by both engines."""
+    import importlib.util
+    from pathlib import Path
+
+    data = Path(__file__).resolve().parents[1] / "data"
+    spec = importlib.util.spec_from_file_location("make_golden", data / "make_golden.py")
+    golden = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(golden)
+    want = np.load(data / "fields_v2_render.npz")
+    rgb, oid = golden.render_golden(data / "fields_v2.h5", engine)
+    assert (want["object_id"] >= 0).sum() > 500  # the cube covers a third of the frame
+    np.testing.assert_array_equal(oid, want["object_id"])
+    np.testing.assert_allclose(rgb, want["rgb"], rtol=0, atol=1e-6)
+
+
 def test_wrong_version_other_kind_truncated_fail_with_one_line(tmp_path):
     write_fields(tmp_path / "f.h5", _tiny_fields())
     with h5py.File(tmp_path / "f.h5", "r+") as f:
