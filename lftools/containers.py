@@ -20,7 +20,9 @@ library, numpy or json raised underneath:
   the file stores for it (all of its chunks or its contiguous block; no HDF5 filters, no
   external or virtual storage), all before an array is allocated, so a damaged size cannot
   make the reader allocate what the file does not hold;
-- coded streams (`blob`): 1-D uint8 datasets carrying the CRC-32 of their bytes.
+- coded streams (`blob`): 1-D uint8 datasets carrying the CRC-32 of their bytes;
+- invariants between datasets (`flags_agree`): two per-sample flags that must be equal (a
+  fields slab's boundary code sign and its depth MISS), the first disagreement named.
 
 A size that only the file's numbers state (a coded stream's decoded length, a grid of
 blocks) is bounded by `check_allocation` before anything is allocated for it.
@@ -309,6 +311,19 @@ class ContainerReader:
             if out.size:
                 ds.read_direct(out)
             return out
+
+    def flags_agree(self, where: str, got: np.ndarray, want: np.ndarray, got_name: str, want_name: str,
+                    words: tuple = ("MISS", "hit")) -> None:
+        """Two per-sample bool arrays of one shape that must be equal (an invariant between
+        two datasets), else the error ``N of M samples disagree, first at [i, j, ...]:
+        GOT_NAME says W, WANT_NAME says W'`` (the first disagreement in C order; `words`
+        name the values False and True)."""
+        bad = got != want
+        n = int(np.count_nonzero(bad))
+        if n:
+            first = np.unravel_index(int(np.argmax(bad)), bad.shape)
+            raise self.error(where, f"{n} of {bad.size} samples disagree, first at [{', '.join(map(str, first))}]: "
+                                    f"{got_name} says {words[bool(got[first])]}, {want_name} says {words[bool(want[first])]}")
 
     def blob(self, parent, key: str) -> tuple[bytes, object]:
         """A coded stream: (its bytes, the dataset) after checking dtype uint8, 1-D, its

@@ -9,7 +9,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 HELP = ("print what a container holds: a fields container's models, slabs, resolutions, rays, raw MB (5 B/ray, "
-        "MB = 1e6 B); a compressed container's models, storage, K, sizes and rates")
+        "MB = 1e6 B), boundary MB (bits/8 B/ray); a compressed container's models, storage, K, sizes and rates")
 
 
 @dataclass
@@ -43,11 +43,12 @@ def main(cfg: Config) -> int:
         print(json.dumps(d, indent=2))
         return 0
     print(f"{cfg.file}: {d['format']} v{d['version']}, scene {d['scene']!r}")
-    print(f"{'model':16s} {'slabs':>5s} {'uv':>9s} {'st':>7s} {'rays':>11s} {'raw MB':>8s}  diffuse")
+    print(f"{'model':16s} {'slabs':>5s} {'uv':>9s} {'st':>7s} {'rays':>11s} {'raw MB':>8s} {'bnd MB':>8s}  diffuse")
     for m in d["models"]:
         print(f"{m['name']:16s} {m['slabs']:5d} {'x'.join(map(str, m['uv'])):>9s} {'x'.join(map(str, m['st'])):>7s} "
-              f"{m['rays']:11d} {m['raw_mb']:8.2f}  {m['diffuse']}")
-    print(f"{'total':16s} {'':5s} {'':9s} {'':7s} {sum(m['rays'] for m in d['models']):11d} {d['total_raw_mb']:8.2f}")
+              f"{m['rays']:11d} {m['raw_mb']:8.2f} {m['boundary_mb']:8.2f}  {m['diffuse']}")
+    print(f"{'total':16s} {'':5s} {'':9s} {'':7s} {sum(m['rays'] for m in d['models']):11d} {d['total_raw_mb']:8.2f} "
+          f"{d['total_boundary_mb']:8.2f}")
     return 0
 
 

@@ -38,8 +38,8 @@ from pathlib import Path
 
 import numpy as np
 
-from lftools.fields.boundary import (BOUNDARY_BITS, BOUNDARY_FACTOR, BOUNDARY_RADIUS_CELLS, band_cells,
-                                     dequantize_boundary, quantize_boundary)
+from lftools.fields.boundary import (BOUNDARY_BITS, BOUNDARY_RADIUS_CELLS, band_cells, dequantize_boundary,
+                                     quantize_boundary)
 from lftools.fields.slabs import choose_slab
 from lftools.render.reference import (LightFieldRenderer, RenderOptions, _axis_corners, _blend, _box_hits, _combine,
                                       check_render_inputs,
@@ -377,8 +377,7 @@ def share_of(split_acc: dict) -> dict:
 # Boundary data of a whole fields container (prototype storage: one HDF5 file beside it)
 
 
-def bake_fields_boundary(scene, fields, *, factor: int = BOUNDARY_FACTOR, radius_cells: float = 8.0, progress=None,
-                         models=None) -> dict:
+def bake_fields_boundary(scene, fields, *, radius_cells: float = 8.0, progress=None, models=None) -> dict:
     """{model: {slab: sdf}} for every slab of `fields` (of `models`, default all), re-casting
     (radius_cells: the clamp of what is kept, wider than any the study quantises with, so
     that one bake serves the sweep over clamps)
@@ -399,7 +398,7 @@ def bake_fields_boundary(scene, fields, *, factor: int = BOUNDARY_FACTOR, radius
             if rscene is None:
                 rscene = raycasting_scene(load_mesh(scene.models[mname]))
             t0 = time.perf_counter()
-            out.setdefault(mname, {})[sname] = bake_boundary(rscene, s, sf.hit, factor=factor, radius_cells=radius_cells)
+            out.setdefault(mname, {})[sname] = bake_boundary(rscene, s, sf.hit, radius_cells=radius_cells)
             if progress is not None:
                 progress(f"{mname} {sname}: {s.rays} rays, {time.perf_counter() - t0:.1f} s")
     return out
@@ -461,8 +460,6 @@ class StudyConfig:
     """Frame indices of the benchmark animation."""
     variants: list = field(default_factory=lambda: list(VARIANTS))
     """Names from VARIANTS; the first is the timing reference."""
-    factor: int = BOUNDARY_FACTOR
-    """Sub-rays per band cell per axis for the boundary bake."""
     compressed: bool = False
     """Also render the compressed container (classic and the last variant), boundary data lossless."""
     scene: Path = SCENE
@@ -578,13 +575,13 @@ def run_study(cfg: StudyConfig, progress=print) -> dict:
     scene = read_scene(cfg.scene)
     fields = read_fields(cfg.fields)
     truths = truth_frames(scene, cfg.frames, cfg.work)
-    bpath = cfg.work / f"boundary_f{cfg.factor}.h5"
+    bpath = cfg.work / "boundary.h5"  # the product's bake (the prototype's, 5 x 5 sub-rays, was boundary_f5.h5)
     boundary = None
     if any(VARIANTS[n][2] for n in cfg.variants):
         if not bpath.exists():
             t0 = time.perf_counter()
-            b = bake_fields_boundary(scene, fields, factor=cfg.factor, radius_cells=8.0)
-            write_boundary(bpath, b, {"factor": cfg.factor, "radius_cells": 8.0})
+            b = bake_fields_boundary(scene, fields, radius_cells=8.0)
+            write_boundary(bpath, b, {"radius_cells": 8.0})
             progress(f"boundary bake: {time.perf_counter() - t0:.1f} s")
         boundary = read_boundary(bpath)
     base = None
@@ -626,14 +623,13 @@ def main(argv=None) -> int:
     p = argparse.ArgumentParser(prog="python -m lftools.experiments.edges", description=__doc__.splitlines()[0])
     p.add_argument("--frames", type=int, nargs="+", default=StudyConfig().frames)
     p.add_argument("--variants", nargs="+", default=list(VARIANTS), choices=list(VARIANTS))
-    p.add_argument("--factor", type=int, default=BOUNDARY_FACTOR)
     p.add_argument("--compressed", action="store_true", help="also render the compressed container")
     p.add_argument("--scene", type=Path, default=SCENE)
     p.add_argument("--fields", type=Path, default=FIELDS)
     p.add_argument("--compressed-file", type=Path, default=COMPRESSED)
     p.add_argument("--work", type=Path, default=WORK, help="cache of ground truth and boundary data, results.json")
     ns = p.parse_args(argv)
-    cfg = StudyConfig(frames=ns.frames, variants=ns.variants, factor=ns.factor, compressed=ns.compressed, scene=ns.scene,
+    cfg = StudyConfig(frames=ns.frames, variants=ns.variants, compressed=ns.compressed, scene=ns.scene,
                       fields=ns.fields, compressed_file=ns.compressed_file, work=ns.work)
     np.random.seed(0)  # nothing here draws random numbers; seeded so that it stays so
     t0 = time.perf_counter()

@@ -3,7 +3,9 @@
 Each model is baked alone in its own model frame (no other object, as the paper requires).
 Per ray: the albedo at the first hit (ambient field), the diffuse response to a unit white
 light placed on the ray itself, ``r = max(0, n · -d)`` (the paper's "viewpoint and spot
-light overlapped"), or the shading normal, and the signed depth from the uv crossing.
+light overlapped"), or the shading normal, and the signed depth from the uv crossing; then,
+when the model's `boundary_bits` > 0, every ray's signed distance to the silhouette of its st
+view (lftools.fields.boundary, docs/design.md §10).
 """
 from __future__ import annotations
 
@@ -44,12 +46,13 @@ def cast(scene, origins: np.ndarray, dirs: np.ndarray) -> dict:
 
 
 def bake_slab(scene, mesh: MeshData, model: Model, slab: Slab, *, depth_bits: int = 8, diffuse: str = "ratio",
-              progress=None, engine: str = "numba") -> SlabFields:
+              progress=None, engine: str = "numba", boundary_bits: int = 0) -> SlabFields:
     """Bake one slab. `progress(n_rays)` is called after each batch.
 
     engine 'numba' generates rays and shades hits in lftools.fields.bake_kernels (meshes with texture
     images fall back to numpy); 'numpy' is the reference it is tested against. Both shade
     with the functions of lftools.shading (the numpy path through `surface_at`).
+    boundary_bits > 0: also the boundary codes (`with_boundary`).
     """
     from lftools.fields import bake_kernels as bake_fast
 
@@ -62,7 +65,7 @@ def bake_slab(scene, mesh: MeshData, model: Model, slab: Slab, *, depth_bits: in
     if engine == "numba" and bake_fast.supported(mesh):
         _bake_slab_fast(scene, mesh, model, slab, diffuse, rows, ambient, diff, depth_f, progress)
         depth, offset, scale = quantize_depth(depth_f, slab, depth_bits)
-        return SlabFields(slab, ambient, diff, depth, offset, scale, depth_bits)
+        return with_boundary(scene, SlabFields(slab, ambient, diff, depth, offset, scale, depth_bits), boundary_bits)
     for s0 in range(0, ns, rows):
         sl = slice(s0, min(ns, s0 + rows))
         o, d, length = slab.grid_rays(sl)
@@ -89,7 +92,21 @@ def bake_slab(scene, mesh: MeshData, model: Model, slab: Slab, *, depth_bits: in
         if progress is not None:
             progress(len(t))
     depth, offset, scale = quantize_depth(depth_f, slab, depth_bits)
-    return SlabFields(slab, ambient, diff, depth, offset, scale, depth_bits)
+    return with_boundary(scene, SlabFields(slab, ambient, diff, depth, offset, scale, depth_bits), boundary_bits)
+
+
+def with_boundary(scene, sf: SlabFields, bits: int) -> SlabFields:
+    """`sf` with its boundary codes baked (`bits` bits, lftools.fields.boundary; the whole
+    slab as one chunk of st views); `sf` itself when bits == 0."""
+    from dataclasses import replace
+
+    from lftools.fields.boundary import BOUNDARY_RADIUS_CELLS, bake_boundary, quantize_boundary
+
+    if bits == 0:
+        return sf
+    sdf = bake_boundary(scene, sf.slab, sf.hit, radius_cells=BOUNDARY_RADIUS_CELLS)
+    return replace(sf, boundary=quantize_boundary(sdf, bits=bits, radius_cells=BOUNDARY_RADIUS_CELLS), boundary_bits=bits,
+                   boundary_radius_cells=BOUNDARY_RADIUS_CELLS)
 
 
 def _bake_slab_fast(scene, mesh, model, slab, diffuse, rows, ambient, diff, depth_f, progress):
@@ -153,9 +170,10 @@ def bake_model(model: Model, mesh: MeshData, *, progress=None, slab_done=None) -
     scene = raycasting_scene(mesh)
     mf = ModelFields(name=model.name, bounds_min=bmin, bounds_max=bmax, center=center, half=half, diffuse_kind=b.diffuse,
                      bake={"slabs": list(b.slabs), "uv": list(b.uv), "st": list(b.st), "diffuse": b.diffuse,
-                           "depth_bits": b.depth_bits, "st_distance": b.st_distance})
+                           "depth_bits": b.depth_bits, "st_distance": b.st_distance, "boundary_bits": b.boundary_bits})
     for name, slab in slabs.items():
-        mf.slabs[name] = bake_slab(scene, mesh, model, slab, depth_bits=b.depth_bits, diffuse=b.diffuse, progress=progress)
+        mf.slabs[name] = bake_slab(scene, mesh, model, slab, depth_bits=b.depth_bits, diffuse=b.diffuse, progress=progress,
+                                   boundary_bits=b.boundary_bits)
         if slab_done is not None:
             slab_done(model.name, name)
     return mf

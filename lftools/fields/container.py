@@ -7,7 +7,10 @@ of the uv plane seen from st sample (s, t)):
 - ``diffuse``: (Ns, Nt, Nu, Nv) uint8 ratio cos θ × 255 (kind 'ratio'), or
   (Ns, Nt, Nu, Nv, 2) uint8 octahedral normal, model frame, ``(o + 1) / 2 × 255`` ('normal');
 - ``depth``: (Ns, Nt, Nu, Nv) uint8 (uint16 above 8 bits): code q in [0, miss) stands for
-  ``offset + scale × q`` metres; q == miss = 2**bits - 1 is MISS (the ray hits nothing).
+  ``offset + scale × q`` metres; q == miss = 2**bits - 1 is MISS (the ray hits nothing);
+- ``boundary`` (optional, version 3): (Ns, Nt, Nu, Nv) uint8 code of the ray's signed distance
+  to the silhouette in its own st view (lftools.fields.boundary.quantize_boundary); a code
+  >= 2**(boundary_bits - 1) exactly where the ray hits (docs/design.md §9).
 
 The container is read through lftools.containers (the checks and messages it shares with the
 compressed container) and written sealed with its whole-file checksum.
@@ -25,9 +28,12 @@ from lftools.errors import ContainerError  # noqa: F401 - public name of this mo
 from lftools.fields.slabs import SLAB_AXES, Slab
 
 FIELDS_FORMAT = "lftools-fields"
-FIELDS_VERSION = 2
-"""The newest version written (2: the whole-file checksum header); read_fields reads every
-version from 1 to it."""
+FIELDS_VERSION = 3
+"""The newest version written (2: the whole-file checksum header; 3: the optional per-slab
+boundary dataset); read_fields reads every version from 1 to it."""
+
+BOUNDARY_SINCE = 3
+"""The first version whose slabs may carry a `boundary` dataset."""
 
 SEALED_SINCE = 2
 """The first version whose files carry the checksum header (lftools.containers); a file of
@@ -44,6 +50,13 @@ class SlabFields:
     depth_offset: float
     depth_scale: float
     depth_bits: int = 8
+    boundary: np.ndarray | None = None
+    """(Ns, Nt, Nu, Nv) uint8 codes of the signed distance to the silhouette
+    (lftools.fields.boundary.quantize_boundary); None: the slab has no boundary data."""
+    boundary_bits: int = 0
+    """Bits of the boundary code (1 … 8); 0 when `boundary` is None."""
+    boundary_radius_cells: float = 2.0
+    """The distance's clamp R, uv cells (the larger cell side)."""
 
     @property
     def depth_miss(self) -> int:
@@ -77,14 +90,21 @@ class ModelFields:
         return sum(sf.slab.rays for sf in self.slabs.values())
 
     @property
-    def bytes_per_ray(self) -> int:
-        """Stored bytes per ray: R, G, B, diffuse (1 or 2), depth (1 or 2)."""
-        sf = next(iter(self.slabs.values()))
-        return 3 + (1 if self.diffuse_kind == "ratio" else 2) + sf.depth.dtype.itemsize
+    def bytes_per_ray(self) -> float:
+        """Raw bytes per ray, over all slabs: R, G, B, diffuse (1 or 2), depth (1 or 2), and
+        boundary_bits / 8 where a slab has boundary data."""
+        return self.raw_bytes / self.rays
 
     @property
-    def raw_bytes(self) -> int:
-        return self.rays * self.bytes_per_ray
+    def raw_bytes(self) -> float:
+        """Raw bytes of every slab's rays (`bytes_per_ray`); boundary codes count bits / 8."""
+        return self.boundary_bytes + sum(sf.slab.rays * (3 + (1 if self.diffuse_kind == "ratio" else 2) + sf.depth.dtype.itemsize)
+                                         for sf in self.slabs.values())
+
+    @property
+    def boundary_bytes(self) -> float:
+        """Raw bytes of the boundary codes, boundary_bits / 8 per ray of each slab that has them."""
+        return sum(sf.slab.rays * sf.boundary_bits / 8 for sf in self.slabs.values() if sf.boundary is not None)
 
 
 @dataclass
@@ -127,6 +147,8 @@ def write_fields(path, fields: Fields, *, extra_attrs: dict | None = None) -> No
                     ds = h.create_dataset(key, data=arr, chunks=_chunks(arr.shape), compression=None, track_times=False)
                     ds.attrs["axes"] = "s,t,u,v" + (",c" if arr.ndim == 5 else "")
                     ds.attrs["units"] = units
+                if sf.boundary is not None:
+                    write_slab_boundary(h, sf)
 
 
 def _chunks(shape):
@@ -156,6 +178,20 @@ def write_slab_meta(h, sf: SlabFields) -> None:
     h.attrs["depth_scale"] = sf.depth_scale
     h.attrs["depth_bits"] = sf.depth_bits
     h.attrs["depth_miss"] = sf.depth_miss
+
+
+def write_slab_boundary(h, sf: SlabFields) -> None:
+    """The slab's `boundary` dataset and its four slab attributes (formats/fields.md, version 3)."""
+    from lftools.fields.boundary import BOUNDARY_FACTOR, BOUNDARY_REFINE_STEPS
+
+    h.attrs["boundary_bits"] = sf.boundary_bits
+    h.attrs["boundary_radius_cells"] = sf.boundary_radius_cells
+    h.attrs["boundary_factor"] = BOUNDARY_FACTOR
+    h.attrs["boundary_refine_steps"] = BOUNDARY_REFINE_STEPS
+    ds = h.create_dataset("boundary", data=sf.boundary, chunks=_chunks(sf.boundary.shape), compression=None, track_times=False)
+    ds.attrs["axes"] = "s,t,u,v"
+    ds.attrs["units"] = (f"code q: signed distance to the silhouette (q - {(1 << sf.boundary_bits) - 1}/2) x 2R/{(1 << sf.boundary_bits) - 1} "
+                         f"uv cells, R = {sf.boundary_radius_cells}; q >= {1 << (sf.boundary_bits - 1)}: hit")
 
 
 def read_model_meta(r, g, name: str) -> ModelFields:
@@ -214,6 +250,31 @@ def check_depth_codes(r, where: str, depth: np.ndarray, depth_bits: int) -> None
         raise r.error(where, f"depth code {top} beyond the miss code {(1 << depth_bits) - 1} of {depth_bits}-bit depth")
 
 
+def read_slab_boundary(r, h, slab: Slab, hit: np.ndarray) -> dict:
+    """The slab's boundary data as SlabFields keywords ({} when the slab has none), its
+    attributes and codes checked: dtype uint8, the slab's shape, codes below 2^bits, and the
+    invariant that a code is a hit code (>= 2^(bits-1)) exactly where `hit` (depth != MISS)."""
+    if not r.has(h, "boundary"):
+        return {}
+    where = r.path(h, "boundary")
+    if r.version < BOUNDARY_SINCE:
+        raise r.error(where, f"a boundary dataset in a version-{r.version} file (boundary data exists since version {BOUNDARY_SINCE})")
+    bits = r.attr(h, "boundary_bits", int, lo=1, hi=8)
+    radius = r.attr(h, "boundary_radius_cells", float)
+    if radius <= 0:
+        raise r.error(r.path(h), f"attribute boundary_radius_cells: {radius} must be positive")
+    factor = r.attr(h, "boundary_factor", int, lo=1)
+    if factor % 2 == 0:
+        raise r.error(r.path(h), f"attribute boundary_factor: {factor} must be odd")
+    r.attr(h, "boundary_refine_steps", int, lo=0)
+    codes = r.dataset(h, "boundary", np.uint8, slab.shape)
+    top = int(codes.max(initial=0))
+    if top >= 1 << bits:
+        raise r.error(where, f"boundary code {top} beyond the {(1 << bits) - 1} of {bits}-bit codes")
+    r.flags_agree(where, codes >= 1 << (bits - 1), hit, "the boundary code", "the depth")
+    return dict(boundary=codes, boundary_bits=bits, boundary_radius_cells=radius)
+
+
 def read_fields(path) -> Fields:
     """Read a fields container (versions 1 … FIELDS_VERSION); raises ContainerError with a
     one-line message ``FILE: WHERE: WHAT`` (lftools.containers)."""
@@ -224,7 +285,9 @@ def read_fields(path) -> Fields:
             for sname, h in r.groups(g, "slabs"):
                 slab, depth = read_slab_meta(r, h, sname, mf)
                 arrs = read_slab_arrays(r, h, slab, mf.diffuse_kind, depth["depth_bits"])
-                mf.slabs[sname] = SlabFields(slab, arrs["ambient"], arrs["diffuse"], arrs["depth"], **depth)
+                hit = arrs["depth"] != (1 << depth["depth_bits"]) - 1
+                mf.slabs[sname] = SlabFields(slab, arrs["ambient"], arrs["diffuse"], arrs["depth"], **depth,
+                                             **read_slab_boundary(r, h, slab, hit))
             models[mname] = mf
         scene = r.attr(r.f, "scene", str, optional=True, default="")
         attrs = r.plain_attrs(r.f, skip=("scene",))

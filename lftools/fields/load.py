@@ -36,14 +36,17 @@ def load_light_fields(path) -> Fields:
 def describe_fields(fields: Fields) -> dict:
     """What `fields` holds, in the paper's accounting: per model its slabs, uv and st
     resolution (of its first slab), rays, bytes per ray as stored, raw MB at 5 B/ray
-    (MB = 1e6 B), stored MB, diffuse kind and half extents (metres); and the total raw MB."""
+    (MB = 1e6 B), boundary MB (boundary_bits / 8 B per ray of the slabs that have boundary
+    data), stored MB (all of it), diffuse kind and half extents (metres); and the total raw
+    and boundary MB."""
     models = []
     for name, mf in fields.models.items():
         first = next(iter(mf.slabs.values())).slab
         models.append({"name": name, "slabs": len(mf.slabs), "slab_names": list(mf.slabs),
                        "uv": list(first.uv_res), "st": list(first.st_res), "rays": mf.rays,
                        "bytes_per_ray": mf.bytes_per_ray, "raw_mb": mf.rays * 5 / 1e6,
-                       "stored_mb": mf.raw_bytes / 1e6, "diffuse": mf.diffuse_kind,
+                       "boundary_mb": mf.boundary_bytes / 1e6, "stored_mb": mf.raw_bytes / 1e6, "diffuse": mf.diffuse_kind,
                        "half_extents_m": [round(float(x), 4) for x in mf.half]})
     return {"scene": fields.scene_name, "format": fields.attrs.get("format"), "version": int(fields.attrs.get("version", 0)),
-            "models": models, "total_raw_mb": sum(m["raw_mb"] for m in models)}
+            "models": models, "total_raw_mb": sum(m["raw_mb"] for m in models),
+            "total_boundary_mb": sum(m["boundary_mb"] for m in models)}

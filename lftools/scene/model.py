@@ -120,6 +120,9 @@ class BakeSettings:
     """Bits of the depth code; the top code is MISS."""
     st_distance: float = 2.0
     """Distance of the st plane from the uv plane, in units of the largest half extent."""
+    boundary_bits: int = 8
+    """Bits of the baked signed distance to the silhouette per ray (lftools.fields.boundary);
+    0: no boundary data (the renderer then decides coverage the paper's way)."""
 
 
 @dataclass(frozen=True)
@@ -402,7 +405,8 @@ def scene_from_dict(raw: dict, *, name: str = "<scene>", base: Path | None = Non
             slabs=tuple(b.get("slabs", SLAB_NAMES)), uv=ints(b.get("uv", BakeSettings.uv)),
             st=ints(b.get("st", BakeSettings.st)), diffuse=b.get("diffuse", BakeSettings.diffuse),
             depth_bits=int(b.get("depth_bits", BakeSettings.depth_bits)),
-            st_distance=float(b.get("st_distance", BakeSettings.st_distance)))
+            st_distance=float(b.get("st_distance", BakeSettings.st_distance)),
+            boundary_bits=int(b.get("boundary_bits", BakeSettings.boundary_bits)))
         c = m.get("codec", {})
         codec = CodecSettings(block=ints(c.get("block", CodecSettings.block)),
                               codewords=int(c.get("codewords", CodecSettings.codewords)))

@@ -49,7 +49,7 @@ def test_baked_distance_places_silhouettes_and_shadows_closer_to_the_truth():
     scene, fields, meshes = bake_doc(ball_on_floor())
     fr = scene.frames[0]
     gt = TruthRenderer(scene, meshes).render(fr)
-    boundary = bake_fields_boundary(scene, fields, factor=5)
+    boundary = bake_fields_boundary(scene, fields)
     classic = LightFieldRenderer(fields, scene.object_models, scene.ambient)
     sdf = EdgeRenderer(fields, scene.object_models, scene.ambient, edge=EdgeOptions(coverage="sdf"), boundary=boundary,
                        share=classic)

@@ -85,19 +85,22 @@ def test_container_round_trip(tmp_path):
     for name in a.slabs:
         sa, sb = a.slabs[name], b.slabs[name]
         assert sa.slab == sb.slab
-        for k in ("ambient", "diffuse", "depth"):
+        for k in ("ambient", "diffuse", "depth", "boundary"):
             np.testing.assert_array_equal(getattr(sa, k), getattr(sb, k))
             assert getattr(sa, k).dtype == getattr(sb, k).dtype
         assert (sa.depth_offset, sa.depth_scale, sa.depth_bits) == (sb.depth_offset, sb.depth_scale, sb.depth_bits)
+        assert (sa.boundary_bits, sa.boundary_radius_cells) == (sb.boundary_bits, sb.boundary_radius_cells) == (8, 2.0)
 
 
 FROZEN_FIELDS = {
     1: "730657fa2f0e8a9e4109c700788af5b907ecb6bb7b6dbcdbb54f1968e21f231b",
     2: "a96080ec92cdc9b16ea6c863b544365098fe61e590c324d5a45ae882fbe14422",
+    3: "180fee2d0d17c4d2713bae35c098e0010b9b36971daa224796ce6ec1927dce8a",
 }
 """sha256 of the decoded arrays of tests/data/fields_vN.h5 (tests/data/make_golden.py's
-`digest`): version 2 printed by make_golden.py when the file was made; version 1 as the
-reader of lftools at commit 42c0cee (before the shared reader) read it."""
+`digest`, boundary codes included where a slab has them): versions 2 and 3 printed by
+make_golden.py when the file was made; version 1 as the reader of lftools at commit 42c0cee
+(before the shared reader) read it."""
 
 
 @pytest.mark.parametrize("version", sorted(FROZEN_FIELDS))
@@ -112,8 +115,12 @@ def test_frozen_file_of_every_version_still_opens(version):
     assert g.attrs["version"] == version and g.models["cube"].slabs["+x"].ambient.shape == (2, 2, 4, 4, 3)
     h = hashlib.sha256()
     for s in sorted(g.models["cube"].slabs):
+        sf = g.models["cube"].slabs[s]
         for k in ("ambient", "diffuse", "depth"):
-            h.update(getattr(g.models["cube"].slabs[s], k).tobytes())
+            h.update(getattr(sf, k).tobytes())
+        assert (sf.boundary is not None) == (version >= 3)  # every slab of version 3's file has boundary data
+        if sf.boundary is not None:
+            h.update(sf.boundary.tobytes())
     assert h.hexdigest() == FROZEN_FIELDS[version]
 
 
@@ -234,3 +241,26 @@ def test_both_bake_engines_shade_a_plane_as_the_closed_form(engine, kind):
     # +z is octahedral (0, 0), stored as rint(127.5) = 128 in both bytes
     assert (normal.diffuse[0, 0][inside] == 128).all()
     np.testing.assert_array_equal(normal.ambient, ratio.ambient)
+
+
+@pytest.mark.parametrize("bits", [0, 4, 8])
+def test_the_bake_writes_boundary_codes_for_every_slab_unless_boundary_bits_is_0(bits):
+    """Scene bake setting boundary_bits (formats/scene.md): every slab gets codes whose top bit
+    is its hit flag, and whose distance is the baked one (lftools.fields.boundary) quantised."""
+    from lftools.fields.bake import raycasting_scene
+    from lftools.fields.boundary import bake_boundary, quantize_boundary
+
+    m = Model("ball", procedural={"kind": "sphere", "radius": 0.4, "resolution": 24},
+              bake=BakeSettings(slabs=("+x", "-y"), uv=(12, 12), st=(3, 3), boundary_bits=bits))
+    mesh = load_mesh(m)
+    mf = bake_model(m, mesh)
+    assert mf.bake["boundary_bits"] == bits
+    scene = raycasting_scene(mesh)
+    for sf in mf.slabs.values():
+        if bits == 0:
+            assert sf.boundary is None and sf.boundary_bits == 0
+            continue
+        assert sf.boundary.dtype == np.uint8 and sf.boundary.shape == sf.slab.shape and sf.boundary_bits == bits
+        np.testing.assert_array_equal(sf.boundary >= 1 << (bits - 1), sf.hit)
+        want = quantize_boundary(bake_boundary(scene, sf.slab, sf.hit), bits=bits, radius_cells=sf.boundary_radius_cells)
+        np.testing.assert_array_equal(sf.boundary, want)

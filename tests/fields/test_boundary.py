@@ -26,7 +26,7 @@ def test_sphere_silhouette_distance_matches_the_analytic_circle():
     # From an st point S on the slab axis at distance D, a sphere of radius r around the uv
     # plane's centre has a circular silhouette in the uv plane of radius rho = r D / sqrt(D² - r²).
     scene, slab, hit = sphere_slab()
-    sdf = bake_boundary(scene, slab, hit, factor=5, radius_cells=4.0)[0, 0]
+    sdf = bake_boundary(scene, slab, hit, radius_cells=4.0)[0, 0]
     us, vs = slab.sample_coords("uv")
     cell = max(2 * slab.uv_half / np.asarray(slab.uv_res))
     D = slab.distance
@@ -34,25 +34,62 @@ def test_sphere_silhouette_distance_matches_the_analytic_circle():
     exact = (rho - np.hypot(us[:, None], vs[None, :])) / cell
     near, far = np.abs(exact) < 1.4, (np.abs(exact) >= 1.4) & (np.abs(exact) < 3.5)
     assert near.sum() > 100 and far.sum() > 100
-    # Within BOUNDARY_REFINE_CELLS: bisected along the normal to 1/64 of ~2 cells; the
-    # polygonal sphere (160 segments) is within 2e-4 r of the analytic one.
-    assert np.abs(sdf[near] - exact[near]).max() < 0.05
-    # Farther: the distance to the nearest sub-ray of the other kind, ±√2/(2 factor) of a cell.
-    assert np.abs(sdf[far] - exact[far]).max() < 0.15
+    # The crossings are bisected to 1/128 cell; the polyline through them cuts the circle
+    # of ~9 cells radius by its sagitta (~1/72 cell); the polygonal sphere (160 segments) is
+    # within 2e-4 r of the analytic one.
+    assert np.abs(sdf[near] - exact[near]).max() <= 0.03
+    assert np.abs(sdf[far] - exact[far]).max() <= 0.03
+    np.testing.assert_array_equal(np.abs(sdf[np.abs(exact) > 4.1]), 4.0)  # beyond the clamp
+
+
+def test_a_straight_edge_is_placed_to_the_bisection_and_moves_with_the_view():
+    """A box face seen from every st sample: its silhouette in the uv plane is a rectangle,
+    whose edges shift with the view by parallax; the distance along the middle row of each
+    view is the analytic distance to the nearer edge (straight: no chord error)."""
+    model = Model(name="plate", procedural={"kind": "box", "size": [1.0, 0.6, 0.2]})
+    mesh = load_mesh(model)
+    c, h = model_box(*mesh.bounds)
+    slab = make_slabs(c, h, ["+z"], (24, 16), (3, 3), 2.0)["+z"]
+    scene = raycasting_scene(mesh)
+    o, d, _ = slab.grid_rays()
+    hit = np.isfinite(cast(scene, o.reshape(-1, 3), d.reshape(-1, 3))["t_hit"]).reshape(slab.shape)
+    sdf = bake_boundary(scene, slab, hit)
+    us, vs = slab.sample_coords("uv")
+    ss, ts = slab.sample_coords("st")
+    cell = max(2 * slab.uv_half / np.asarray(slab.uv_res))
+    D = slab.distance  # the box is centred on the origin, the uv plane is z = 0, the st plane z = D
+    j = np.argmin(np.abs(vs))
+    checked = 0
+    for s in range(3):
+        for t in range(3):
+            # the box edge (x, z), z = ±0.1, seen from (ss[s], D) crosses z = 0 at ss + (x - ss) D / (D - z);
+            # the silhouette is the outer of the top and bottom edges' images
+            k = D / (D - np.array([0.1, -0.1]))
+            left, right = (ss[s] + (-0.5 - ss[s]) * k).min(), (ss[s] + (0.5 - ss[s]) * k).max()
+            # an edge beyond the outer samples has no crossing in the grid: its side is unknown
+            want = np.minimum(us - left if left > us[0] else np.inf, right - us if right < us[-1] else np.inf) / cell
+            sel = np.abs(want) < 1.9
+            err = np.abs(sdf[s, t, sel, j] - want[sel])
+            assert err.max() <= 1 / 128 + 1e-3, (s, t, err.max())
+            checked += sel.sum()
+    assert checked >= 30
 
 
 def test_sign_is_the_baked_hit_flag_and_the_clamp_holds():
     scene, slab, hit = sphere_slab(st=(4, 4), uv=(24, 24))
-    sdf = bake_boundary(scene, slab, hit, factor=3, radius_cells=2.0)
+    sdf = bake_boundary(scene, slab, hit, radius_cells=2.0)
     np.testing.assert_array_equal(sdf > 0, hit)
     assert np.abs(sdf).max() <= 2.0
-    assert (sdf != 0).all()
+    assert (np.abs(sdf) >= 1e-3).all()
 
 
-def test_factor_must_be_odd():
-    scene, slab, hit = sphere_slab(uv=(8, 8))
-    with pytest.raises(ValueError):
-        bake_boundary(scene, slab, hit, factor=4)
+def test_a_chunk_of_st_views_bakes_alone_as_in_the_whole_slab():
+    """Streaming: the st rows s0 … s0 + n - 1 baked with only their own hit flags give the
+    whole slab's values for those rows (every view is independent of the others)."""
+    scene, slab, hit = sphere_slab(st=(5, 3), uv=(20, 20))
+    whole = bake_boundary(scene, slab, hit)
+    parts = [bake_boundary(scene, slab, hit[s0:s0 + 2], s0=s0) for s0 in range(0, 5, 2)]
+    np.testing.assert_array_equal(np.concatenate(parts), whole)
 
 
 def test_band_is_the_cells_next_to_a_change():

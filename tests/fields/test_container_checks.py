@@ -126,7 +126,7 @@ def test_an_older_version_is_read_and_a_newer_one_refused(tmp_path, valid):
     refused(crafted(tmp_path, valid, newer), rf"version {FIELDS_VERSION + 1} is not supported \(this lftools reads versions 1 to {FIELDS_VERSION}\)")
 
 
-def test_a_version_1_file_rewritten_is_a_sealed_version_2_file_with_the_same_fields(tmp_path):
+def test_a_version_1_file_rewritten_is_a_sealed_file_of_the_newest_version_with_the_same_fields(tmp_path):
     """formats/fields.md: rewrite a version-1 file to get its checksum."""
     from pathlib import Path
 
@@ -170,9 +170,11 @@ def test_the_checksum_header_is_verified_before_hdf5_sees_the_file(tmp_path, val
         refused(p, match)
 
 
-def test_a_version_2_file_without_its_header_is_refused(tmp_path, valid):
-    """The HDF5 part of a version-2 file moved to byte 0 (as if the header were cut off by
-    hand): readable HDF5, but not what version 2 writes."""
+def test_a_sealed_version_file_without_its_header_is_refused(tmp_path, valid):
+    """The HDF5 part of a version-2-or-later file moved to byte 0 (as if the header were cut
+    off by hand): readable HDF5, but not what version 2 and later write."""
+    from lftools.fields.container import FIELDS_VERSION
+
     import lftools.containers as C
 
     p = tmp_path / "bare.h5"
@@ -182,4 +184,72 @@ def test_a_version_2_file_without_its_header_is_refused(tmp_path, valid):
                 f.attrs[k] = v
             g.copy("models", f)
     assert p.read_bytes().startswith(C.HDF5_SIGNATURE)
-    refused(p, r"bare.h5: lftools-fields version 2 without its checksum header \(damaged\)")
+    refused(p, rf"bare.h5: lftools-fields version {FIELDS_VERSION} without its checksum header \(damaged\)")
+
+
+def test_boundary_codes_are_checked_against_the_depth(tmp_path, valid):
+    """formats/fields.md, version 3: the boundary's top bit is the hit flag; a file where one
+    ray's code says hit and its depth says MISS (or the other way) is refused in one line."""
+    f = read_fields(crafted(tmp_path, valid, lambda f: None))
+    sf = f.models["cube"].slabs["+x"]
+    assert sf.boundary_bits == 8 and sf.boundary.dtype == np.uint8
+    np.testing.assert_array_equal(sf.boundary >= 128, sf.hit)
+    miss = np.argwhere(~sf.hit)[0]
+
+    def flip(f):
+        b = f[SLAB]["boundary"][()]
+        b[tuple(miss)] = 200
+        f[SLAB]["boundary"][...] = b
+    msg = refused(crafted(tmp_path, valid, flip, "flip.h5"), r"flip\.h5: models/cube/slabs/\+x/boundary: 1 of 64 samples disagree, "
+                  rf"first at \[{', '.join(map(str, miss))}\]: the boundary code says hit, the depth says MISS$")
+    assert "Traceback" not in msg
+
+
+@pytest.mark.parametrize("edit,match", [
+    (lambda h: h.attrs.__setitem__("boundary_bits", 9), r"attribute boundary_bits: 9 outside 1\.\.8"),
+    (lambda h: h.attrs.__setitem__("boundary_radius_cells", 0.0), r"attribute boundary_radius_cells: 0\.0 must be positive"),
+    (lambda h: h.attrs.__setitem__("boundary_factor", 4), r"attribute boundary_factor: 4 must be odd"),
+    (lambda h: h.attrs.__delitem__("boundary_refine_steps"), r"attribute boundary_refine_steps: missing"),
+    (lambda h: h.attrs.__setitem__("boundary_bits", 4), r"boundary: boundary code \d+ beyond the 15 of 4-bit codes"),
+])
+def test_boundary_attributes_are_checked(tmp_path, valid, edit, match):
+    refused(crafted(tmp_path, valid, lambda f: edit(f[SLAB])), match)
+
+
+@pytest.mark.parametrize("dtype,shape,match", [
+    (np.uint16, (2, 2, 4, 4), r"boundary: dtype uint16, expected uint8"),
+    (np.uint8, (2, 2, 4, 3), r"boundary: shape \(2, 2, 4, 3\), expected \(2, 2, 4, 4\)"),
+])
+def test_boundary_dtype_and_shape_are_checked(tmp_path, valid, dtype, shape, match):
+    def edit(f):
+        del f[SLAB]["boundary"]
+        f[SLAB]["boundary"] = np.zeros(shape, dtype)
+    refused(crafted(tmp_path, valid, edit), match)
+
+
+def test_a_boundary_in_a_version_2_file_is_refused(tmp_path, valid):
+    refused(crafted(tmp_path, valid, lambda f: f.attrs.__setitem__("version", 2)),
+            r"models/cube/slabs/\+x/boundary: a boundary dataset in a version-2 file \(boundary data exists since version 3\)")
+
+
+def test_raw_bytes_count_the_boundary_bits(tmp_path, valid):
+    """ModelFields.raw_bytes: 5 B per ray (ratio, 8-bit depth) + boundary_bits / 8 per ray of
+    each slab that has boundary data; `lftools info --json` reports the boundary MB."""
+    import json
+    import subprocess
+    import sys
+    from dataclasses import replace
+    from pathlib import Path
+
+    p = crafted(tmp_path, valid, lambda f: None)
+    mf = read_fields(p).models["cube"]
+    rays = {s: sf.slab.rays for s, sf in mf.slabs.items()}
+    assert mf.raw_bytes == 6 * sum(rays.values()) and mf.bytes_per_ray == 6
+    mf.slabs["-z"] = replace(mf.slabs["-z"], boundary=None, boundary_bits=0)
+    mf.slabs["+x"] = replace(mf.slabs["+x"], boundary_bits=4)
+    assert mf.boundary_bytes == rays["+x"] / 2 and mf.raw_bytes == 5 * sum(rays.values()) + rays["+x"] / 2
+    root = Path(__file__).resolve().parents[2]
+    out = subprocess.run([sys.executable, "-m", "lftools.cli", "info", str(p), "--json"], capture_output=True, text=True,
+                         env={"PYTHONPATH": str(root), "PATH": ""}, check=True).stdout
+    m = json.loads(out)["models"][0]
+    assert m["boundary_mb"] == pytest.approx(sum(rays.values()) / 1e6) and m["stored_mb"] == pytest.approx(6 * sum(rays.values()) / 1e6)

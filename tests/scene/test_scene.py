@@ -31,7 +31,7 @@ def base_doc() -> dict:
             "ball": {"procedural": {"kind": "sphere", "radius": 0.5, "resolution": 8}, "color": [0.8, 0.5, 0.3],
                      "texture": {"kind": "stripes", "scale": 0.2, "axis": 1, "colors": [[1, 1, 1], [0.5, 0.5, 0.5]]},
                      "bake": {"slabs": ["+x", "-x"], "uv": [8, 8], "st": [4, 4], "diffuse": "ratio", "depth_bits": 8,
-                              "st_distance": 2.0},
+                              "st_distance": 2.0, "boundary_bits": 6},
                      "codec": {"block": [2, 2, 2, 2], "codewords": 64}},
             "ground": {"procedural": {"kind": "plane", "size": [2.0, 2.0]}},
         },
@@ -152,6 +152,8 @@ MUTATIONS = [
     ("bake.depth_bits", B + ("depth_bits",), 17, "models.ball.bake.depth_bits", "must be <= 16"),
     ("bake.st_distance", B + ("st_distance",), 1.0, "models.ball.bake.st_distance", "must be > 1"),
     ("bake.st_distance", B + ("st_distance",), "far", "models.ball.bake.st_distance", "expected a number"),
+    ("bake.boundary_bits", B + ("boundary_bits",), -1, "models.ball.bake.boundary_bits", "must be >= 0"),
+    ("bake.boundary_bits", B + ("boundary_bits",), 9, "models.ball.bake.boundary_bits", "must be <= 8"),
     ("bake.*", B + ("resolution",), [8, 8], "models.ball.bake.resolution", "unknown field"),
     # codec
     ("codec.block", C + ("block",), [2, 2, 2], "models.ball.codec.block", "expected 4 numbers, got 3"),
@@ -414,7 +416,8 @@ def test_defaults():
     s = scene_from_dict(doc)
     b, c = s.models["ball"].bake, s.models["ball"].codec
     assert b.slabs == ("+x", "-x", "+y", "-y", "+z", "-z") and b.uv == (32, 32) and b.st == (16, 16)
-    assert b.diffuse == "ratio" and b.depth_bits == 8 and b.st_distance == 2.0
+    assert b.diffuse == "ratio" and b.depth_bits == 8 and b.st_distance == 2.0 and b.boundary_bits == 8
+    assert scene_from_dict(base_doc()).models["ball"].bake.boundary_bits == 6
     assert c.block == (2, 2, 2, 2) and c.codewords == 16384
     np.testing.assert_allclose(s.ambient, [0.2, 0.2, 0.2])
     spot = {l.name: l for l in s.frames[0].lights}["spot"]
