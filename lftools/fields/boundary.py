@@ -24,10 +24,11 @@ lftools.fields.bake_kernels.edge_distance), signed by its own baked hit flag. Ac
 bisection's 1/128 cell plus the chord's sagitta, ~1/(8 ρ) cells on a silhouette of radius ρ
 cells (0.018 cells on tests/fields/test_boundary.py's circle of 9 cells); features that no
 sample sees (thinner than a cell, between two samples of one kind) are lost, as they are
-without boundary data. Cost: `steps` casts per crossing edge (~0.7 per band cell), about one
-fields bake's worth of casts on the benchmark. The study's prototype (docs/edges-study.md §4)
-cast 5 × 5 sub-rays per band cell and took a distance transform of that supersampled mask,
-then bisected along the gradient: 25 times the casts, for the same codes to within a few steps.
+without boundary data. Cost: `steps` casts per crossing edge, 0.65 crossing edges per band
+cell: 21 M casts on the benchmark beside its 75 M fields rays. The study's prototype
+(docs/edges-study.md §4) cast 5 × 5 sub-rays per band cell, took a distance transform of
+that supersampled mask and bisected along its gradient: about 6 times the casts, for codes
+equal on 80% of the rays and within one step on 94% (docs/design.md §10).
 """
 from __future__ import annotations
 
@@ -67,15 +68,16 @@ def band_cells(hit: np.ndarray) -> np.ndarray:
     return e
 
 
-def bake_boundary(scene, slab: Slab, hit: np.ndarray, *, s0: int = 0, radius_cells: float = BOUNDARY_RADIUS_CELLS,
-                  refine_steps: int = BOUNDARY_REFINE_STEPS) -> np.ndarray:
+def bake_boundary(scene, slab: Slab, hit: np.ndarray, *, s0: int = 0, t0: int = 0,
+                  radius_cells: float = BOUNDARY_RADIUS_CELLS, refine_steps: int = BOUNDARY_REFINE_STEPS) -> np.ndarray:
     """Signed distance to the silhouette per ray of a chunk of st views of one slab.
 
     scene: open3d RaycastingScene of the model alone (lftools.fields.bake.raycasting_scene);
-    hit: (n, Nt, Nu, Nv) bool, the baked hit flags (SlabFields.hit) of st rows s0 … s0 + n - 1
-    (the whole slab, or one chunk of a streaming bake: views are independent, so a chunk needs
-    nothing outside itself). Returns (n, Nt, Nu, Nv) float32, uv cells, > 0 exactly where
-    `hit`, 1e-3 <= |value| <= radius_cells.
+    hit: (ns, nt, Nu, Nv) bool, the baked hit flags (SlabFields.hit; a finite depth) of st
+    rows s0 … s0 + ns - 1 × columns t0 … t0 + nt - 1 (the whole slab, or one chunk of a
+    streaming bake: views are independent, so a chunk needs nothing outside itself).
+    Returns (ns, nt, Nu, Nv) float32, uv cells, > 0 exactly where `hit`,
+    1e-3 <= |value| <= radius_cells.
     """
     from lftools.fields import bake_kernels as kern
 
@@ -87,7 +89,7 @@ def bake_boundary(scene, slab: Slab, hit: np.ndarray, *, s0: int = 0, radius_cel
     rows = np.concatenate([eu, ev])
     off = np.zeros((len(rows), 2))
     off[:len(eu), 0], off[len(eu):, 1] = cell_u, cell_v
-    lam = _crossings(scene, _geometry(slab, s0, ns), rows, off, hit[tuple(rows.T)], refine_steps)
+    lam = _crossings(scene, _geometry(slab, s0, ns, t0, nt), rows, off, hit[tuple(rows.T)], refine_steps)
     lam_u = np.full((ns, nt, max(nu - 1, 0), nv), np.nan, np.float32)
     lam_v = np.full((ns, nt, nu, max(nv - 1, 0)), np.nan, np.float32)
     lam_u[tuple(eu.T)], lam_v[tuple(ev.T)] = lam[:len(eu)], lam[len(eu):]
@@ -96,12 +98,13 @@ def bake_boundary(scene, slab: Slab, hit: np.ndarray, *, s0: int = 0, radius_cel
     return sdf
 
 
-def _geometry(slab: Slab, s0: int, ns: int) -> tuple:
-    """(center, axis, sign, D, ss, ts, us, vs) of st rows s0 … s0 + ns - 1, for the kernels."""
+def _geometry(slab: Slab, s0: int, ns: int, t0: int, nt: int) -> tuple:
+    """(center, axis, sign, D, ss, ts, us, vs) of st rows s0 … s0 + ns - 1 × columns
+    t0 … t0 + nt - 1, for the kernels."""
     us, vs = slab.sample_coords("uv")
     ss, ts = slab.sample_coords("st")
     return (np.asarray(slab.center, np.float64), slab.axis, float(slab.sign), float(slab.distance),
-            np.ascontiguousarray(ss[s0:s0 + ns]), ts, us, vs)
+            np.ascontiguousarray(ss[s0:s0 + ns]), np.ascontiguousarray(ts[t0:t0 + nt]), us, vs)
 
 
 def _occluded(scene, rays: np.ndarray) -> np.ndarray:

@@ -182,16 +182,24 @@ def write_slab_meta(h, sf: SlabFields) -> None:
 
 def write_slab_boundary(h, sf: SlabFields) -> None:
     """The slab's `boundary` dataset and its four slab attributes (formats/fields.md, version 3)."""
+    boundary_dataset(h, sf.slab.shape, sf.boundary_bits, sf.boundary_radius_cells)[...] = sf.boundary
+
+
+def boundary_dataset(h, shape: tuple, bits: int, radius_cells: float):
+    """Create the slab group `h`'s `boundary` dataset, (Ns, Nt, Nu, Nv) uint8 chunked one st
+    view per chunk, unfilled, and write the four boundary attributes of the slab; returns
+    the dataset (a streaming writer fills it view by view)."""
     from lftools.fields.boundary import BOUNDARY_FACTOR, BOUNDARY_REFINE_STEPS
 
-    h.attrs["boundary_bits"] = sf.boundary_bits
-    h.attrs["boundary_radius_cells"] = sf.boundary_radius_cells
+    h.attrs["boundary_bits"] = bits
+    h.attrs["boundary_radius_cells"] = radius_cells
     h.attrs["boundary_factor"] = BOUNDARY_FACTOR
     h.attrs["boundary_refine_steps"] = BOUNDARY_REFINE_STEPS
-    ds = h.create_dataset("boundary", data=sf.boundary, chunks=_chunks(sf.boundary.shape), compression=None, track_times=False)
+    ds = h.create_dataset("boundary", shape=shape, dtype=np.uint8, chunks=_chunks(shape), compression=None, track_times=False)
     ds.attrs["axes"] = "s,t,u,v"
-    ds.attrs["units"] = (f"code q: signed distance to the silhouette (q - {(1 << sf.boundary_bits) - 1}/2) x 2R/{(1 << sf.boundary_bits) - 1} "
-                         f"uv cells, R = {sf.boundary_radius_cells}; q >= {1 << (sf.boundary_bits - 1)}: hit")
+    ds.attrs["units"] = (f"code q: signed distance to the silhouette (q - {(1 << bits) - 1}/2) x 2R/{(1 << bits) - 1} "
+                         f"uv cells, R = {radius_cells}; q >= {1 << (bits - 1)}: hit")
+    return ds
 
 
 def read_model_meta(r, g, name: str) -> ModelFields:

@@ -84,12 +84,14 @@ def test_sign_is_the_baked_hit_flag_and_the_clamp_holds():
 
 
 def test_a_chunk_of_st_views_bakes_alone_as_in_the_whole_slab():
-    """Streaming: the st rows s0 … s0 + n - 1 baked with only their own hit flags give the
-    whole slab's values for those rows (every view is independent of the others)."""
+    """Streaming: st rows s0 … (and columns t0 …) baked with only their own hit flags give
+    the whole slab's values for those views (every view is independent of the others)."""
     scene, slab, hit = sphere_slab(st=(5, 3), uv=(20, 20))
     whole = bake_boundary(scene, slab, hit)
-    parts = [bake_boundary(scene, slab, hit[s0:s0 + 2], s0=s0) for s0 in range(0, 5, 2)]
-    np.testing.assert_array_equal(np.concatenate(parts), whole)
+    rows = [bake_boundary(scene, slab, hit[s0:s0 + 2], s0=s0) for s0 in range(0, 5, 2)]
+    np.testing.assert_array_equal(np.concatenate(rows), whole)
+    cols = [bake_boundary(scene, slab, hit[3:4, t0:t0 + 2], s0=3, t0=t0) for t0 in range(0, 3, 2)]
+    np.testing.assert_array_equal(np.concatenate(cols, axis=1), whole[3:4])
 
 
 def test_band_is_the_cells_next_to_a_change():
