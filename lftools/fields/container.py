@@ -10,7 +10,7 @@ of the uv plane seen from st sample (s, t)):
   ``offset + scale × q`` metres; q == miss = 2**bits - 1 is MISS (the ray hits nothing);
 - ``boundary`` (optional, version 3): (Ns, Nt, Nu, Nv) uint8 code of the ray's signed distance
   to the silhouette in its own st view (lftools.fields.boundary.quantize_boundary); a code
-  >= 2**(boundary_bits - 1) exactly where the ray hits (docs/design.md §9).
+  >= 2**(boundary_bits - 1) exactly where the ray hits (docs/design.md §10).
 
 The container is read through lftools.containers (the checks and messages it shares with the
 compressed container) and written sealed with its whole-file checksum.
