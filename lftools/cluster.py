@@ -64,7 +64,8 @@ def bake_chunk_task(token: str, model, mesh, slab, s_index, t_index):
     if token not in _SCENE:
         _SCENE.clear()  # one model's scene at a time
         _SCENE[token] = raycasting_scene(mesh)
-    return bake_chunk(_SCENE[token], mesh, model, slab, s_index, t_index, diffuse=model.bake.diffuse)
+    return bake_chunk(_SCENE[token], mesh, model, slab, s_index, t_index, diffuse=model.bake.diffuse,
+                      boundary_bits=model.bake.boundary_bits)
 
 
 class DaskRunner:

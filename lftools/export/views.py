@@ -230,7 +230,7 @@ def slab_views(sf: SlabFields) -> SlabViews:
     disparity = -d / (length + d) * g.disparity_scale[0]
     rgb = sf.ambient.astype(np.float32) / np.float32(255)
     rgb[~hit] = 0.0
-    from lftools.fields.bake import DEPTH_RANGE_OBLIQUENESS
+    from lftools.fields.depth import DEPTH_RANGE_OBLIQUENESS
 
     at_end = (sf.depth == 0) | (sf.depth == sf.depth_miss - 1)
     clipped = hit & at_end & steep_rays(sf.slab, DEPTH_RANGE_OBLIQUENESS)

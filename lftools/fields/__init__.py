@@ -2,8 +2,10 @@
 
 `slabs` is the two-plane geometry (a ray ↔ (s, t, u, v), which slab a direction uses,
 octahedral normals); `bake` casts every slab's rays with open3d and quantises ambient,
-diffuse and depth to 8 bits (`bake_kernels`: its numba ray generation and hit shading);
-`container` holds the in-memory `Fields` and reads and writes the fields container
+diffuse and depth to 8 bits (`bake_kernels`: its numba ray generation and hit shading;
+`depth`: the depth codes; `boundary`: the per-ray signed distance to the silhouette);
+`stream` bakes chunk by chunk into the container's streaming writer after `estimate`'s
+preflight; `container` holds the in-memory `Fields` and reads and writes the fields container
 (`formats/fields.md`); `load` gives `Fields` from either container (a compressed one decoded)
 and describes them in the paper's accounting.
 """

@@ -3,7 +3,9 @@
 Each model is baked alone in its own model frame (no other object, as the paper requires).
 Per ray: the albedo at the first hit (ambient field), the diffuse response to a unit white
 light placed on the ray itself, ``r = max(0, n · -d)`` (the paper's "viewpoint and spot
-light overlapped"), or the shading normal, and the signed depth from the uv crossing.
+light overlapped"), or the shading normal, and the signed depth from the uv crossing; then,
+when the model's `boundary_bits` > 0, every ray's signed distance to the silhouette of its st
+view (lftools.fields.boundary, docs/design.md §10).
 """
 from __future__ import annotations
 
@@ -11,6 +13,7 @@ import numpy as np
 
 from lftools import shading
 from lftools.fields.container import ModelFields, SlabFields
+from lftools.fields.depth import quantize_depth
 from lftools.scene.meshes import MeshData, surface_at
 from lftools.scene.model import Model
 from lftools.fields.slabs import Slab, make_slabs, model_box, oct_encode
@@ -18,14 +21,6 @@ from lftools.fields.slabs import Slab, make_slabs, model_box, oct_encode
 BATCH_RAYS = 1 << 21
 """Rays per chunk (one cast_rays call; at least one st view): large enough to amortise the
 call, small enough for memory (about 56 bytes a ray while a chunk is baked: ~120 MB)."""
-DEPTH_MIN_STEP_FRACTION = 1e-6
-"""Smallest depth step, × the slab's st distance D: a flat model's depths differ only by the
-float32 rounding of t_hit (~1e-7 × t), which must not be spread over the whole code range
-(it would be noise in the field and cost bits in the quantiser)."""
-DEPTH_RANGE_OBLIQUENESS = 1.25
-"""Depth codes span the hits of rays with |d_b/d_a| up to this; steeper rays (never chosen
-for their slab, only reached by interpolation at its edge) are clipped to that range."""
-
 
 def raycasting_scene(mesh: MeshData):
     import open3d as o3d
@@ -45,18 +40,39 @@ def cast(scene, origins: np.ndarray, dirs: np.ndarray) -> dict:
 
 
 def bake_slab(scene, mesh: MeshData, model: Model, slab: Slab, *, depth_bits: int = 8, diffuse: str = "ratio",
-              progress=None, engine: str = "numba") -> SlabFields:
+              progress=None, engine: str = "numba", boundary_bits: int = 0) -> SlabFields:
     """Bake one slab in memory, chunk by chunk (`bake_chunk`). `progress(n_rays)` is called after each chunk."""
     shape = slab.shape
     ambient = np.zeros(shape + (3,), np.uint8)
     diff = np.zeros(shape if diffuse == "ratio" else shape + (2,), np.uint8)
     depth_f = np.full(shape, np.nan, np.float32)
+    bnd = np.zeros(shape, np.uint8) if boundary_bits else None
     for si, ti in st_chunks(slab):
-        ambient[si, ti], diff[si, ti], depth_f[si, ti] = bake_chunk(scene, mesh, model, slab, si, ti, diffuse=diffuse, engine=engine)
+        ambient[si, ti], diff[si, ti], depth_f[si, ti], b = bake_chunk(scene, mesh, model, slab, si, ti, diffuse=diffuse,
+                                                                       engine=engine, boundary_bits=boundary_bits)
+        if bnd is not None:
+            bnd[si, ti] = b
         if progress is not None:
             progress(depth_f[si, ti].size)
     depth, offset, scale = quantize_depth(depth_f, slab, depth_bits)
-    return SlabFields(slab, ambient, diff, depth, offset, scale, depth_bits)
+    return SlabFields(slab, ambient, diff, depth, offset, scale, depth_bits, **boundary_fields(bnd, boundary_bits))
+
+
+def boundary_fields(codes, bits: int) -> dict:
+    """SlabFields keywords of a slab's boundary codes (`bits` bits, clamp BOUNDARY_RADIUS_CELLS); {} for none."""
+    from lftools.fields.boundary import BOUNDARY_RADIUS_CELLS
+
+    return {} if codes is None else dict(boundary=codes, boundary_bits=bits, boundary_radius_cells=BOUNDARY_RADIUS_CELLS)
+
+
+def chunk_boundary(scene, slab: Slab, s_index: slice, t_index: slice, depth_f: np.ndarray, bits: int) -> np.ndarray:
+    """Boundary codes (ns, nt, Nu, Nv) uint8 of one chunk of st views from its float depths (NaN = MISS):
+    lftools.fields.boundary.bake_boundary quantised to `bits` bits; the chunk needs nothing outside itself."""
+    from lftools.fields.boundary import BOUNDARY_RADIUS_CELLS, bake_boundary, quantize_boundary
+
+    sdf = bake_boundary(scene, slab, np.isfinite(depth_f), s0=s_index.start or 0, t0=t_index.start or 0,
+                        radius_cells=BOUNDARY_RADIUS_CELLS)
+    return quantize_boundary(sdf, bits=bits, radius_cells=BOUNDARY_RADIUS_CELLS)
 
 
 def st_chunks(slab: Slab, max_rays: int | None = None) -> list[tuple[slice, slice]]:
@@ -74,11 +90,12 @@ def st_chunks(slab: Slab, max_rays: int | None = None) -> list[tuple[slice, slic
 
 
 def bake_chunk(scene, mesh: MeshData, model: Model, slab: Slab, s_index: slice, t_index: slice, *, diffuse: str = "ratio",
-               engine: str = "numba") -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+               engine: str = "numba", boundary_bits: int = 0) -> tuple:
     """The fields of st rows `s_index` × columns `t_index` of `slab`: ambient (ns, nt, Nu, Nv, 3)
     uint8, diffuse (ns, nt, Nu, Nv) or (..., 2) uint8, depth (ns, nt, Nu, Nv) float32
-    metres from the uv crossing (NaN = MISS). Every ray is computed on its own, so chunks
-    give the same values as the whole slab.
+    metres from the uv crossing (NaN = MISS), and the boundary codes (ns, nt, Nu, Nv) uint8
+    (`chunk_boundary`; None when boundary_bits == 0). Every ray and every st view is computed
+    on its own, so chunks give the same values as the whole slab.
 
     engine 'numba' generates rays and shades hits in lftools.fields.bake_kernels (meshes with texture
     images fall back to numpy); 'numpy' is the reference it is tested against. Both shade
@@ -97,8 +114,9 @@ def bake_chunk(scene, mesh: MeshData, model: Model, slab: Slab, s_index: slice, 
         _shade_fast(scene, mesh, model, slab, ss[s_index], ts[t_index], diffuse, ambient, diff, depth_f)
     else:
         _shade_numpy(scene, mesh, model, slab, s_index, t_index, diffuse, ambient, diff, depth_f)
-    return (ambient.reshape(shape + (3,)), diff.reshape(shape if diffuse == "ratio" else shape + (2,)),
-            depth_f.reshape(shape))
+    depth_f = depth_f.reshape(shape)
+    bnd = chunk_boundary(scene, slab, s_index, t_index, depth_f, boundary_bits) if boundary_bits else None
+    return ambient.reshape(shape + (3,)), diff.reshape(shape if diffuse == "ratio" else shape + (2,)), depth_f, bnd
 
 
 def _shade_numpy(scene, mesh, model, slab, s_index, t_index, diffuse, ambient, diff, depth_f):
@@ -139,62 +157,6 @@ def _shade_fast(scene, mesh, model, slab, ss, ts, diffuse, ambient, diff, depth_
                          *mesh_args, ambient, diff, depth_f)
 
 
-def depth_reach(slab: Slab, s_index: slice = slice(None), t_index: slice = slice(None)) -> np.ndarray:
-    """(ns, nt, Nu, Nv) bool over st rows `s_index` × columns `t_index`: the rays a lookup
-    can reach, obliqueness |d_b/d_a| <= DEPTH_RANGE_OBLIQUENESS, i.e. |s - u| and |t - v|
-    both within DEPTH_RANGE_OBLIQUENESS × D (separable masks)."""
-    us, vs = slab.sample_coords("uv")
-    ss, ts = slab.sample_coords("st")
-    lim = DEPTH_RANGE_OBLIQUENESS * slab.distance
-    su = np.abs(ss[s_index, None] - us[None, :]) <= lim  # (ns, Nu)
-    tv = np.abs(ts[t_index, None] - vs[None, :]) <= lim  # (nt, Nv)
-    return su[:, None, :, None] & tv[None, :, None, :]
-
-
-class DepthRange:
-    """Running min and max of depths in metres, over the reachable hits and over all hits,
-    fed chunk by chunk (`add`); `quantizer` then gives the slab's (offset, scale), the
-    same as over the whole slab at once."""
-
-    def __init__(self):
-        self.rel = [np.inf, -np.inf]
-        self.all = [np.inf, -np.inf]
-
-    def add(self, depth_f: np.ndarray, reach: np.ndarray) -> None:
-        """depth_f: float32 metres, NaN = MISS; reach: depth_reach of the same rays."""
-        fin = np.isfinite(depth_f)
-        for acc, vals in ((self.rel, depth_f[reach & fin]), (self.all, depth_f[fin])):
-            if vals.size:
-                acc[0], acc[1] = min(acc[0], float(vals.min())), max(acc[1], float(vals.max()))
-
-    def quantizer(self, slab: Slab, bits: int) -> tuple[float, float]:
-        """(offset lo, scale) in metres: codes 0..2**bits-2 span the reachable hits (all hits
-        when none is reachable; 0 when there is no hit)."""
-        miss = (1 << bits) - 1
-        lo, hi = self.rel if self.rel[0] <= self.rel[1] else self.all
-        lo, hi = (lo, hi) if lo <= hi else (0.0, 0.0)
-        return lo, max((hi - lo) / (miss - 1), DEPTH_MIN_STEP_FRACTION * slab.distance)
-
-
-def depth_codes(depth_f: np.ndarray, lo: float, scale: float, bits: int) -> np.ndarray:
-    """Depth in metres (NaN = MISS) → codes of `bits` bits (uint8, uint16 above 8): round((d - lo) / scale)
-    clipped to 0..2**bits-2; 2**bits - 1 at MISS."""
-    miss = (1 << bits) - 1
-    dtype = np.uint8 if bits <= 8 else np.uint16
-    fin = np.isfinite(depth_f)
-    q = np.full(depth_f.shape, miss, dtype)
-    q[fin] = np.clip(np.rint((depth_f[fin] - lo) / scale), 0, miss - 1).astype(dtype)
-    return q
-
-
-def quantize_depth(depth_f: np.ndarray, slab: Slab, bits: int) -> tuple[np.ndarray, float, float]:
-    """Depth in metres (NaN = MISS) → codes; codes 0..2**bits-2 span the relevant hits."""
-    rng = DepthRange()
-    rng.add(depth_f, depth_reach(slab))
-    lo, scale = rng.quantizer(slab, bits)
-    return depth_codes(depth_f, lo, scale, bits), lo, scale
-
-
 def model_layout(model: Model, mesh: MeshData) -> tuple[ModelFields, dict]:
     """(the model's ModelFields without slabs, its slabs name → Slab) for `mesh` (model frame)."""
     b = model.bake
@@ -202,7 +164,7 @@ def model_layout(model: Model, mesh: MeshData) -> tuple[ModelFields, dict]:
     center, half = model_box(bmin, bmax)
     mf = ModelFields(name=model.name, bounds_min=bmin, bounds_max=bmax, center=center, half=half, diffuse_kind=b.diffuse,
                      bake={"slabs": list(b.slabs), "uv": list(b.uv), "st": list(b.st), "diffuse": b.diffuse,
-                           "depth_bits": b.depth_bits, "st_distance": b.st_distance})
+                           "depth_bits": b.depth_bits, "st_distance": b.st_distance, "boundary_bits": b.boundary_bits})
     return mf, make_slabs(center, half, b.slabs, b.uv, b.st, b.st_distance)
 
 
@@ -212,7 +174,7 @@ def bake_model(model: Model, mesh: MeshData, *, progress=None, slab_done=None) -
     scene = raycasting_scene(mesh)
     for name, slab in slabs.items():
         mf.slabs[name] = bake_slab(scene, mesh, model, slab, depth_bits=model.bake.depth_bits, diffuse=model.bake.diffuse,
-                                   progress=progress)
+                                   progress=progress, boundary_bits=model.bake.boundary_bits)
         if slab_done is not None:
             slab_done(model.name, name)
     return mf

@@ -7,26 +7,43 @@ of the uv plane seen from st sample (s, t)):
 - ``diffuse``: (Ns, Nt, Nu, Nv) uint8 ratio cos θ × 255 (kind 'ratio'), or
   (Ns, Nt, Nu, Nv, 2) uint8 octahedral normal, model frame, ``(o + 1) / 2 × 255`` ('normal');
 - ``depth``: (Ns, Nt, Nu, Nv) uint8 (uint16 above 8 bits): code q in [0, miss) stands for
-  ``offset + scale × q`` metres; q == miss = 2**bits - 1 is MISS (the ray hits nothing).
+  ``offset + scale × q`` metres; q == miss = 2**bits - 1 is MISS (the ray hits nothing);
+- ``boundary`` (optional, version 3): (Ns, Nt, Nu, Nv) uint8 code of the ray's signed distance
+  to the silhouette in its own st view (lftools.fields.boundary.quantize_boundary); a code
+  >= 2**(boundary_bits - 1) exactly where the ray hits (docs/design.md §10).
 
 The container is read through lftools.containers (the checks and messages it shares with the
-compressed container) and written sealed with its whole-file checksum.
+compressed container) and written sealed with its whole-file checksum, piece by piece:
+`FieldsWriter.open(path, scene_name, attrs)` opens it through `lftools.containers.writing`
+(atomic, sealed after it is closed); `model(mf)` writes a model's attributes; `slab(...)`
+creates a slab's chunked datasets (one st view per HDF5 chunk) up front and returns a
+`SlabWriter`, which takes the bake's chunks as they come (`write`) and, once every view is
+written, quantises the depth (its offset and scale need the whole slab's range) from a
+scratch file of the float depths and writes the slab's attributes (`finish`). `write_fields`
+of an in-memory `Fields` goes through the same writer, so both give the same bytes, and a
+bake never holds more than a chunk of st views in memory.
 """
 from __future__ import annotations
 
+import contextlib
 import json
+import tempfile
 from dataclasses import dataclass, field
 
 import numpy as np
 
-from lftools.containers import open_container, read_container  # noqa: F401 - open_container: public name
+from lftools import __version__
+from lftools.containers import open_container, read_container, writing  # noqa: F401 - open_container: public name
 from lftools.errors import ContainerError  # noqa: F401 - public name of this module
 from lftools.fields.slabs import SLAB_AXES, Slab
 
 FIELDS_FORMAT = "lftools-fields"
-FIELDS_VERSION = 2
-"""The newest version written (2: the whole-file checksum header); read_fields reads every
-version from 1 to it."""
+FIELDS_VERSION = 3
+"""The newest version written (2: the whole-file checksum header; 3: the optional per-slab
+boundary dataset); read_fields reads every version from 1 to it."""
+
+BOUNDARY_SINCE = 3
+"""The first version whose slabs may carry a `boundary` dataset."""
 
 SEALED_SINCE = 2
 """The first version whose files carry the checksum header (lftools.containers); a file of
@@ -84,14 +101,21 @@ class ModelFields:
         return sum(sf.slab.rays for sf in self.slabs.values())
 
     @property
-    def bytes_per_ray(self) -> int:
-        """Stored bytes per ray: R, G, B, diffuse (1 or 2), depth (1 or 2)."""
-        sf = next(iter(self.slabs.values()))
-        return 3 + (1 if self.diffuse_kind == "ratio" else 2) + sf.depth.dtype.itemsize
+    def bytes_per_ray(self) -> float:
+        """Raw bytes per ray, over all slabs: R, G, B, diffuse (1 or 2), depth (1 or 2), and
+        boundary_bits / 8 where a slab has boundary data."""
+        return self.raw_bytes / self.rays
 
     @property
-    def raw_bytes(self) -> int:
-        return self.rays * self.bytes_per_ray
+    def raw_bytes(self) -> float:
+        """Raw bytes of every slab's rays (`bytes_per_ray`); boundary codes count bits / 8."""
+        return self.boundary_bytes + sum(sf.slab.rays * (3 + (1 if self.diffuse_kind == "ratio" else 2) + sf.depth.dtype.itemsize)
+                                         for sf in self.slabs.values())
+
+    @property
+    def boundary_bytes(self) -> float:
+        """Raw bytes of the boundary codes, boundary_bits / 8 per ray of each slab that has them."""
+        return sum(sf.slab.rays * sf.boundary_bits / 8 for sf in self.slabs.values() if sf.boundary is not None)
 
 
 @dataclass
@@ -105,14 +129,6 @@ class Fields:
 
 # ---------------------------------------------------------------------------------------
 # HDF5 container
-
-
-def write_fields(path, fields: Fields, *, extra_attrs: dict | None = None) -> None:
-    """Write the fields container atomically, sealed with its checksum (formats/fields.md);
-    through lftools.fields.writer, which a streaming bake writes with too."""
-    from lftools.fields.writer import write_fields as write
-
-    write(path, fields, extra_attrs=extra_attrs)
 
 
 def write_model_meta(g, mf: ModelFields) -> None:
@@ -137,6 +153,29 @@ def write_slab_meta(h, sf: SlabFields) -> None:
     h.attrs["depth_scale"] = sf.depth_scale
     h.attrs["depth_bits"] = sf.depth_bits
     h.attrs["depth_miss"] = sf.depth_miss
+
+
+def view_chunks(shape: tuple) -> tuple:
+    """HDF5 chunk shape of a slab dataset: one st view per chunk (the renderer, the streaming
+    bake and the image-codec baseline read and write views)."""
+    return (1, 1) + tuple(shape[2:])
+
+
+def boundary_dataset(h, shape: tuple, bits: int, radius_cells: float):
+    """Create the slab group `h`'s `boundary` dataset, (Ns, Nt, Nu, Nv) uint8 chunked one st
+    view per chunk, unfilled, and write the four boundary attributes of the slab; returns
+    the dataset (a streaming writer fills it view by view)."""
+    from lftools.fields.boundary import BOUNDARY_FACTOR, BOUNDARY_REFINE_STEPS
+
+    h.attrs["boundary_bits"] = bits
+    h.attrs["boundary_radius_cells"] = radius_cells
+    h.attrs["boundary_factor"] = BOUNDARY_FACTOR
+    h.attrs["boundary_refine_steps"] = BOUNDARY_REFINE_STEPS
+    ds = h.create_dataset("boundary", shape=shape, dtype=np.uint8, chunks=view_chunks(shape), compression=None, track_times=False)
+    ds.attrs["axes"] = "s,t,u,v"
+    ds.attrs["units"] = (f"code q: signed distance to the silhouette (q - {(1 << bits) - 1}/2) x 2R/{(1 << bits) - 1} "
+                         f"uv cells, R = {radius_cells}; q >= {1 << (bits - 1)}: hit")
+    return ds
 
 
 def read_model_meta(r, g, name: str) -> ModelFields:
@@ -195,6 +234,31 @@ def check_depth_codes(r, where: str, depth: np.ndarray, depth_bits: int) -> None
         raise r.error(where, f"depth code {top} beyond the miss code {(1 << depth_bits) - 1} of {depth_bits}-bit depth")
 
 
+def read_slab_boundary(r, h, slab: Slab, hit: np.ndarray) -> dict:
+    """The slab's boundary data as SlabFields keywords ({} when the slab has none), its
+    attributes and codes checked: dtype uint8, the slab's shape, codes below 2^bits, and the
+    invariant that a code is a hit code (>= 2^(bits-1)) exactly where `hit` (depth != MISS)."""
+    if not r.has(h, "boundary"):
+        return {}
+    where = r.path(h, "boundary")
+    if r.version < BOUNDARY_SINCE:
+        raise r.error(where, f"a boundary dataset in a version-{r.version} file (boundary data exists since version {BOUNDARY_SINCE})")
+    bits = r.attr(h, "boundary_bits", int, lo=1, hi=8)
+    radius = r.attr(h, "boundary_radius_cells", float)
+    if radius <= 0:
+        raise r.error(r.path(h), f"attribute boundary_radius_cells: {radius} must be positive")
+    factor = r.attr(h, "boundary_factor", int, lo=1)
+    if factor % 2 == 0:
+        raise r.error(r.path(h), f"attribute boundary_factor: {factor} must be odd")
+    r.attr(h, "boundary_refine_steps", int, lo=0)
+    codes = r.dataset(h, "boundary", np.uint8, slab.shape)
+    top = int(codes.max(initial=0))
+    if top >= 1 << bits:
+        raise r.error(where, f"boundary code {top} beyond the {(1 << bits) - 1} of {bits}-bit codes")
+    r.flags_agree(where, codes >= 1 << (bits - 1), hit, "the boundary code", "the depth")
+    return dict(boundary=codes, boundary_bits=bits, boundary_radius_cells=radius)
+
+
 def read_fields(path, *, models=None, arrays: bool = True) -> Fields:
     """Read a fields container (versions 1 … FIELDS_VERSION); raises ContainerError with a
     one-line message ``FILE: WHERE: WHAT`` (lftools.containers).
@@ -214,10 +278,142 @@ def read_fields(path, *, models=None, arrays: bool = True) -> Fields:
             mf = read_model_meta(r, g, mname)
             for sname, h in r.groups(g, "slabs"):
                 slab, depth = read_slab_meta(r, h, sname, mf)
-                arrs = (read_slab_arrays(r, h, slab, mf.diffuse_kind, depth["depth_bits"]) if arrays
-                        else dict.fromkeys(("ambient", "diffuse", "depth")))
-                mf.slabs[sname] = SlabFields(slab, arrs["ambient"], arrs["diffuse"], arrs["depth"], **depth)
+                if arrays:
+                    arrs = read_slab_arrays(r, h, slab, mf.diffuse_kind, depth["depth_bits"])
+                    hit = arrs["depth"] != (1 << depth["depth_bits"]) - 1
+                    arrs.update(read_slab_boundary(r, h, slab, hit))
+                else:
+                    arrs = dict.fromkeys(("ambient", "diffuse", "depth"))
+                mf.slabs[sname] = SlabFields(slab, **arrs, **depth)
             out[mname] = mf
         scene = r.attr(r.f, "scene", str, optional=True, default="")
         attrs = r.plain_attrs(r.f, skip=("scene",))
         return Fields(models=out, scene_name=scene, attrs=attrs)
+
+
+# Writing, piece by piece (the streaming bake) or whole (`write_fields`)
+
+OWN_ATTRS = ("format", "version", "tool", "scene")
+"""Root attributes this writer sets itself; a read file's copies of them are not written again."""
+
+UNITS = {"ambient": "albedo x 255, linear RGB",
+         "diffuse": {"ratio": "cos(theta) x 255", "normal": "octahedral normal, (o+1)/2 x 255, model frame"},
+         "depth": "code q: offset + scale*q metres along the unit ray from its uv crossing; q == miss: no hit"}
+"""The ``units`` attribute of each dataset (diffuse: by diffuse kind)."""
+
+
+class FieldsWriter:
+    """An open fields container being written (see the module docstring)."""
+
+    def __init__(self, f):
+        self.f = f
+        self.models = f.create_group("models")
+
+    @classmethod
+    @contextlib.contextmanager
+    def open(cls, path, scene_name: str, attrs: dict | None = None):
+        """``with FieldsWriter.open(path, scene, attrs) as w:``; the file appears (atomically,
+        sealed) only when the block ends without an error."""
+        with writing(path) as f:
+            f.attrs["format"] = FIELDS_FORMAT
+            f.attrs["version"] = FIELDS_VERSION
+            f.attrs["tool"] = f"lftools {__version__}"
+            f.attrs["scene"] = scene_name
+            for k, v in (attrs or {}).items():
+                if k not in OWN_ATTRS:
+                    f.attrs[k] = v
+            yield cls(f)
+
+    def model(self, mf: ModelFields):
+        """Write the model's attributes; returns its ``slabs`` group."""
+        g = self.models.create_group(mf.name)
+        write_model_meta(g, mf)
+        return g.create_group("slabs")
+
+    def slab(self, slabs_group, name: str, slab, diffuse_kind: str, depth_bits: int, scratch_dir=None, *,
+             boundary_bits: int = 0, boundary_radius_cells: float | None = None) -> "SlabWriter":
+        """Create the slab's group and its datasets (with `boundary` when boundary_bits > 0);
+        `scratch_dir`: where the float depths wait for their quantisation (default: the
+        system's temporary folder)."""
+        return SlabWriter(slabs_group.create_group(name), slab, diffuse_kind, depth_bits, scratch_dir, boundary_bits,
+                          boundary_radius_cells)
+
+
+class SlabWriter:
+    """One slab's datasets, filled chunk by chunk; see the module docstring."""
+
+    def __init__(self, h, slab, diffuse_kind: str, depth_bits: int, scratch_dir=None, boundary_bits: int = 0,
+                 boundary_radius_cells: float | None = None):
+        from lftools.fields.depth import DepthRange
+
+        self.h, self.slab, self.depth_bits = h, slab, depth_bits
+        self.ds = {}
+        for key, (dtype, shape) in slab_arrays_spec(slab, diffuse_kind, depth_bits).items():
+            # track_times=False: no creation time in the file, so that the same bake gives
+            # the same bytes (h5py's default today; explicit so it stays so)
+            ds = h.create_dataset(key, shape=shape, dtype=dtype, chunks=view_chunks(shape), compression=None,
+                                  track_times=False)
+            ds.attrs["axes"] = "s,t,u,v" + (",c" if len(shape) == 5 else "")
+            ds.attrs["units"] = UNITS[key][diffuse_kind] if key == "diffuse" else UNITS[key]
+            self.ds[key] = ds
+        if boundary_bits:
+            from lftools.fields.boundary import BOUNDARY_RADIUS_CELLS
+
+            radius = BOUNDARY_RADIUS_CELLS if boundary_radius_cells is None else boundary_radius_cells
+            self.ds["boundary"] = boundary_dataset(h, slab.shape, boundary_bits, radius)
+        self.range = DepthRange()
+        self.pieces = []  # (s slice, t slice, shape) of each chunk in the scratch file, in order
+        self.scratch_dir, self.scratch = scratch_dir, None
+
+    def write(self, s_index: slice, t_index: slice, ambient: np.ndarray, diffuse: np.ndarray, depth_f: np.ndarray,
+              boundary: np.ndarray | None = None) -> None:
+        """Store views s_index × t_index: ambient, diffuse and boundary codes as baked (uint8;
+        boundary None when the slab has none), depth_f (float32 metres, NaN = MISS) in the
+        scratch file until `finish`."""
+        from lftools.fields.depth import depth_reach
+
+        if (boundary is None) != ("boundary" not in self.ds):
+            raise ValueError("boundary codes are given exactly when the slab was created with boundary_bits > 0")
+        self.ds["ambient"][s_index, t_index] = ambient
+        self.ds["diffuse"][s_index, t_index] = diffuse
+        if boundary is not None:
+            self.ds["boundary"][s_index, t_index] = boundary
+        self.range.add(depth_f, depth_reach(self.slab, s_index, t_index))
+        if self.scratch is None:
+            self.scratch = tempfile.TemporaryFile(dir=self.scratch_dir, prefix=".lftools-depth.")
+        np.ascontiguousarray(depth_f, np.float32).tofile(self.scratch)
+        self.pieces.append((s_index, t_index, depth_f.shape))
+
+    def write_codes(self, sf: SlabFields) -> SlabFields:
+        """Store an in-memory slab whose depth is already quantised, and its attributes."""
+        for key, ds in self.ds.items():
+            ds[...] = getattr(sf, key)
+        write_slab_meta(self.h, sf)
+        return sf
+
+    def finish(self) -> SlabFields:
+        """Quantise the depths written (`lftools.fields.depth.depth_codes`), store them and the
+        slab's attributes; returns the slab's SlabFields without arrays."""
+        from lftools.fields.depth import depth_codes
+
+        lo, scale = self.range.quantizer(self.slab, self.depth_bits)
+        if self.scratch is not None:
+            self.scratch.seek(0)
+            for s_index, t_index, shape in self.pieces:
+                d = np.fromfile(self.scratch, np.float32, count=int(np.prod(shape))).reshape(shape)
+                self.ds["depth"][s_index, t_index] = depth_codes(d, lo, scale, self.depth_bits)
+            self.scratch.close()
+        sf = SlabFields(self.slab, None, None, None, lo, scale, self.depth_bits)
+        write_slab_meta(self.h, sf)
+        return sf
+
+
+def write_fields(path, fields: Fields, *, extra_attrs: dict | None = None) -> None:
+    """Write an in-memory `Fields` atomically, sealed with its checksum (formats/fields.md),
+    through the streaming writer (`FieldsWriter`), so that both give the same bytes."""
+    with FieldsWriter.open(path, fields.scene_name, {**fields.attrs, **(extra_attrs or {})}) as w:
+        for mf in fields.models.values():
+            slabs = w.model(mf)
+            for sname, sf in mf.slabs.items():
+                w.slab(slabs, sname, sf.slab, mf.diffuse_kind, sf.depth_bits, boundary_bits=sf.boundary_bits,
+                       boundary_radius_cells=sf.boundary_radius_cells).write_codes(sf)

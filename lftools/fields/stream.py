@@ -1,5 +1,5 @@
 """The streaming bake: every slab's st views baked in chunks (lftools.fields.bake.st_chunks)
-and written as they come (lftools.fields.writer), so that resident memory is bounded by a
+and written as they come (lftools.fields.container.FieldsWriter), so that resident memory is bounded by a
 chunk (BATCH_RAYS rays, at least one st view), not by the output.
 
 Where a chunk is computed is the runner's business: `SerialRunner` here, in this process;
@@ -12,7 +12,7 @@ import time
 from pathlib import Path
 
 from lftools.fields.bake import bake_chunk, model_layout, raycasting_scene, st_chunks
-from lftools.fields.writer import FieldsWriter
+from lftools.fields.container import FieldsWriter
 
 
 class SerialRunner:
@@ -22,11 +22,12 @@ class SerialRunner:
         self._scene = (None, None)
 
     def chunks(self, model, mesh, slab, chunks):
-        """Yield ((s slice, t slice), (ambient, diffuse, depth_f)) for each chunk, in order."""
+        """Yield ((s slice, t slice), (ambient, diffuse, depth_f, boundary codes or None)) for each chunk, in order."""
         if self._scene[0] is not mesh:
             self._scene = (mesh, raycasting_scene(mesh))
         for si, ti in chunks:
-            yield (si, ti), bake_chunk(self._scene[1], mesh, model, slab, si, ti, diffuse=model.bake.diffuse)
+            yield (si, ti), bake_chunk(self._scene[1], mesh, model, slab, si, ti, diffuse=model.bake.diffuse,
+                                      boundary_bits=model.bake.boundary_bits)
 
 
 def bake_to_file(path, scene_name: str, attrs: dict, models, meshes: dict, *, runner=None, progress=None) -> dict:
@@ -42,7 +43,8 @@ def bake_to_file(path, scene_name: str, attrs: dict, models, meshes: dict, *, ru
             mf, slabs = model_layout(m, mesh)
             group = w.model(mf)
             for sname, slab in slabs.items():
-                sw = w.slab(group, sname, slab, m.bake.diffuse, m.bake.depth_bits, scratch_dir=Path(path).parent)
+                sw = w.slab(group, sname, slab, m.bake.diffuse, m.bake.depth_bits, scratch_dir=Path(path).parent,
+                            boundary_bits=m.bake.boundary_bits)
                 for (si, ti), arrays in runner.chunks(m, mesh, slab, st_chunks(slab)):
                     sw.write(si, ti, *arrays)
                     if progress is not None:

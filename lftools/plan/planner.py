@@ -197,7 +197,7 @@ class PlanOptions:
     the meshes), MB: a bake of 25 k rays peaked at 371.5 MB here (README "Scene corpus")."""
     bake_quantize_bytes_per_ray: float = 23.0
     """Bytes a ray of the largest slab takes beyond its stored fields while it is quantised
-    (float32 depths, masks, temporaries; lftools.fields.bake.quantize_depth). Fitted with the two
+    (float32 depths, masks, temporaries; lftools.fields.depth.quantize_depth). Fitted with the two
     below to the peak memory of 17 `lftools bake` runs, 25 k to 75 M rays (README "Scene corpus")."""
     bake_batch_bytes_per_ray: float = 47.0
     """Bytes a ray of one bake batch (up to 2M rays) takes: float32 rays, float64 lengths, open3d's

@@ -11,7 +11,7 @@ from lftools.scene.tiny import bake_doc, ball_on_floor
 def test_the_recommended_variant_renders_the_products_pixels():
     scene, fields, _ = bake_doc(ball_on_floor())
     fr = scene.frames[0]
-    boundary = bake_fields_boundary(scene, fields, factor=5, radius_cells=8.0)
+    boundary = bake_fields_boundary(scene, fields, radius_cells=8.0)
     names = ["classic", "sdf 8 bit + march"]
     got = variant_renderers(scene, fields, names, boundary)
     edged = study_fields(fields, VARIANTS["sdf 8 bit + march"][0], boundary)
@@ -30,7 +30,8 @@ def test_coarse_distance_needs_no_new_data_and_moves_silhouettes_towards_the_tru
     eo = EdgeOptions(coverage="coarse-sdf")
     coarse = study_fields(fields, eo)
     assert coarse.models["ball"].slabs["+x"].boundary is not None and coarse.models["floor"].slabs["+z"].boundary is None
-    a = LightFieldRenderer(fields, scene.object_models, scene.ambient).render(fr)
+    classic = RenderOptions(coverage="classic", pinhole="classic")
+    a = LightFieldRenderer(fields, scene.object_models, scene.ambient, classic).render(fr)
     b = EdgeRenderer(coarse, scene.object_models, scene.ambient, render_options(eo, "quadrilinear"), edge=eo).render(fr)
     wrong_a, wrong_b = int((a.object_id != gt.object_id).sum()), int((b.object_id != gt.object_id).sum())
     assert wrong_b < wrong_a, (wrong_a, wrong_b)
@@ -39,7 +40,7 @@ def test_coarse_distance_needs_no_new_data_and_moves_silhouettes_towards_the_tru
 def test_grazing_lights_near_misses_of_the_self_shadow_line_only():
     scene, fields, _ = bake_doc(ball_on_floor())
     fr = scene.frames[0]
-    boundary = bake_fields_boundary(scene, fields, factor=5, radius_cells=8.0)
+    boundary = bake_fields_boundary(scene, fields, radius_cells=8.0)
     eo = EdgeOptions(coverage="sdf", pinhole="march", grazing_cells=np.inf)
     edged = study_fields(fields, eo, boundary)
     a = LightFieldRenderer(edged, scene.object_models, scene.ambient, render_options(eo, "quadrilinear")).render(fr)

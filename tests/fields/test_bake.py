@@ -85,19 +85,22 @@ def test_container_round_trip(tmp_path):
     for name in a.slabs:
         sa, sb = a.slabs[name], b.slabs[name]
         assert sa.slab == sb.slab
-        for k in ("ambient", "diffuse", "depth"):
+        for k in ("ambient", "diffuse", "depth", "boundary"):
             np.testing.assert_array_equal(getattr(sa, k), getattr(sb, k))
             assert getattr(sa, k).dtype == getattr(sb, k).dtype
         assert (sa.depth_offset, sa.depth_scale, sa.depth_bits) == (sb.depth_offset, sb.depth_scale, sb.depth_bits)
+        assert (sa.boundary_bits, sa.boundary_radius_cells) == (sb.boundary_bits, sb.boundary_radius_cells) == (8, 2.0)
 
 
 FROZEN_FIELDS = {
     1: "730657fa2f0e8a9e4109c700788af5b907ecb6bb7b6dbcdbb54f1968e21f231b",
     2: "a96080ec92cdc9b16ea6c863b544365098fe61e590c324d5a45ae882fbe14422",
+    3: "180fee2d0d17c4d2713bae35c098e0010b9b36971daa224796ce6ec1927dce8a",
 }
 """sha256 of the decoded arrays of tests/data/fields_vN.h5 (tests/data/make_golden.py's
-`digest`): version 2 printed by make_golden.py when the file was made; version 1 as the
-reader of lftools at commit 42c0cee (before the shared reader) read it."""
+`digest`, boundary codes included where a slab has them): versions 2 and 3 printed by
+make_golden.py when the file was made; version 1 as the reader of lftools at commit 42c0cee
+(before the shared reader) read it."""
 
 
 @pytest.mark.parametrize("version", sorted(FROZEN_FIELDS))
@@ -112,9 +115,32 @@ def test_frozen_file_of_every_version_still_opens(version):
     assert g.attrs["version"] == version and g.models["cube"].slabs["+x"].ambient.shape == (2, 2, 4, 4, 3)
     h = hashlib.sha256()
     for s in sorted(g.models["cube"].slabs):
+        sf = g.models["cube"].slabs[s]
         for k in ("ambient", "diffuse", "depth"):
-            h.update(getattr(g.models["cube"].slabs[s], k).tobytes())
+            h.update(getattr(sf, k).tobytes())
+        assert (sf.boundary is not None) == (version >= 3)  # every slab of version 3's file has boundary data
+        if sf.boundary is not None:
+            h.update(sf.boundary.tobytes())
     assert h.hexdigest() == FROZEN_FIELDS[version]
+
+
+@pytest.mark.parametrize("engine", ["numpy", "numba"])
+def test_frozen_version_2_file_renders_as_it_did_before_boundary_data(engine):
+    """tests/data/fields_v2_render.npz was rendered from fields_v2.h5 by the numpy reference
+    before version 3 (boundary data) existed (tests/data/make_golden.py): a file without
+    boundary data renders with the paper's classic coverage, pixel for pixel, by both engines."""
+    import importlib.util
+    from pathlib import Path
+
+    data = Path(__file__).resolve().parents[1] / "data"
+    spec = importlib.util.spec_from_file_location("make_golden", data / "make_golden.py")
+    golden = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(golden)
+    want = np.load(data / "fields_v2_render.npz")
+    rgb, oid = golden.render_golden(data / "fields_v2.h5", engine)
+    assert (want["object_id"] >= 0).sum() > 500  # the cube covers a third of the frame
+    np.testing.assert_array_equal(oid, want["object_id"])
+    np.testing.assert_allclose(rgb, want["rgb"], rtol=0, atol=1e-6)
 
 
 def test_wrong_version_other_kind_truncated_fail_with_one_line(tmp_path):
@@ -143,7 +169,7 @@ def test_write_is_atomic_when_interrupted(tmp_path, monkeypatch):
     path = tmp_path / "f.h5"
     write_fields(path, _tiny_fields())
     before = path.read_bytes()
-    import lftools.fields.writer as lf
+    import lftools.fields.container as lf
 
     def boom(*a, **k):
         raise KeyboardInterrupt
@@ -215,3 +241,26 @@ def test_both_bake_engines_shade_a_plane_as_the_closed_form(engine, kind):
     # +z is octahedral (0, 0), stored as rint(127.5) = 128 in both bytes
     assert (normal.diffuse[0, 0][inside] == 128).all()
     np.testing.assert_array_equal(normal.ambient, ratio.ambient)
+
+
+@pytest.mark.parametrize("bits", [0, 4, 8])
+def test_the_bake_writes_boundary_codes_for_every_slab_unless_boundary_bits_is_0(bits):
+    """Scene bake setting boundary_bits (formats/scene.md): every slab gets codes whose top bit
+    is its hit flag, and whose distance is the baked one (lftools.fields.boundary) quantised."""
+    from lftools.fields.bake import raycasting_scene
+    from lftools.fields.boundary import bake_boundary, quantize_boundary
+
+    m = Model("ball", procedural={"kind": "sphere", "radius": 0.4, "resolution": 24},
+              bake=BakeSettings(slabs=("+x", "-y"), uv=(12, 12), st=(3, 3), boundary_bits=bits))
+    mesh = load_mesh(m)
+    mf = bake_model(m, mesh)
+    assert mf.bake["boundary_bits"] == bits
+    scene = raycasting_scene(mesh)
+    for sf in mf.slabs.values():
+        if bits == 0:
+            assert sf.boundary is None and sf.boundary_bits == 0
+            continue
+        assert sf.boundary.dtype == np.uint8 and sf.boundary.shape == sf.slab.shape and sf.boundary_bits == bits
+        np.testing.assert_array_equal(sf.boundary >= 1 << (bits - 1), sf.hit)
+        want = quantize_boundary(bake_boundary(scene, sf.slab, sf.hit), bits=bits, radius_cells=sf.boundary_radius_cells)
+        np.testing.assert_array_equal(sf.boundary, want)

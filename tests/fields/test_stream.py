@@ -1,4 +1,4 @@
-"""The streaming bake (lftools.fields.stream, lftools.fields.writer) against the in-memory
+"""The streaming bake (lftools.fields.stream, lftools.fields.container.FieldsWriter) against the in-memory
 bake, the preflight estimate against the container it predicts, and the refusals that
 come before any work (lftools.fields.estimate, lftools.atomic.check_output_path)."""
 import subprocess

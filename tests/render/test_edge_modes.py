@@ -6,7 +6,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from lftools.experiments.edges import with_baked_boundary
+from lftools.experiments.edges import EdgeOptions, study_fields, with_baked_boundary
 from lftools.render.reference import LightFieldRenderer, RenderOptions
 from lftools.scene import tiny
 
@@ -52,6 +52,7 @@ def test_baked_distance_puts_silhouettes_and_shadow_edges_closer_to_the_truth():
 def test_fields_without_boundary_data_render_as_classic_under_auto():
     # v1 / v2 containers carry no boundary: 'auto' is the paper's coverage there.
     scene, fields, _ = tiny.bake_doc(tiny.ball_on_floor())
+    fields = study_fields(fields, EdgeOptions())  # the bake's boundary codes removed
     fr = scene.frames[0]
     a = LightFieldRenderer(fields, scene.object_models, scene.ambient, RenderOptions(coverage="auto")).render(fr)
     b = LightFieldRenderer(fields, scene.object_models, scene.ambient, RenderOptions(coverage="classic")).render(fr)
@@ -152,12 +153,14 @@ def test_an_engine_without_the_edge_modes_hands_them_to_the_reference(monkeypatc
     monkeypatch.setattr(lftools.registry, "renderer_class", lambda name: ClassicOnly)
     monkeypatch.delenv("LFTOOLS_QUIET", raising=False)
     scene, fields, _ = tiny.bake_doc(tiny.column_on_floor())
+    fields = study_fields(fields, EdgeOptions())  # no boundary codes
     args = (fields, scene.object_models, scene.ambient)
     assert edge_modes_used(fields, scene.object_models, RenderOptions()) == ["pinhole 'march'"]
     assert type(make_renderer(*args, RenderOptions(), engine="x")) is LightFieldRenderer
     assert "has no pinhole 'march': rendering with the numpy reference" in capsys.readouterr().err
     assert type(make_renderer(*args, RenderOptions(pinhole="classic"), engine="x")) is ClassicOnly
-    ball, bfields, _ = tiny.bake_doc(tiny.ball_on_floor())  # no pinhole, no boundary data: nothing to hand over
+    ball, bfields, _ = tiny.bake_doc(tiny.ball_on_floor())
+    bfields = study_fields(bfields, EdgeOptions())  # no pinhole, no boundary data: nothing to hand over
     assert type(make_renderer(bfields, ball.object_models, ball.ambient, RenderOptions(), engine="x")) is ClassicOnly
     assert capsys.readouterr().err == ""
 
