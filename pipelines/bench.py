@@ -7,10 +7,11 @@ per question (below) and bench.config.json. Sections (``--sections``, all by def
 - ``rd``: rate against distortion on one or two models (``--rd-sweep MODEL:BLOCKS``): tree VQ
   over codebook sizes and block shapes, tree and full-search encoding, fixed-length and
   entropy-coded accounting; baselines on the same fields: zstd (lossless, several levels;
-  and with the low bits of colour/diffuse dropped), WebP per st view of the ambient field.
-  Rendered PSNR: only that model's fields replaced by the decoded ones, frames rendered with
-  the numba engine, against the ground truth, over the model's own pixels.
-  Charts: rd_field.png, rd_rendered.png.
+  and with the low bits of colour/diffuse dropped), WebP and AVIF (where Pillow writes it)
+  per st view of the ambient field. Rendered PSNR: only that model's fields replaced by the
+  decoded ones, frames rendered with the numba engine, against the ground truth, over the
+  model's own pixels. Charts: rd_field.png, rd_rendered.png (every model side by side) and
+  rd_rendered_MODEL.png (one per model).
 - ``render``: ms per 320×240 frame against rendered PSNR for every interpolation at re-baked
   uv/st resolutions, from the fields and from the compressed container (load time too);
   numba against numpy in the same run; the numba engine against its frozen pre-[speed]
@@ -94,6 +95,8 @@ class Config:
     """Frame sizes W,H at which the numba engine is timed against its frozen old version."""
     old_kernel: bool = True
     """Pair the numba engine with its frozen pre-[speed] version (render section and profile)."""
+    avif_qualities: list[int] = field(default_factory=lambda: [10, 50, 90])
+    """AVIF qualities of the image-codec baseline (speed 8), where this Pillow writes AVIF; empty for none."""
 
 
 def _say(msg: str) -> None:
@@ -251,16 +254,22 @@ def section_rd(ctx: _Context) -> dict:
         for row, dec in B.zstd_lossy_points(mf, cfg.zstd_drop_bits):
             row.update(rendered(dec))
             res["points"].append(row)
-        for row, dec in B.webp_points(mf, cfg.webp_qualities):
-            row.update(rendered(dec))
-            res["points"].append(row)
+        res["avif"] = "Pillow writes AVIF" if B.image_codec_available("avif") else "this Pillow cannot write AVIF: no AVIF points"
+        for codec, qualities, effort in (("webp", cfg.webp_qualities, 4), ("avif", cfg.avif_qualities, 8)):
+            if not qualities or not B.image_codec_available(codec):
+                continue
+            for row, dec in B.image_points(mf, qualities, codec=codec, effort=effort):
+                row.update(rendered(dec))
+                res["points"].append(row)
         tree = [p for p in res["points"] if p["codec"] == "vq" and p["search"] == "tree"]  # sweep and compress stage
         zs = [p for p in res["points"] if p["codec"] in ("zstd", "zstd-lsb")]
-        wp = [p for p in res["points"] if p["codec"] == "webp"]
         res["tree_vs_zstd"] = B.compare_at_equal_psnr(tree, zs)
-        res["tree_vs_webp"] = B.compare_at_equal_psnr(tree, wp)
         res["tree_vs_zstd_field"] = B.compare_at_equal_psnr(tree, [p for p in zs if p["codec"] == "zstd-lsb"], y="psnr_field")
-        res["tree_vs_webp_field"] = B.compare_at_equal_psnr(tree, wp, y="psnr_field")
+        for codec in ("webp", "avif"):
+            pts = [p for p in res["points"] if p["codec"] == codec]
+            if pts:
+                res[f"tree_vs_{codec}"] = B.compare_at_equal_psnr(tree, pts)
+                res[f"tree_vs_{codec}_field"] = B.compare_at_equal_psnr(tree, pts, y="psnr_field")
         out["models"][name] = res
     del base
     return out
@@ -458,63 +467,76 @@ BLOCK_COLORS = {"80": "tab:blue", "20": "tab:orange", "16": "tab:green"}
 INTERP_COLORS = {"nearest": "tab:gray", "bilinear-uv": "tab:orange", "quadrilinear": "tab:blue", "depth-corrected": "tab:red"}
 
 
-def chart_rd(rd: dict, path: Path, *, y: str, ylabel: str, title: str) -> None:
+def chart_rd(rd: dict, path: Path, *, y: str, ylabel: str, title: str, models=None) -> None:
+    """Rate against distortion, one panel per model of the rd section (or of `models`)."""
     plt = _plt()
-    models = list(rd["models"].items())
+    models = [(n, r) for n, r in rd["models"].items() if models is None or n in models]
     fig, axes = plt.subplots(1, len(models), figsize=(6.4 * len(models), 5.0), squeeze=False)
     for ax, (name, res) in zip(axes[0], models):
-        pts = res["points"]
-        for block in res["blocks"]:
-            for search, ls, mk in (("tree", "-", "o"), ("full", ":", "x")):
-                ps = sorted((p for p in pts if p["codec"] == "vq" and p.get("source") == "sweep" and p["block"] == block
-                             and p["search"] == search and p.get(y) is not None), key=lambda p: p["codewords"])
-                if not ps:
-                    continue
-                c = BLOCK_COLORS.get(block, None)
-                ax.plot([p["bits_per_ray_coded"] for p in ps], [p[y] for p in ps], ls, marker=mk, color=c,
-                        label=f"VQ {block}-dim, {search} search, entropy-coded")
-                if search == "tree":
-                    ax.plot([p["bits_per_ray_fixed"] for p in ps], [p[y] for p in ps], "--", marker=".", color=c, alpha=0.6,
-                            label=f"VQ {block}-dim, tree, fixed-length (paper)")
-                    for p in ps:
-                        ax.annotate(f"{p['codewords']}", (p["bits_per_ray_coded"], p[y]), textcoords="offset points",
-                                    xytext=(3, -9), fontsize=6, color=c)
-        for p in pts:
-            if p["codec"] == "vq" and p.get("source") == "compress stage" and p.get(y) is not None:
-                ax.plot([p["bits_per_ray_coded"]], [p[y]], "*", ms=12, color=BLOCK_COLORS.get(p["block"], "k"), mec="k",
-                        label=f"out/compressed.h5 (compress stage: K={p['codewords']}, {p['train_size'] // 1024}k training vectors)")
-                ax.plot([p["bits_per_ray_fixed"]], [p[y]], "*", ms=9, color=BLOCK_COLORS.get(p["block"], "k"), alpha=0.5)
-        for codec, key, color, mk in (("zstd-lsb", "drop_bits", "tab:purple", "s"), ("webp", "quality", "tab:brown", "D")):
-            ps = sorted((p for p in pts if p["codec"] == codec and p.get(y) is not None), key=lambda p: p["bits_per_ray_coded"])
-            if ps:
-                lab = "zstd-9, low bits of colour/diffuse dropped" if codec == "zstd-lsb" else "WebP per st view + zstd ratio/depth"
-                ax.plot([p["bits_per_ray_coded"] for p in ps], [p[y] for p in ps], "-", marker=mk, color=color, label=lab)
-                for p in ps:
-                    ax.annotate(f"{key[0]}{p[key]}", (p["bits_per_ray_coded"], p[y]), textcoords="offset points",
-                                xytext=(3, 3), fontsize=6, color=color)
-        zs = [p for p in pts if p["codec"] == "zstd"]
-        if y == "psnr_field":
-            for p in zs:
-                ax.axvline(p["bits_per_ray_coded"], color="tab:purple", ls=":", lw=0.8)
-                ax.annotate(f"zstd-{p['level']} lossless", (p["bits_per_ray_coded"], 0.98), xycoords=("data", "axes fraction"),
-                            rotation=90, va="top", ha="right", fontsize=6, color="tab:purple")
-        else:
-            ax.plot([p["bits_per_ray_coded"] for p in zs], [p[y] for p in zs], "s", mfc="none", color="tab:purple",
-                    label="zstd lossless (levels " + ",".join(str(p["level"]) for p in zs) + ")")
-            if res.get("raw_rendered_psnr_db") is not None:
-                ax.axhline(res["raw_rendered_psnr_db"], color="k", lw=0.8, ls="--", label="raw fields (8-bit, uncompressed)")
-        ax.axvline(res["raw_bits_per_ray"], color="k", lw=0.8)
-        ax.annotate("raw", (res["raw_bits_per_ray"], 0.02), xycoords=("data", "axes fraction"), fontsize=7)
-        ax.set_xscale("log")
-        ax.set_xlabel("bits per ray (log)")
-        ax.set_ylabel(ylabel)
-        ax.set_title(f"{name}: {res['rays'] / 1e6:.1f} M rays")
-        ax.grid(True, which="both", alpha=0.3)
-        ax.legend(fontsize=6, loc="upper center", bbox_to_anchor=(0.5, -0.16), ncol=2)
+        _draw_rd(ax, name, res, y, ylabel)
     fig.suptitle(title, fontsize=10, y=1.02)
     fig.tight_layout()
     fig.savefig(path, dpi=110, bbox_inches="tight")
     plt.close(fig)
+
+
+IMAGE_STYLE = {"zstd-lsb": ("drop_bits", "tab:purple", "s", "zstd-9, low bits of colour/diffuse dropped"),
+               "webp": ("quality", "tab:brown", "D", "WebP per st view + zstd ratio/depth"),
+               "avif": ("quality", "tab:olive", "v", "AVIF (speed 8) per st view + zstd ratio/depth")}
+
+
+def _draw_rd(ax, name: str, res: dict, y: str, ylabel: str) -> None:
+    pts = res["points"]
+    for block in res["blocks"]:
+        for search, ls, mk in (("tree", "-", "o"), ("full", ":", "x")):
+            ps = sorted((p for p in pts if p["codec"] == "vq" and p.get("source") == "sweep" and p["block"] == block
+                         and p["search"] == search and p.get(y) is not None), key=lambda p: p["codewords"])
+            if not ps:
+                continue
+            c = BLOCK_COLORS.get(block, None)
+            ax.plot([p["bits_per_ray_coded"] for p in ps], [p[y] for p in ps], ls, marker=mk, color=c,
+                    label=f"VQ {block}-dim, {search} search, entropy-coded")
+            if search == "tree":
+                ax.plot([p["bits_per_ray_fixed"] for p in ps], [p[y] for p in ps], "--", marker=".", color=c, alpha=0.6,
+                        label=f"VQ {block}-dim, tree, fixed-length (paper)")
+                for p in ps:
+                    ax.annotate(f"{p['codewords']}", (p["bits_per_ray_coded"], p[y]), textcoords="offset points",
+                                xytext=(3, -9), fontsize=6, color=c)
+    for p in pts:
+        if p["codec"] == "vq" and p.get("source") == "compress stage" and p.get(y) is not None:
+            ax.plot([p["bits_per_ray_coded"]], [p[y]], "*", ms=12, color=BLOCK_COLORS.get(p["block"], "k"), mec="k",
+                    label=f"{Path(p['container']).name} (compress stage: {p['block']}, K={p['codewords']}, "
+                          f"{p['train_size'] // 1024}k training vectors)")
+            ax.plot([p["bits_per_ray_fixed"]], [p[y]], "*", ms=9, color=BLOCK_COLORS.get(p["block"], "k"), alpha=0.5)
+    for codec, (key, color, mk, lab) in IMAGE_STYLE.items():
+        ps = sorted((p for p in pts if p["codec"] == codec and p.get(y) is not None), key=lambda p: p["bits_per_ray_coded"])
+        if ps:
+            ax.plot([p["bits_per_ray_coded"] for p in ps], [p[y] for p in ps], "-", marker=mk, color=color, label=lab)
+            for p in ps:
+                ax.annotate(f"{key[0]}{p[key]}", (p["bits_per_ray_coded"], p[y]), textcoords="offset points",
+                            xytext=(3, 3), fontsize=6, color=color)
+    zs = [p for p in pts if p["codec"] == "zstd"]
+    if y == "psnr_field":
+        for p in zs:
+            ax.axvline(p["bits_per_ray_coded"], color="tab:purple", ls=":", lw=0.8)
+            ax.annotate(f"zstd-{p['level']} lossless", (p["bits_per_ray_coded"], 0.98), xycoords=("data", "axes fraction"),
+                        rotation=90, va="top", ha="right", fontsize=6, color="tab:purple")
+    else:
+        ax.plot([p["bits_per_ray_coded"] for p in zs], [p[y] for p in zs], "s", mfc="none", color="tab:purple",
+                label="zstd lossless (levels " + ",".join(str(p["level"]) for p in zs) + ")")
+        if res.get("raw_rendered_psnr_db") is not None:
+            ax.axhline(res["raw_rendered_psnr_db"], color="k", lw=0.8, ls="--", label="raw fields (8-bit, uncompressed)")
+            ax.axhline(res["raw_rendered_psnr_db"] - 0.5, color="tab:red", lw=0.8, ls=":", label="raw fields - 0.5 dB")
+    ax.axvline(res["raw_bits_per_ray"], color="k", lw=0.8)
+    ax.annotate("raw", (res["raw_bits_per_ray"], 0.02), xycoords=("data", "axes fraction"), fontsize=7)
+    ax.axvline(res["raw_bits_per_ray"] / 100, color="tab:red", lw=0.8, ls=":")
+    ax.annotate("100:1", (res["raw_bits_per_ray"] / 100, 0.02), xycoords=("data", "axes fraction"), fontsize=7, color="tab:red")
+    ax.set_xscale("log")
+    ax.set_xlabel("bits per ray (log)")
+    ax.set_ylabel(ylabel)
+    ax.set_title(f"{name}: {res['rays'] / 1e6:.1f} M rays")
+    ax.grid(True, which="both", alpha=0.3)
+    ax.legend(fontsize=6, loc="upper center", bbox_to_anchor=(0.5, -0.16), ncol=2)
 
 
 def chart_render(rs: dict, path: Path) -> None:
@@ -671,6 +693,11 @@ def charts(results: dict, out: Path) -> list[str]:
                  title="Rate against rendered distortion (only this model's fields decoded; numba, quadrilinear)")
         chart_vq_time(s["rd"], out / "vq_time.png")
         written += ["rd_field.png", "rd_rendered.png", "vq_time.png"]
+        for name in s["rd"]["models"]:
+            chart_rd(s["rd"], out / f"rd_rendered_{name}.png", y="rendered_psnr_db",
+                     ylabel="rendered PSNR vs truth, dB (this model's pixels)", models=[name],
+                     title=f"{name}: rate against rendered distortion over its own pixels (only its fields decoded)")
+            written.append(f"rd_rendered_{name}.png")
     if "render" in s:
         chart_render(s["render"], out / "render_time.png")
         written.append("render_time.png")

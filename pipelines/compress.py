@@ -8,6 +8,14 @@ Per-model block shape and codewords come from the scene file's [models.NAME.code
 (`--scene`, default: the fields container's `scene_file` attribute); `--block` and
 `--codewords` override them per model. Models run in `--workers` (2) forked processes with
 one BLAS/OpenMP thread each, largest first; `--workers 1` runs them in process on both cores.
+
+Rate control (`--max-loss-db`, default 0.5; lftools.codec.rate): every model gets the block
+and K (or raw storage) of the smallest coded size whose rendered loss over its own pixels
+stays under the bound, searched from the scene's settings; the models an override names
+keep their codec (loss measured all the same). It needs the scene file (meshes, frames);
+without one, or with `--max-loss-db 0`, the codecs are the scene's as given (as before).
+The decisions go into the container (formats/compressed.md, "Rate control") and Table 1's
+`rendered_loss_db`; the search's seconds into the config (`stats.rate_control_s`).
 """
 from __future__ import annotations
 
@@ -53,13 +61,21 @@ class Config:
     """Seed of training samples and k-means; results depend on it."""
     workers: int = 2
     """Models compressed at once, in forked processes (one BLAS thread each); 1 = in process."""
+    max_loss_db: float = 0.5
+    """Rate control: per model the smallest codec whose rendered loss over its pixels stays under this (dB); 0 = the codecs as given."""
+    rate_frames: int = 3
+    """Rate control: sample frames a model (where it is largest on screen)."""
+    rate_trials: int = 12
+    """Rate control: trainings a model at most during the search."""
+    rate_train_size: int = 131072
+    """Rate control: training sample of the search's trials (the choice is retrained on --train-size)."""
 
 
 def main(cfg: Config) -> int:
     import json
 
     from lftools.atomic import atomic_write_text
-    from lftools.codec.compress import compress_models, only_models, resolve_codecs, scene_codec_settings
+    from lftools.codec.compress import codec_scene, compress_models, only_models, resolve_codecs
     from lftools.codec.container import RUN_STATS, write_compressed
     from lftools.codec.table import COLUMNS, TABLE_NOTES, container_table, format_csv, format_markdown
     from lftools.fields.container import read_fields
@@ -67,10 +83,15 @@ def main(cfg: Config) -> int:
     from .common import progress, save_config
 
     t0 = time.perf_counter()
-    fields = only_models(read_fields(cfg.fields), cfg.models, cfg.fields.name)
-    settings, source, note = scene_codec_settings(fields, cfg.scene)
+    every = read_fields(cfg.fields)
+    fields = only_models(every, cfg.models, cfg.fields.name)
+    scene, source, note = codec_scene(fields, cfg.scene)
+    settings = {n: m.codec for n, m in scene.models.items()} if scene is not None else {}
     if note:
         print(f"lftools compress: note: {note}", file=sys.stderr)
+    if cfg.max_loss_db > 0 and scene is None:
+        print("lftools compress: note: rate control needs the scene file (its meshes and frames): the codecs as given",
+              file=sys.stderr)
     codecs = resolve_codecs(fields, settings, block=cfg.block, codewords=cfg.codewords, quantizer=cfg.quantizer,
                             search=cfg.search, coder=cfg.coder, depth_weight=cfg.depth_weight, train_size=cfg.train_size,
                             beam=cfg.beam, seed=cfg.seed)
@@ -80,7 +101,11 @@ def main(cfg: Config) -> int:
             if status is None:
                 bar.update(1)
 
-        cf = compress_models(fields, codecs, workers=cfg.workers, progress=report)
+        rc = None
+        if cfg.max_loss_db > 0 and scene is not None:
+            cf, rc = _rate_control(cfg, every, fields, codecs, scene, report)
+        else:
+            cf = compress_models(fields, codecs, workers=cfg.workers, progress=report)
     write_compressed(cfg.output, cf)
     rows = container_table(cf)
     if cfg.table:
@@ -94,8 +119,28 @@ def main(cfg: Config) -> int:
     # model's train/encode/decode seconds are kept here, beside it.
     timings = {n: {k: cm.stats[k] for k in RUN_STATS if k in cm.stats} for n, cm in cf.models.items()}
     save_config(cfg, cfg.output.with_suffix(".config.json"), codec_source=source,
-                codecs={n: c.to_dict() for n, c in codecs.items()}, stats={"seconds": seconds, "total": tot, "models": timings})
+                codecs={n: c.to_dict() for n, c in codecs.items()}, stats={"seconds": seconds, "total": tot, "models": timings,
+                                                                            **(rc or {})})
     print(json.dumps({"output": str(cfg.output), "seconds": round(seconds, 1), "raw_mb": round(tot["raw_mb"], 2),
                       "total_mb": round(tot["total_mb"], 3), "rate": round(tot["rate"], 1),
-                      "total_coded_mb": round(tot["total_coded_mb"], 3), "rate_coded": round(tot["rate_coded"], 1)}))
+                      "total_coded_mb": round(tot["total_coded_mb"], 3), "rate_coded": round(tot["rate_coded"], 1),
+                      **({"rate_control_s": round(rc["rate_control_s"], 1), "scene_loss_db": rc["rate_control"]["scene"]["loss_db"],
+                          "max_model_loss_db": max(r["rendered_loss_db"] for r in rows[:-1])} if rc else {})}))
     return 0
+
+
+def _rate_control(cfg: Config, every, fields, codecs: dict, scene, report):
+    """The rate control of lftools.codec.rate over `fields` (`every`: all the scene's models,
+    rendered around them). Returns (CompressedFields, the config's extra stats: the decisions
+    and the seconds the search took)."""
+    from lftools.codec.compress import overridden
+    from lftools.codec.rate import RateOptions, rate_control
+    from lftools.scene.meshes import load_mesh
+
+    t0 = time.perf_counter()
+    meshes = {n: load_mesh(m) for n, m in scene.models.items()}
+    opts = RateOptions(max_loss_db=cfg.max_loss_db, frames=cfg.rate_frames, max_trials=cfg.rate_trials,
+                       train_size=cfg.rate_train_size)
+    cf, rep = rate_control(fields, codecs, scene, meshes, options=opts, fixed=overridden(fields, cfg.block, cfg.codewords),
+                           workers=cfg.workers, progress=report, scene_fields=every)
+    return cf, {"rate_control": rep, "rate_control_s": time.perf_counter() - t0}

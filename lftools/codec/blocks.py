@@ -222,6 +222,15 @@ def fill_miss(vectors: np.ndarray, samples: int, channels: int, *, miss_threshol
     return v.reshape(vectors.shape)
 
 
+def empty_blocks(depth: np.ndarray, depth_miss: int, spec) -> np.ndarray:
+    """(blocks,) bool, in block order: the all-MISS blocks of a slab's (Ns, Nt, Nu, Nv) depth
+    codes under block `spec` (padded as `to_blocks` pads), without building the vectors."""
+    b = _st_uv(block_spec(spec).shape)
+    dpad = _pad_to(depth, b)
+    g = tuple(n // m for n, m in zip(dpad.shape, b))
+    return (dpad.reshape(g[0], b[0], g[1], b[1], g[2], b[2], g[3], b[3]) == depth_miss).all(axis=(1, 3, 5, 7)).reshape(-1)
+
+
 def to_blocks(ambient: np.ndarray, diffuse: np.ndarray, depth: np.ndarray, depth_miss: int, spec=BLOCK_PRESETS["80"], *,
               depth_top: int = DEPTH_TOP, fill: bool = True) -> Blocks:
     """Group a slab's fields into block vectors.
@@ -249,8 +258,7 @@ def to_blocks(ambient: np.ndarray, diffuse: np.ndarray, depth: np.ndarray, depth
             v = fill_miss(v, spec.samples, c)
         side = None
     else:
-        dpad = _pad_to(depth, b).reshape(grid[0], b[0], grid[1], b[1], grid[2], b[2], grid[3], b[3])
-        empty = (dpad == depth_miss).all(axis=(1, 3, 5, 7)).reshape(-1)
+        empty = empty_blocks(depth, depth_miss, spec)
         side = np.ascontiguousarray(depth)
     return Blocks(v, empty, grid, shape, spec, kind, int(depth_miss), side)
 

@@ -10,6 +10,7 @@ scene file the settings come from.
 """
 from __future__ import annotations
 
+from contextlib import contextmanager
 from pathlib import Path
 
 from lftools.codec.container import Codec, CompressedFields, compress_model
@@ -31,21 +32,27 @@ def only_models(fields: Fields, names, where: str = "the fields") -> Fields:
     return Fields(models={n: fields.models[n] for n in names}, scene_name=fields.scene_name, attrs=dict(fields.attrs))
 
 
-def scene_codec_settings(fields: Fields, scene=None) -> tuple[dict, str, str | None]:
-    """(model name → CodecSettings, where they came from, a note or None).
+def codec_scene(fields: Fields, scene=None) -> tuple:
+    """(the Scene or None, where the codec settings come from, a note or None).
 
-    From the scene file `scene`, else from the fields' `scene_file` attribute when that file
-    exists; else no settings (every model gets CodecSettings()) and, when the attribute names
-    a file that is gone, a note saying so."""
+    The scene file `scene`, else the fields' `scene_file` attribute when that file exists;
+    else None and, when the attribute names a file that is gone, a note saying so."""
     from lftools.scene.model import read_scene
 
     path = Path(scene) if scene is not None else (
         Path(str(fields.attrs["scene_file"])) if fields.attrs.get("scene_file") else None)
     if path is not None and (scene is not None or path.is_file()):
-        return {n: m.codec for n, m in read_scene(path).models.items()}, str(path), None
+        return read_scene(path), str(path), None
     if path is not None:
-        return {}, "defaults (no scene file)", f"scene file {path} not found; default codec settings"
-    return {}, "defaults (no scene file)", None
+        return None, "defaults (no scene file)", f"scene file {path} not found; default codec settings"
+    return None, "defaults (no scene file)", None
+
+
+def scene_codec_settings(fields: Fields, scene=None) -> tuple[dict, str, str | None]:
+    """(model name → CodecSettings, where they came from, a note or None): the scene's
+    (`codec_scene`), or none (every model gets CodecSettings()) without a scene file."""
+    sc, source, note = codec_scene(fields, scene)
+    return ({n: m.codec for n, m in sc.models.items()} if sc is not None else {}), source, note
 
 
 def _overrides(items, names: list[str], what: str) -> dict:
@@ -59,6 +66,13 @@ def _overrides(items, names: list[str], what: str) -> dict:
         else:
             out.update({n: it for n in names})
     return out
+
+
+def overridden(fields: Fields, block=(), codewords=()) -> set:
+    """Models whose block or codewords an override item names (every model for a bare value):
+    the rate control keeps their codec as resolved."""
+    names = list(fields.models)
+    return set(_overrides(block, names, "block")) | set(_overrides(codewords, names, "codewords"))
 
 
 def _block(v: str):
@@ -101,35 +115,53 @@ def resolve_codecs(fields: Fields, settings: dict, *, block=(), codewords=(), qu
 _JOB = {}
 
 
-def _compress_one(name):
+def _compress_one(name, codec=None):
+    """Worker: compress model `name` of the shared fields with `codec` (default: its codec
+    in the job)."""
     from threadpoolctl import threadpool_limits
 
     # One BLAS/OpenMP thread a worker: two workers on two cores, not four threads fighting.
     with threadpool_limits(limits=1):
-        cm = compress_model(_JOB["fields"].models[name], _JOB["codecs"][name])
+        cm = compress_model(_JOB["fields"].models[name], codec if codec is not None else _JOB["codecs"][name])
     cm.quantizer = None  # in-memory training state: not worth pickling back
     return name, cm
 
 
-def _compress_parallel(fields: Fields, codecs: dict, workers: int, progress) -> dict:
-    """Models in a pool of `workers` forked processes, largest first (the fields are shared
-    by fork, not pickled). Each model is seeded on its own, so the result does not depend
-    on the order in which they finish."""
-    import multiprocessing as mp
-    from concurrent.futures import ProcessPoolExecutor, as_completed
+def _ready():
+    return True
 
-    _JOB.update(fields=fields, codecs=codecs)
-    order = sorted(fields.models, key=lambda n: -fields.models[n].rays)
-    out = {}
+
+@contextmanager
+def worker_pool(fields: Fields, workers: int, codecs: dict | None = None):
+    """A pool of `workers` forked processes that share `fields` (by fork, not pickled), for
+    `_compress_one` jobs. Every worker is forked before the pool is yielded, so that what the
+    caller starts afterwards (threads of a renderer, open3d) is not forked with it."""
+    import multiprocessing as mp
+    from concurrent.futures import ProcessPoolExecutor
+
+    _JOB.update(fields=fields, codecs=codecs or {})
     try:
         with ProcessPoolExecutor(max_workers=workers, mp_context=mp.get_context("fork")) as pool:
-            for fut in as_completed([pool.submit(_compress_one, n) for n in order]):
-                name, res = fut.result()
-                out[name] = res
-                if progress:
-                    progress(name, None)
+            for fut in [pool.submit(_ready) for _ in range(workers)]:
+                fut.result()
+            yield pool
     finally:
         _JOB.clear()
+
+
+def _compress_parallel(fields: Fields, codecs: dict, workers: int, progress) -> dict:
+    """Models in a pool of `workers` forked processes, largest first. Each model is seeded
+    on its own, so the result does not depend on the order in which they finish."""
+    from concurrent.futures import as_completed
+
+    order = sorted(fields.models, key=lambda n: -fields.models[n].rays)
+    out = {}
+    with worker_pool(fields, workers, codecs) as pool:
+        for fut in as_completed([pool.submit(_compress_one, n) for n in order]):
+            name, res = fut.result()
+            out[name] = res
+            if progress:
+                progress(name, None)
     return out
 
 

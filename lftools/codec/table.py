@@ -17,7 +17,10 @@ MB = 10^6 B. Beyond the paper, for a container:
   that index stream (the limit of a memoryless code);
 - psnr_rgb / psnr_diffuse / psnr_depth: PSNR of the decoded 8-bit codes over the hit rays
   (depth: peak 2**depth_bits − 1 on depth codes); psnr_field pools all channels of a ray;
-- rendered_psnr is empty unless the caller passes per-model values.
+- rendered_psnr is empty unless the caller passes per-model values;
+- rendered_loss_db: the rate control's measured loss of the model's rendered pixels against
+  its uncompressed fields (lftools.codec.rate; empty without rate control); on the total row
+  the scene's: the mean over every frame of the whole-frame PSNR drop, all models compressed.
 """
 from __future__ import annotations
 
@@ -31,7 +34,7 @@ MB = 1e6
 COLUMNS = ("object", "slabs", "uv", "st", "raw_mb", "dim", "codewords", "codebook_mb", "index_mb", "total_mb", "rate",
            "index_coded_mb", "model_mb", "total_coded_mb", "rate_coded", "bits_per_index", "entropy_bits",
            "psnr_rgb", "psnr_diffuse", "psnr_depth", "empty_blocks", "rendered_psnr", "train_s", "encode_s", "decode_s",
-           "vectors", "codebook_coded_mb", "side_mb", "psnr_field", "coverage_rechosen")
+           "vectors", "codebook_coded_mb", "side_mb", "psnr_field", "coverage_rechosen", "rendered_loss_db")
 """Machine-readable columns of the container table (CSV header), the paper's first."""
 
 PAPER_COLUMNS = ("object", "slabs", "uv", "st", "raw_mb", "dim", "codewords", "codebook_mb", "index_mb", "total_mb", "rate",
@@ -47,7 +50,7 @@ LABELS = {"object": "Object", "slabs": "Plane pairs", "uv": "uv", "st": "st", "r
           "psnr_depth": "PSNR depth", "empty_blocks": "Empty blocks", "rendered_psnr": "Rendered PSNR",
           "train_s": "Train (s)", "encode_s": "Encode (s)", "decode_s": "Decode (s)", "vectors": "Vectors",
           "codebook_coded_mb": "Codebook coded (MB)", "side_mb": "Side depth (MB)", "psnr_field": "PSNR field",
-          "coverage_rechosen": "Coverage re-chosen", "paper_raw_mb": "Paper raw", "paper_codebook_mb": "Paper codebook",
+          "coverage_rechosen": "Coverage re-chosen", "rendered_loss_db": "Rendered loss (dB)", "paper_raw_mb": "Paper raw", "paper_codebook_mb": "Paper codebook",
           "paper_index_mb": "Paper index", "paper_total_mb": "Paper total", "paper_rate": "Paper rate",
           "consistent": "Consistent", "note": "Note"}
 
@@ -177,7 +180,7 @@ def model_row(cm, *, rendered_psnr: float | None = None) -> dict:
            "st": "x".join(map(str, first.slab.st_res)), "raw_mb": raw / MB, "rendered_psnr": rendered_psnr,
            "train_s": st.get("train_s"), "encode_s": st.get("encode_s"), "decode_s": st.get("decode_s"),
            "psnr_rgb": st.get("psnr_rgb"), "psnr_diffuse": st.get("psnr_diffuse"), "psnr_depth": st.get("psnr_depth"),
-           "psnr_field": st.get("psnr_field")}
+           "psnr_field": st.get("psnr_field"), "rendered_loss_db": (st.get("rate_control") or {}).get("loss_db")}
     if cm.raw:
         row.update(dim=None, codewords=0, codebook_mb=0.0, index_mb=0.0, total_mb=raw / MB, rate=1.0, index_coded_mb=0.0,
                    model_mb=0.0, total_coded_mb=raw / MB, rate_coded=1.0, bits_per_index=None, entropy_bits=None,
@@ -206,8 +209,13 @@ def model_row(cm, *, rendered_psnr: float | None = None) -> dict:
 
 def container_table(cf, *, rendered_psnr: dict | None = None) -> list[dict]:
     """Rows for every model of a CompressedFields, then a total row."""
+    import json
+
     rows = [model_row(cm, rendered_psnr=(rendered_psnr or {}).get(n)) for n, cm in cf.models.items()]
-    return rows + [total_row(rows)]
+    tot = total_row(rows)
+    rc = cf.attrs.get("rate_control")
+    tot["rendered_loss_db"] = json.loads(rc)["scene"]["loss_db"] if isinstance(rc, str) else None
+    return rows + [tot]
 
 
 def total_row(rows: list[dict]) -> dict:
@@ -299,4 +307,6 @@ TABLE_NOTES = """Sizes in MB = 10^6 B. raw = rays x bytes per ray (5: R, G, B, r
 block (all-MISS blocks are not coded); rate = raw / total. Coded: the bytes stored in the container
 (ANS-coded indices + zstd skip maps; model = frequency table + tree shape; LZMA-coded codebook).
 bits/index: coded payload per coded block, next to the zeroth-order entropy of the index stream.
-PSNR on the decoded 8-bit codes over hit rays (depth: on depth codes). Times: seconds on this machine."""
+PSNR on the decoded 8-bit codes over hit rays (depth: on depth codes). Times: seconds on this machine.
+Rendered loss: PSNR over the model's pixels on its sample frames from its fields minus from its decoded
+fields (rate control, `--max-loss-db`); total: the mean whole-frame PSNR drop over every frame."""

@@ -206,6 +206,13 @@ def edge_band(mask: np.ndarray, px: int) -> np.ndarray:
     return binary_dilation(mask, iterations=px) & ~binary_erosion(mask, iterations=px)
 
 
+def model_errors(truth, lf, frame) -> tuple[dict, dict]:
+    """FrameComparison's `model_se` and `model_px` alone (model name → sum of squared 8-bit
+    sRGB errors over its instances' truth pixels, model name → their number), for a caller
+    that needs nothing else of the comparison (lftools.codec.rate)."""
+    return _per_model(squared_error_srgb8(truth.rgb, lf.rgb), truth.object_id, frame)
+
+
 def _per_model(se: np.ndarray, object_id: np.ndarray, frame) -> tuple[dict, dict]:
     """Squared-error sums and pixel counts per model over the truth's object ids."""
     if frame is None:

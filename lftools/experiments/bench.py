@@ -190,28 +190,41 @@ def zstd_lossy_points(mf: ModelFields, drop_bits=(1, 2, 3, 4), *, level: int = 9
     return out
 
 
-def webp_points(mf: ModelFields, qualities=(50, 75, 90, 98), *, method: int = 4, side_level: int = 9,
-                threads: int = -1):
+IMAGE_CODECS = {"webp": ("WEBP", "method"), "avif": ("AVIF", "speed")}
+"""Image codecs of the baseline: Pillow format name and its effort option (WebP `method` 0–6,
+higher = slower and smaller; AVIF `speed` 0–10, higher = faster and larger)."""
+
+
+def image_codec_available(codec: str) -> bool:
+    """Whether this Pillow can write `codec` ('webp', 'avif')."""
+    from PIL import features
+
+    return bool(features.check(codec))
+
+
+def image_points(mf: ModelFields, qualities=(50, 75, 90, 98), *, codec: str = "webp", effort: int = 4, side_level: int = 9,
+                 threads: int = -1):
     """An image codec on the ambient field: every st view (the Nu × Nv RGB image of one
-    (s, t)) of every slab is one lossy WebP image (Pillow) at `quality`; the diffuse and depth
-    codes are kept lossless, zstd at `side_level` (depth carries coverage: a lossy depth would
-    move silhouettes). MISS pixels are don't-care: they are filled with the view's mean hit
-    colour before encoding (so the codec spends nothing on the jump to the bake's zero) and
-    set back to 0 on decode; a view without any hit is not stored. Bits = WebP bytes (each
-    image's RIFF header included) + the zstd side stream.
-    Returns [(row, decoded ModelFields)]."""
+    (s, t)) of every slab is one lossy image (Pillow; `codec` 'webp' or 'avif', `effort` its
+    IMAGE_CODECS option) at `quality`; the diffuse and depth codes are kept lossless, zstd at
+    `side_level` (depth carries coverage: a lossy depth would move silhouettes). MISS pixels
+    are don't-care: they are filled with the view's mean hit colour before encoding (so the
+    codec spends nothing on the jump to the bake's zero) and set back to 0 on decode; a view
+    without any hit is not stored. Bits = image bytes (each image's container header
+    included) + the zstd side stream. Returns [(row, decoded ModelFields)]."""
     import zstandard
     from PIL import Image
 
     from lftools.codec.container import field_psnr
 
+    fmt, effort_key = IMAGE_CODECS[codec]
     rays = _rays(mf)
     side = b"".join(np.ascontiguousarray(a).tobytes() for sf in mf.slabs.values() for a in (sf.diffuse, sf.depth))
     side_bytes = len(zstandard.ZstdCompressor(level=int(side_level), threads=int(threads)).compress(side))
     out = []
     for q in qualities:
         t = time.perf_counter()
-        webp_bytes, images = 0, 0
+        image_bytes, images = 0, 0
         slabs = {}
         for n, sf in mf.slabs.items():
             amb = np.zeros_like(sf.ambient)
@@ -225,8 +238,8 @@ def webp_points(mf: ModelFields, qualities=(50, 75, 90, 98), *, method: int = 4,
                     img = sf.ambient[i, j].copy()
                     img[~h] = img[h].mean(axis=0).astype(np.uint8)
                     buf = io.BytesIO()
-                    Image.fromarray(img).save(buf, format="WEBP", quality=int(q), method=int(method))
-                    webp_bytes += buf.tell()
+                    Image.fromarray(img).save(buf, format=fmt, quality=int(q), **{effort_key: int(effort)})
+                    image_bytes += buf.tell()
                     images += 1
                     buf.seek(0)
                     back = np.asarray(Image.open(buf).convert("RGB"))
@@ -234,9 +247,9 @@ def webp_points(mf: ModelFields, qualities=(50, 75, 90, 98), *, method: int = 4,
             slabs[n] = SlabFields(sf.slab, amb, sf.diffuse, sf.depth, sf.depth_offset, sf.depth_scale, sf.depth_bits)
         seconds = time.perf_counter() - t
         dec = replace(mf, slabs=slabs)
-        row = {"codec": "webp", "model": mf.name, "quality": int(q), "method": int(method), "images": images,
-               "webp_bytes": webp_bytes, "side_bytes": side_bytes, "side": f"diffuse + depth lossless, zstd level {side_level}",
-               "bits_per_ray_coded": 8 * (webp_bytes + side_bytes) / rays, "lossless": False, "codec_s": seconds,
+        row = {"codec": codec, "model": mf.name, "quality": int(q), effort_key: int(effort), "images": images,
+               "image_bytes": image_bytes, "side_bytes": side_bytes, "side": f"diffuse + depth lossless, zstd level {side_level}",
+               "bits_per_ray_coded": 8 * (image_bytes + side_bytes) / rays, "lossless": False, "codec_s": seconds,
                **{key: _finite(v) for key, v in field_psnr(mf, dec).items()}}
         out.append((row, dec))
     return out
@@ -386,7 +399,8 @@ def headlines(sections: dict) -> dict:
         for name, res in d["models"].items():
             h["rd"][name] = {"raw_rendered_psnr_db": res["raw_rendered_psnr_db"],
                              "vs_zstd": summarize_comparison(res["tree_vs_zstd"]),
-                             "vs_webp": summarize_comparison(res["tree_vs_webp"]),
+                             **{f"vs_{c}": summarize_comparison(res[f"tree_vs_{c}"]) for c in ("webp", "avif")
+                                if f"tree_vs_{c}" in res},
                              "zstd_lossless_bits": {p["level"]: p["bits_per_ray_coded"] for p in res["points"] if p["codec"] == "zstd"}}
     t = sections.get("throughput")
     if t:

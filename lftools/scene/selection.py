@@ -14,3 +14,12 @@ def frame_indices(scene, wanted=None) -> list[int]:
     if bad:
         raise ConfigError(f"frame {bad[0]} does not exist (the scene has {n} frames)")
     return list(wanted)
+
+
+def largest_frames(pixels: dict, n: int) -> list[int]:
+    """The `n` frames (sorted) in which a model covers the most pixels, ties to the earlier
+    frame; frames where it covers none are never chosen, so the list may be shorter (empty
+    for a model that no frame shows). pixels: frame index → the model's pixel count there."""
+    seen = [(int(px), int(f)) for f, px in pixels.items() if px > 0]
+    best = sorted(seen, key=lambda pf: (-pf[0], pf[1]))[:max(0, int(n))]
+    return sorted(f for _, f in best)

@@ -70,7 +70,7 @@ def test_bench_stage_on_a_tiny_scene(tiny):
     out = d / "out"
     cfg = bench.Config(output=out, scene=d / "scene.toml", fields=d / "fields.h5", compressed=d / "missing.h5",
                        work=d / "work", frames=[0, 1], repeat=1, rd_sweep=["ball:80,16"], rd_codewords=[8, 16],
-                       train_size=4096, zstd_levels=[1], zstd_drop_bits=[2], webp_qualities=[50],
+                       train_size=4096, zstd_levels=[1], zstd_drop_bits=[2], webp_qualities=[50], avif_qualities=[50],
                        scales=["0.5,0.5", "1,1"], interps=["nearest", "quadrilinear"], numpy_interps=["quadrilinear"],
                        complexity_levels=[0, 1], complexity_frames=[0], complexity_models=["ball"],
                        quick_train_size=4096, vq_time_sample=256)
@@ -88,7 +88,7 @@ def test_bench_stage_on_a_tiny_scene(tiny):
         assert p["bits_per_ray_coded"] > 0 and p["rendered_psnr_db"] is not None and p["rendered_psnr_db"] > 0
     for p in vq:
         assert 0 < p["bits_per_ray_coded"] and 0 < p["bits_per_ray_fixed"] and p["psnr_field"] > 0
-    assert {p["codec"] for p in pts} == {"vq", "zstd", "zstd-lsb", "webp"}
+    assert {p["codec"] for p in pts} == {"vq", "zstd", "zstd-lsb", "webp", "avif"}  # this Pillow writes AVIF
     runs = [r for v in s["render"]["variants"] for r in v["runs"]]
     assert runs and all(r["ms"] > 0 and r["psnr_db"] > 0 for r in runs)
     assert {v["source"] for v in s["render"]["variants"]} == {"fields", "compressed"}
@@ -101,7 +101,8 @@ def test_bench_stage_on_a_tiny_scene(tiny):
     assert tp["coders"]["ans"]["encode_symbols_per_s"] > 0
     h = res["headline"]
     assert h["default"]["ms_per_frame"] > 0 and "meets_33ms" in h["compressed"]
-    for name in ("rd_field.png", "rd_rendered.png", "vq_time.png", "render_time.png", "complexity.png", "throughput.png"):
+    for name in ("rd_field.png", "rd_rendered.png", "rd_rendered_ball.png", "vq_time.png", "render_time.png", "complexity.png",
+                 "throughput.png"):
         assert (out / name).stat().st_size > 1000, name
     assert (out / "bench.config.json").is_file()
     (out / "complexity.png").unlink()

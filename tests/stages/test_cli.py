@@ -228,13 +228,14 @@ CONFIG_KEYS = {  # the keys of each stage's saved *.config.json "config" (commit
                "animation_width"],
     "verify": ["scene", "fields", "compressed", "output", "interp", "engine", "frames", "sheets", "table", "page", "charts"],
     "compress": ["fields", "output", "table", "scene", "models", "block", "codewords", "quantizer", "search", "coder",
-                 "depth_weight", "train_size", "beam", "seed", "workers"],
+                 "depth_weight", "train_size", "beam", "seed", "workers", "max_loss_db", "rate_frames", "rate_trials",
+                 "rate_train_size"],
     "plan": ["scene", "output", "scene_out", "target_psnr", "max_mb", "rounds"],
     "stability": ["output", "sweeps", "resolution", "engine"],
     "bench": ["output", "scene", "fields", "compressed", "work", "sections", "frames", "repeat", "rd_sweep", "rd_codewords",
               "rd_full_max", "train_size", "zstd_levels", "zstd_drop_bits", "webp_qualities", "scales", "interps",
               "numpy_interps", "complexity_levels", "complexity_frames", "complexity_models", "quick_train_size",
-              "vq_time_sample", "charts_only", "speed_resolutions", "old_kernel"],
+              "vq_time_sample", "charts_only", "speed_resolutions", "old_kernel", "avif_qualities"],
 }
 
 
