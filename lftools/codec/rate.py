@@ -16,17 +16,19 @@ has no pixels: loss 0 whatever the codec.
 trial's coded bytes and loss): raw storage (loss 0, its bytes known without a trial) is the
 first bound. The block shapes (`candidate_shapes`: the scene's, the other of (2, 2, 2, 2) and
 (2, 2, 1, 1), each with depth in the vector and beside it, clamped to the model's grids) are
-tried in turn, the scene's first, then by their lower bound; a shape whose lower bound (the
-lossless side-depth stream of a depth-beside shape, which that codec stores whatever K)
-is not below the best size found is skipped. Per shape, K starts at the scene's K: if that
-passes, a binary search over K = K0·2^j downwards (to `k_min`) finds the smallest passing
-power-of-two step; if it fails, K doubles until it passes, the coded size is no longer below
-the best found (a larger K only adds codebook), or `k_max` (or the model's coded vectors)
-is reached; then `bisect_steps` bisections on log K between the last failing and the first
-passing K. Each trial trains, encodes and decodes the model (lftools.codec.container.compress_model)
-in one of at most two worker processes, and is rendered in this one. The choice is the
-passing trial of the fewest coded bytes (ties: the first tried), raw when none passes; at
-most `max_trials` trials a model.
+first each tried at the scene's K0, so that a passing codec bounds the rest early; a shape
+whose lower bound (the lossless side-depth stream of a depth-beside shape, which that codec
+stores whatever K) is not below the best size found is skipped. Then per shape, smallest
+first: if K0 passes, a binary search over K = K0·2^j downwards (to `k_min`) finds the
+smallest passing whole step; if it fails, K doubles until it passes, the coded size is no
+longer below the best found (a larger K only adds codebook), or `k_max` (or a quarter of
+the model's coded vectors) is reached; then `bisect_steps` bisections on log K between the
+last failing and the first passing K. The trials train on a sample of at most
+`RateOptions.train_size` vectors; the choice is trained once more on the codec's own sample
+and kept if it passes too. Each trial trains, encodes and decodes the model
+(lftools.codec.container.compress_model) in one of at most two worker processes, and is
+rendered in this one. The choice is the passing trial of the fewest coded bytes (ties: the
+first tried), raw when none passes; at most `max_trials` trials a model before the last one.
 
 Everything recorded is deterministic (bytes, dB rounded to 1e-4, frame indices; no seconds):
 each model's decision goes into its ``stats["rate_control"]``, the scene's into the root
@@ -133,7 +135,7 @@ class ShapeFacts:
         return self._side
 
 
-def search_model(shapes: list, facts: dict, start_k: int, raw: Trial, opts: RateOptions, train_size=None):
+def search_model(shapes: list, facts, start_k: int, raw: Trial, opts: RateOptions, train_size=None):
     """Generator of the search of one model (module docstring): yields (BlockSpec, K, training
     sample cap) and is sent the Trial of each; returns (the chosen Trial, every Trial in the
     order tried). shapes: candidate_shapes; facts: the model's ShapeFacts; train_size: the
@@ -143,60 +145,69 @@ def search_model(shapes: list, facts: dict, start_k: int, raw: Trial, opts: Rate
     def passes(t):
         return t.loss_db <= opts.max_loss_db
 
-    def better(t):
-        return passes(t) and t.coded_bytes < best.coded_bytes
-
-    order = shapes[:1] + sorted(shapes[1:], key=lambda s: s.depth == "side")
-    for spec in order:
-        if facts.bound_bytes(spec) >= best.coded_bytes or facts.coded_vectors(spec) == 0:
-            continue
+    def k_range(spec):
         k_hi = max(2, min(opts.k_max, facts.coded_vectors(spec) // VECTORS_PER_CODEWORD))
-        k0 = int(min(max(start_k, opts.k_min), k_hi))
+        return int(min(max(start_k, opts.k_min), k_hi)), k_hi
 
-        def k_at(e):
-            return int(min(max(round(k0 * 2.0 ** e), 2), k_hi))
+    def k_at(spec, e):
+        k0, k_hi = k_range(spec)
+        return int(min(max(round(k0 * 2.0 ** e), 2), k_hi))
 
-        def trial(e):
-            k = k_at(e)
-            if (spec, k) not in seen:
-                if len(trials) - 1 >= opts.max_trials:
-                    return None
-                t = yield spec, k, train_size
-                seen[spec, k] = t
-                trials.append(t)
-            return seen[spec, k]
+    def trial(spec, e):
+        """The Trial of `spec` at K = K0·2^e (asked once), or None past the trial budget."""
+        k = k_at(spec, e)
+        if (spec, k) not in seen:
+            if len(trials) - 1 >= opts.max_trials:
+                return None
+            t = yield spec, k, train_size
+            seen[spec, k] = t
+            trials.append(t)
+        return seen[spec, k]
 
-        t = yield from trial(0)
-        if t is None:
-            break
+    def useful(spec):
+        return facts.coded_vectors(spec) > 0 and facts.bound_bytes(spec) < best.coded_bytes
+
+    first = {}
+    for spec in shapes:  # every shape at the start K, to bound the rest early
+        if useful(spec):
+            first[spec] = yield from trial(spec, 0)
+            if first[spec] is None:
+                break
+            if passes(first[spec]) and first[spec].coded_bytes < best.coded_bytes:
+                best = first[spec]
+    for spec in sorted((s for s in first if first[s] is not None), key=lambda s: first[s].coded_bytes):
+        t = first[spec]
+        if not useful(spec) or (not passes(t) and t.coded_bytes >= best.coded_bytes):
+            continue
+        e_pass = None
         if passes(t):  # binary search downwards over whole steps: e_fail < e_pass
-            e_fail, e_pass = math.floor(math.log2(opts.k_min / k0)) - 1, 0
-            while e_pass - e_fail > 1:
+            e_fail, e_pass = math.floor(math.log2(opts.k_min / k_range(spec)[0])) - 1, 0
+            while e_pass - e_fail > 1 and t is not None:
                 e = (e_fail + e_pass) // 2
-                if k_at(e) < opts.k_min:
+                if k_at(spec, e) < opts.k_min:
                     e_fail = e
                     continue
-                t = yield from trial(e)
-                if t is None:
-                    break
-                e_pass, e_fail = (e, e_fail) if passes(t) else (e_pass, e)
-        else:  # doubling upwards
-            e_fail, e_pass = 0, None
-            while t is not None and not passes(t) and t.coded_bytes < best.coded_bytes and k_at(e_fail) < k_hi:
-                t = yield from trial(e_fail + 1)
+                t = yield from trial(spec, e)
+                if t is not None:
+                    e_pass, e_fail = (e, e_fail) if passes(t) else (e_pass, e)
+        else:  # doubling upwards while the size is below the best
+            e_fail = 0
+            while t is not None and not passes(t) and t.coded_bytes < best.coded_bytes \
+                    and k_at(spec, e_fail) < k_range(spec)[1]:
+                t = yield from trial(spec, e_fail + 1)
                 if t is not None:
                     e_fail, e_pass = (e_fail, e_fail + 1) if passes(t) else (e_fail + 1, None)
-        if e_pass is not None and k_at(e_fail) >= opts.k_min:
+        if e_pass is not None and k_at(spec, e_fail) >= opts.k_min and seen[spec, k_at(spec, e_fail)].coded_bytes < best.coded_bytes:
             for _ in range(opts.bisect_steps):
                 e = (e_fail + e_pass) / 2
-                if k_at(e) in (k_at(e_fail), k_at(e_pass)):
+                if k_at(spec, e) in (k_at(spec, e_fail), k_at(spec, e_pass)):
                     break
-                t = yield from trial(e)
+                t = yield from trial(spec, e)
                 if t is None:
                     break
                 e_pass, e_fail = (e, e_fail) if passes(t) else (e_pass, e)
         for tt in trials:
-            if better(tt):
+            if passes(tt) and tt.coded_bytes < best.coded_bytes:
                 best = tt
         if len(trials) - 1 >= opts.max_trials:
             break

@@ -70,11 +70,19 @@ def test_search_finds_the_smallest_passing_codec_of_a_brute_force_grid(start_k, 
 
 def test_search_bisects_log_k_and_skips_shapes_whose_bound_is_no_better():
     opts = RateOptions(max_loss_db=0.5, k_min=64, k_max=65536, bisect_steps=2, max_trials=40)
-    (best, _), asked = drive(search_model([V80, S80], Facts(40000), 1024, Trial(None, 0, 10 ** 6, 0.0), opts), made_up)
+    (best, _), asked = drive(search_model([V80, S80], Facts(2 * 10 ** 6), 1024, Trial(None, 0, 10 ** 6, 0.0), opts), made_up)
     # V80 needs K >= 6.0 * 256 / 0.5 = 3072: doubling gives 4096, two bisections 2896 (fails), 3444.
     assert [k for s, k in asked] == [1024, 2048, 4096, 2896, 3444]
     assert best.codewords == 3444 and best.coded_bytes == 1000 + 34440
-    assert all(s == V80 for s, _ in asked)  # S80's side stream alone (40000 B) is above that
+    assert all(s == V80 for s, _ in asked)  # S80's side stream alone is above raw
+
+
+def test_search_tries_every_shape_at_the_start_k_first():
+    opts = RateOptions(max_loss_db=0.5, k_min=64, k_max=65536, bisect_steps=0, max_trials=40)
+    (best, _), asked = drive(search_model([V80, V20, S80], FACTS, 1024, Trial(None, 0, 10 ** 6, 0.0), opts), made_up)
+    assert asked[:3] == [(V80, 1024), (V20, 1024), (S80, 1024)]
+    # S80 passes at 1024 (30240 B) and then at 256 (22560 B); V20 passes at 2048 (23480 B).
+    assert (best.block, best.codewords) == (S80, 256)
 
 
 def test_search_keeps_raw_when_nothing_passes_and_stops_at_its_trial_budget():
