@@ -51,6 +51,10 @@ DB_DIGITS = 4
 VECTORS_PER_CODEWORD = 4
 """K is at most a model's coded vectors / this: a codebook nearly as large as its data costs
 about what raw storage does."""
+TRAIN_PER_CODEWORD = 8
+"""A trial trains on at least this many vectors a codeword (within the codec's own sample):
+on the benchmark head, K = 32768 trained on 32768 vectors rendered 0.3 dB worse than
+K = 16384 on the same sample."""
 
 
 @dataclass(frozen=True)
@@ -159,7 +163,7 @@ def search_model(shapes: list, facts, start_k: int, raw: Trial, opts: RateOption
         if (spec, k) not in seen:
             if len(trials) - 1 >= opts.max_trials:
                 return None
-            t = yield spec, k, train_size
+            t = yield spec, k, train_size and max(train_size, TRAIN_PER_CODEWORD * k)
             seen[spec, k] = t
             trials.append(t)
         return seen[spec, k]
@@ -325,7 +329,8 @@ def rate_control(fields, codecs: dict, scene, meshes, *, options: RateOptions = 
             p["result"] = stop.value
             say(n, None)
             return
-        params = {**p["codec"].params, **({"train_size": int(ts)} if ts else {})}
+        full = p["codec"].params.get("train_size")
+        params = {**p["codec"].params, **({"train_size": int(min(ts, full) if full else ts)} if ts else {})}
         running[pool.submit(_compress_one, n, replace(p["codec"], block=spec, codewords=int(k), params=params))] = n
 
     try:
