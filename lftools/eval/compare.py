@@ -220,6 +220,11 @@ def edge_band(mask: np.ndarray, px: int) -> np.ndarray:
 def _instances(object_id: np.ndarray, frame, model: str) -> np.ndarray:
     """(H, W) bool: the pixels whose object is an instance of `model` in `frame`."""
     return np.isin(object_id, [i for i, ob in enumerate(frame.objects) if ob.model == model])
+def model_errors(truth, lf, frame) -> tuple[dict, dict]:
+    """FrameComparison's `model_se` and `model_px` alone (model name → sum of squared 8-bit
+    sRGB errors over its instances' truth pixels, model name → their number), for a caller
+    that needs nothing else of the comparison (lftools.codec.rate)."""
+    return _per_model(squared_error_srgb8(truth.rgb, lf.rgb), truth.object_id, frame)
 
 
 def _per_model(se: np.ndarray, object_id: np.ndarray, frame) -> tuple[dict, dict]:
