@@ -89,23 +89,22 @@ def atomic_write_text(path, text: str) -> None:
 def check_output_path(path, *, need_bytes: int | None = None) -> None:
     """Refuse, before any work, an output that cannot be written: `path` a folder, its
     nearest existing folder not writable, or (need_bytes given) fewer free bytes there than
-    the output needs. Raises ConfigError ``NAME: output: WHAT``; creates nothing."""
+    the output needs. Raises ValueError ``NAME: output: WHAT`` (this module is a leaf: the
+    stage raises the message as its own one-line error); creates nothing."""
     import shutil
-
-    from lftools.errors import ConfigError
 
     path = Path(path)
     if path.is_dir():
-        raise ConfigError(f"{path.name}: output: {path} is a folder")
+        raise ValueError(f"{path.name}: output: {path} is a folder")
     base = path.absolute().parent
     while not base.exists() and base != base.parent:
         base = base.parent
     if not base.is_dir() or not os.access(base, os.W_OK | os.X_OK):
-        raise ConfigError(f"{path.name}: output: cannot write in {base}")
+        raise ValueError(f"{path.name}: output: cannot write in {base}")
     if need_bytes is not None:
         free = shutil.disk_usage(base).free
         if need_bytes > free:
-            raise ConfigError(f"{path.name}: output: needs {bytes_words(need_bytes)}, only {bytes_words(free)} free in {base}")
+            raise ValueError(f"{path.name}: output: needs {bytes_words(need_bytes)}, only {bytes_words(free)} free in {base}")
 
 
 def bytes_words(n: int) -> str:

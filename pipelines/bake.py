@@ -48,7 +48,10 @@ def main(cfg: Config) -> int:
     models = [scene.models[n] for n in names]
     est = bake_estimate(models)
     print(f"lftools bake: {est.line()}", file=sys.stderr)
-    check_output_path(cfg.output, need_bytes=est.output_bytes + est.scratch_bytes)  # before any work
+    try:  # before any work
+        check_output_path(cfg.output, need_bytes=est.output_bytes + est.scratch_bytes)
+    except ValueError as e:
+        raise ConfigError(str(e)) from None
     meshes = {m.name: load_mesh(m) for m in models}  # fail on a bad mesh before any work
     t0 = time.perf_counter()
     with cluster_runner(cfg.scheduler, cfg.workers) as runner, progress(total=est.rays, desc="bake rays", unit="ray") as bar:

@@ -1,5 +1,5 @@
 """The streaming bake: every slab's st views baked in chunks (lftools.fields.bake.st_chunks)
-and written as they come (lftools.fields.writer), so that resident memory is bounded by a
+and written as they come (lftools.fields.container.FieldsWriter), so that resident memory is bounded by a
 chunk (BATCH_RAYS rays, at least one st view), not by the output.
 
 Where a chunk is computed is the runner's business: `SerialRunner` here, in this process;
@@ -12,7 +12,7 @@ import time
 from pathlib import Path
 
 from lftools.fields.bake import bake_chunk, model_layout, raycasting_scene, st_chunks
-from lftools.fields.writer import FieldsWriter
+from lftools.fields.container import FieldsWriter
 
 
 class SerialRunner:

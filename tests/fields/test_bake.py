@@ -143,7 +143,7 @@ def test_write_is_atomic_when_interrupted(tmp_path, monkeypatch):
     path = tmp_path / "f.h5"
     write_fields(path, _tiny_fields())
     before = path.read_bytes()
-    import lftools.fields.writer as lf
+    import lftools.fields.container as lf
 
     def boom(*a, **k):
         raise KeyboardInterrupt

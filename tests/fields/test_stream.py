@@ -1,4 +1,4 @@
-"""The streaming bake (lftools.fields.stream, lftools.fields.writer) against the in-memory
+"""The streaming bake (lftools.fields.stream, lftools.fields.container.FieldsWriter) against the in-memory
 bake, the preflight estimate against the container it predicts, and the refusals that
 come before any work (lftools.fields.estimate, lftools.atomic.check_output_path)."""
 import subprocess
@@ -110,15 +110,14 @@ def test_check_output_path_refuses_what_cannot_fit(tmp_path, monkeypatch):
     from collections import namedtuple
 
     from lftools.atomic import check_output_path
-    from lftools.errors import ConfigError
 
     check_output_path(tmp_path / "a" / "b" / "f.h5", need_bytes=1)  # missing folders are fine
     usage = namedtuple("usage", "total used free")
     monkeypatch.setattr(shutil, "disk_usage", lambda p: usage(10 ** 6, 10 ** 6 - 1000, 1000))
     check_output_path(tmp_path / "f.h5", need_bytes=1000)
-    with pytest.raises(ConfigError, match=r"^f.h5: output: needs 1.0 kB, only 1.0 kB free in "):
+    with pytest.raises(ValueError, match=r"^f.h5: output: needs 1.0 kB, only 1.0 kB free in "):
         check_output_path(tmp_path / "f.h5", need_bytes=1001)
-    with pytest.raises(ConfigError, match="is a folder"):
+    with pytest.raises(ValueError, match="is a folder"):
         check_output_path(tmp_path)
     assert list(tmp_path.iterdir()) == []
 

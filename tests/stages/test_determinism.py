@@ -59,7 +59,7 @@ resolution = [16, 12]
 DRIVER = """\
 import sys
 import lftools.codec.container as C
-import lftools.fields.writer as W
+import lftools.fields.container as W
 
 def announce(mod, name):
     real = getattr(mod, name)
