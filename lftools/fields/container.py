@@ -44,6 +44,9 @@ class SlabFields:
     depth_offset: float
     depth_scale: float
     depth_bits: int = 8
+    boundary: np.ndarray | None = None      # (Ns, Nt, Nu, Nv) uint8 codes (quantize_boundary), None = no data
+    boundary_bits: int = 0                   # 0 when boundary is None, else 8 (any 1..8 allowed)
+    boundary_radius_cells: float = 2.0       # clamp R, uv cells (the larger cell side)
 
     @property
     def depth_miss(self) -> int:

@@ -9,6 +9,16 @@ per ray) and are decoded on the fly, so the working set is the container itself.
 The kernel does not re-derive the shading: it calls the scalar functions of `lftools.shading`
 (spot factor and falloff, cosine, octahedral decode) that the reference runs over its arrays.
 
+Boundaries (issue [edges], docs/edges-study.md §3-§6; the numpy semantics are
+`lftools.experiments.edges.EdgeRenderer` with the study's recommended variant): with
+``RenderOptions.coverage = "auto"`` a slab that carries baked signed distances
+(`SlabFields.boundary`, codes in `bnd`, one dequantisation table per slab in `btab`) decides
+its hits by their quadrilinear blend (> 0, and some hit sample has weight); with
+``pinhole = "march"`` a 1x1 st slab is ray-marched through its depth image
+(`_march_pinhole`) and a ray that misses there is looked up in the model's other pinhole
+slabs, best facing first (`_model_lookup`), in the view, self-shadow and occluder lookups
+alike. coverage "classic" and pinhole "classic" are the paper's lookups, as before.
+
 What makes it fast (README, "Where a frame's time goes"; the kernel before these changes is
 frozen in lftools/experiments/numba_engine_v0.py, and the bench times both in one loop):
 
@@ -43,6 +53,8 @@ from numba import njit
 from numba.core import cgutils, types
 from numba.extending import intrinsic
 
+from lftools.fields.boundary import dequantize_boundary
+from lftools.errors import ContainerError
 from lftools.fields.container import Fields, ModelFields
 from lftools.render.reference import (DC_CONVERGED, INTERPOLATORS, RenderOptions, check_render_inputs, is_flat, is_pinhole,
                                       view_order)
@@ -55,8 +67,17 @@ MODES = {name: i for i, name in enumerate(INTERPOLATORS)}
 NEAREST, BILINEAR_UV, QUADRILINEAR, DEPTH_CORRECTED = range(4)
 # slab parameter columns
 (P_CX, P_CY, P_CZ, P_AXIS, P_SIGN, P_DIST, P_UH0, P_UH1, P_SH0, P_SH1, P_NS, P_NT, P_NU, P_NV,
- P_OFF, P_DOFF, P_DSCALE, P_MISS, P_CELL, P_PIN, P_FLAT, P_HX, P_HY, P_HZ, P_NCOL) = range(25)
+ P_OFF, P_DOFF, P_DSCALE, P_MISS, P_CELL, P_PIN, P_FLAT, P_HX, P_HY, P_HZ, P_BND, P_BOFF, P_MODEL, P_NCOL) = range(28)
+"""P_BND: 1 where the slab's hits are decided by its baked signed distance (codes in `bnd` from
+P_BOFF, table row `btab[slab]`); P_MODEL: the slab's model index (its box bounds the march)."""
 P_SHAPE = (P_NS, P_NT, P_NU, P_NV)
+# opts entries (FastRenderer.render) past the shadow biases, depth correction and background (0-9)
+O_MARCH, O_STEPS, O_TOL, O_REFINE = range(10, 14)
+BTAB_LEVELS = 256
+"""Columns of the dequantisation tables: codes of up to 8 bits."""
+FALLBACK_MIN_SCORE = 0.05
+"""A fallback slab must face the ray by at least this cosine (its uv crossing is finite);
+the value of `lftools.experiments.edges.FALLBACK_MIN_SCORE`."""
 
 TILE_PX = 16
 """Tile edge in pixels: the unit of culling and of parallel work. Measured on the benchmark
@@ -81,7 +102,11 @@ def _pool():
 
 
 class FastRenderer:
-    """Drop-in for `LightFieldRenderer` (same constructor and `render`)."""
+    """Drop-in for `LightFieldRenderer` (same constructor and `render`).
+
+    EDGE_MODES: it renders every RenderOptions.coverage and .pinhole (make_renderer)."""
+
+    EDGE_MODES = True
 
     def __init__(self, fields: Fields, object_models: dict, ambient, options: RenderOptions | None = None, *,
                  tile_px: int = TILE_PX):
@@ -96,11 +121,16 @@ class FastRenderer:
         kinds = np.zeros(len(names), np.int64)
         boxes = np.zeros((len(names), 6))
         total = sum(sf.slab.rays for name in names for sf in fields.models[name].slabs.values())
+        sdf = self.options.coverage == "auto"
+        total_b = sum(sf.slab.rays for name in names for sf in fields.models[name].slabs.values()
+                      if sdf and sf.boundary is not None)
         # One pass over the fields into the arrays the kernel reads (filled by `_pack`, which
         # writes every byte: no zeroing, no per-slab temporaries, no concatenation).
         self.chan = np.empty((total, 5), np.uint8)
         self.depth = np.empty(total, np.uint16)
-        off = 0
+        self.bnd = np.empty(total_b, np.uint8)  # boundary codes of the slabs that use them (P_BND)
+        tables = []
+        off = boff = 0
         for mi, name in enumerate(names):
             mf = fields.models[name]
             kinds[mi] = 1 if mf.diffuse_kind == "normal" else 0
@@ -110,13 +140,23 @@ class FastRenderer:
                 ns, nt, nu, nv = s.shape
                 cell = max(2 * s.uv_half[0] / nu, 2 * s.uv_half[1] / nv)
                 slab_of[mi, SLAB_NAMES.index(sname)] = len(params)
+                use_b = sdf and sf.boundary is not None
                 params.append([*s.center, s.axis, s.sign, s.distance, *s.uv_half, *s.st_half, ns, nt, nu, nv, off,
                                sf.depth_offset, sf.depth_scale, sf.depth_miss, cell, float(is_pinhole(sf, cell, self.options)),
-                               float(is_flat(sf, cell, self.options)), *s.half])
+                               float(is_flat(sf, cell, self.options)), *s.half, float(use_b), boff, mi])
                 _pack(np.ascontiguousarray(sf.ambient).reshape(-1, 3), np.ascontiguousarray(sf.diffuse).reshape(s.rays, -1),
                       np.ascontiguousarray(sf.depth).reshape(-1), self.chan[off:off + s.rays], self.depth[off:off + s.rays])
+                tables.append(_boundary_table(sf) if use_b else np.zeros(BTAB_LEVELS))
+                if use_b:
+                    bad = _pack_boundary(np.ascontiguousarray(sf.boundary).reshape(-1), self.depth[off:off + s.rays],
+                                         sf.depth_miss, 1 << (sf.boundary_bits - 1), self.bnd[boff:boff + s.rays])
+                    if bad:
+                        raise ContainerError(f"models/{name}/slabs/{sname}/boundary: {bad} of {s.rays} codes disagree with "
+                                             f"the depth's hit flags (codes >= {1 << (sf.boundary_bits - 1)} must be the hits)")
+                    boff += s.rays
                 off += s.rays
         self.params = np.asarray(params, np.float64)
+        self.btab = np.stack(tables)
         self.slab_of = slab_of
         self.kinds = kinds
         self.boxes = boxes
@@ -139,20 +179,24 @@ class FastRenderer:
         if small.params.shape[1] != self.params.shape[1] or \
                 set(np.flatnonzero(small.slab_of[0] >= 0)) != set(np.flatnonzero(self.slab_of[mi] >= 0)):
             return False
-        shape_cols = list(P_SHAPE)
+        same_cols = list(P_SHAPE) + [P_BND]  # the boundary codes' room in `bnd` too
         pairs = []
         for k in np.flatnonzero(small.slab_of[0] >= 0):
             src, dst = int(small.slab_of[0, k]), int(self.slab_of[mi, k])
-            if not np.array_equal(small.params[src, shape_cols], self.params[dst, shape_cols]):
+            if not np.array_equal(small.params[src, same_cols], self.params[dst, same_cols]):
                 return False
             pairs.append((src, dst))
         for src, dst in pairs:
             s_off, d_off = int(small.params[src, P_OFF]), int(self.params[dst, P_OFF])
-            n = int(np.prod(small.params[src, shape_cols]))
+            n = int(np.prod(small.params[src, list(P_SHAPE)]))
             self.chan[d_off:d_off + n] = small.chan[s_off:s_off + n]
             self.depth[d_off:d_off + n] = small.depth[s_off:s_off + n]
             row = small.params[src].copy()
-            row[P_OFF] = d_off
+            row[P_OFF], row[P_BOFF], row[P_MODEL] = d_off, self.params[dst, P_BOFF], mi
+            if row[P_BND] > 0:
+                sb, db = int(small.params[src, P_BOFF]), int(row[P_BOFF])
+                self.bnd[db:db + n] = small.bnd[sb:sb + n]
+                self.btab[dst] = small.btab[src]
             self.params[dst] = row
         return True
 
@@ -160,7 +204,7 @@ class FastRenderer:
     def kernels_compiled() -> int:
         """Kernel signatures this process compiled instead of loading them from numba's
         on-disk cache (``cache=True``): nonzero after a first frame on a cold cache."""
-        return sum(sum(k.stats.cache_misses.values()) for k in (_main_tiles, _helper_tiles, _frame_setup, _pack))
+        return sum(sum(k.stats.cache_misses.values()) for k in (_main_tiles, _helper_tiles, _frame_setup, _pack, _pack_boundary))
 
     def render(self, frame: Frame) -> RenderResult:
         t0 = time.perf_counter()
@@ -189,7 +233,8 @@ class FastRenderer:
         opt = self.options
         opts = np.array([opt.shadow_bias_steps, opt.shadow_bias_cells, opt.shadow_slope_max, opt.occluder_bias_cells,
                          opt.consistency_cells, float(opt.dc_iterations), 1.0 if opt.dc_coverage == "agreement" else 0.0,
-                         *opt.background])
+                         *opt.background, float(opt.pinhole == "march"), float(opt.march_steps), opt.march_tol_cells,
+                         float(opt.march_refine)])
         n = w * h
         tile = self.tile_px
         ntx = -(-w // tile)
@@ -197,7 +242,7 @@ class FastRenderer:
         helpers = max(0, numba.get_num_threads() - 1)
         frame_arrays = _frame_setup(origin, view, om, rot, tra, lp, self.boxes)
         scene = (ntx, tile, origin, view, w, h, om, rot, tra, order, lp, light_order, self.params, self.chan, self.depth,
-                 self.slab_of, self.kinds, self.boxes, self.ambient, self.mode, opts, *frame_arrays,
+                 self.bnd, self.btab, self.slab_of, self.kinds, self.boxes, self.ambient, self.mode, opts, *frame_arrays,
                  np.zeros((helpers + 1, 10)))
         # Every tile writes all of its pixels (`_render_tile`): no output needs clearing. The
         # helpers render into buffers of their own (index k - 1 for helper k).
@@ -221,8 +266,30 @@ class FastRenderer:
                             seconds=dt, extra={"t": tout.reshape(h, w), "cast_shadow": cast.reshape(nl, h, w)})
 
 
+def _boundary_table(sf) -> np.ndarray:
+    """(BTAB_LEVELS,) float64: the signed distance (uv cells) of each boundary code of slab
+    fields sf (`dequantize_boundary`'s float32 values; codes past 2**bits unused, 0)."""
+    out = np.zeros(BTAB_LEVELS)
+    levels = 1 << sf.boundary_bits
+    out[:levels] = dequantize_boundary(np.arange(levels), bits=sf.boundary_bits, radius_cells=sf.boundary_radius_cells)
+    return out
+
+
 # ---------------------------------------------------------------------------------------
 # Kernels: the renderer's arrays
+
+
+@njit(cache=True)
+def _pack_boundary(codes, depth, miss, mid, out):
+    """One slab's boundary codes (R,) uint8 into out (R,); returns how many break the
+    contract's invariant (code >= mid exactly where depth (R,) != miss), which the lookups'
+    shortcut relies on (`_uv_distance`)."""
+    bad = 0
+    for r in range(codes.shape[0]):
+        out[r] = codes[r]
+        if (codes[r] >= mid) != (depth[r] != miss):
+            bad += 1
+    return bad
 
 
 @njit(cache=True)
@@ -277,7 +344,9 @@ def _choose(slab_of_m, params, dx, dy, dz):
 @njit(cache=True, inline="always")
 def _uv_blend(p, chan, depth, si, ist, gu, gv, nearest, want, out):
     """Coverage-aware blend of the (1 or 4) uv samples around (gu, gv) in st sample ist.
-    out[0..4] = channels (if want); returns (hit, depth, coverage)."""
+    out[0..4] = channels (if want); returns (hit, depth, coverage, part): part is whether a
+    sample of positive weight misses (only then can the baked distances decide otherwise
+    than "coverage > 0": see `_uv_distance`)."""
     nu, nv = int(p[si, P_NU]), int(p[si, P_NV])
     inside = gu >= -0.5 and gu <= nu - 0.5 and gv >= -0.5 and gv <= nv - 0.5
     u0, u1, fu = _corner(gu, nu, nearest)
@@ -287,10 +356,11 @@ def _uv_blend(p, chan, depth, si, ist, gu, gv, nearest, want, out):
     doff, dsc = p[si, P_DOFF], p[si, P_DSCALE]
     cov = 0.0
     dsum = 0.0
+    part = False
     for c in range(5):
         out[c] = 0.0
     if not inside:
-        return False, 0.0, 0.0
+        return False, 0.0, 0.0, False
     for k in range(4):
         iu = u0 if k < 2 else u1
         iv = v0 if (k % 2) == 0 else v1
@@ -299,6 +369,8 @@ def _uv_blend(p, chan, depth, si, ist, gu, gv, nearest, want, out):
             break
         idx = base + iu * nv + iv
         q = depth[idx]
+        if q == miss and w > 0.0:
+            part = True
         if q == miss or w == 0.0:
             continue
         cov += w
@@ -311,14 +383,45 @@ def _uv_blend(p, chan, depth, si, ist, gu, gv, nearest, want, out):
         if want:
             for c in range(5):
                 out[c] /= cov
-    return cov >= 0.5 - 1e-9, dsum, cov
+    return cov >= 0.5 - 1e-9, dsum, cov, part
 
 
 @njit(cache=True, inline="always")
-def _lookup(p, chan, depth, si, ox, oy, oz, dx, dy, dz, mode, want, opts, out, tmp):
+def _uv_distance(p, bnd, btab, si, ist, gu, gv, nearest):
+    """The bilinear blend (`_uv_blend`'s corners and weights) of the baked signed distances of
+    the uv samples around (gu, gv) in st sample ist, hit or miss: uv cells, > 0 inside.
+
+    A slab with boundary codes (P_BND) hits where the quadrilinear blend of these is > 0 and
+    some hit sample has weight (EdgeRenderer's sdf lookup). Codes >= 2**(bits-1) are exactly
+    the hit samples (the contract's invariant, checked by `_pack_boundary`) and their
+    distances are > 0, so where every sample of positive weight hits the blend is > 0 and
+    where none does the coverage is 0: only a lookup that straddles the silhouette reads
+    the codes. (gu, gv) must be on the grid (`_uv_blend`'s inside)."""
+    nu, nv = int(p[si, P_NU]), int(p[si, P_NV])
+    u0, u1, fu = _corner(gu, nu, nearest)
+    v0, v1, fv = _corner(gv, nv, nearest)
+    base = int(p[si, P_BOFF]) + ist * nu * nv
+    dist = 0.0
+    for k in range(1 if nearest else 4):
+        iu = u0 if k < 2 else u1
+        iv = v0 if (k % 2) == 0 else v1
+        w = (1.0 - fu if k < 2 else fu) * (1.0 - fv if (k % 2) == 0 else fv)
+        dist += w * btab[si, bnd[base + iu * nv + iv]]
+    return dist
+
+
+@njit(cache=True, inline="always")
+def _lookup(p, chan, depth, bnd, btab, boxes, si, ox, oy, oz, dx, dy, dz, mode, want, opts, out, tmp):
     """Interpolate slab si along the line o + λ d (model frame, d unit).
     Returns (hit, t) with t the ray parameter of the surface point; channels in out[0..4]
-    scaled to the numpy reference's units (RGB in [0,1], diffuse raw/255)."""
+    as raw codes (0-255; the caller scales them). A pinhole slab is ray-marched
+    (`_march_pinhole`, pinhole 'march') or depth-corrected ('classic'); elsewhere the hit is
+    the blended signed distance > 0 with some coverage where the slab has boundary codes
+    (P_BND), else coverage >= 1/2, and mode 'depth-corrected' corrects the values of that hit
+    (the reference's `lookup`)."""
+    pinhole = p[si, P_PIN] > 0
+    if pinhole and opts[O_MARCH] > 0:
+        return _march_pinhole(p, chan, depth, bnd, btab, boxes, si, (ox, oy, oz), (dx, dy, dz), want, opts, out)
     a = int(p[si, P_AXIS])
     sign = p[si, P_SIGN]
     cen = (p[si, P_CX], p[si, P_CY], p[si, P_CZ])
@@ -343,11 +446,12 @@ def _lookup(p, chan, depth, si, ox, oy, oz, dx, dy, dz, mode, want, opts, out, t
     s0, s1, fs = _corner(gs, ns, st_nearest)
     t0, t1, ft = _corner(gt, nt, st_nearest)
     nearest_uv = mode == NEAREST
-    pinhole = p[si, P_PIN] > 0
+    sdf_hit = p[si, P_BND] > 0 and not pinhole
     dc = pinhole or mode == DEPTH_CORRECTED
     # quadrilinear (or fewer) blend: coverage over all corners at once
     cov = 0.0
     dsum = 0.0
+    part = False
     for c in range(5):
         out[c] = 0.0
     ist4 = (s0 * nt + t0, s0 * nt + t1, s1 * nt + t0, s1 * nt + t1)
@@ -357,7 +461,8 @@ def _lookup(p, chan, depth, si, ox, oy, oz, dx, dy, dz, mode, want, opts, out, t
         wk = 1.0 if st_nearest else wst4[k]
         if wk == 0.0:
             continue
-        h, dk, ck = _uv_blend(p, chan, depth, si, ist4[k], gu, gv, nearest_uv, want or dc, tmp)
+        h, dk, ck, pk = _uv_blend(p, chan, depth, si, ist4[k], gu, gv, nearest_uv, want or dc, tmp)
+        part = part or pk
         if ck <= 0:
             continue
         cov += wk * ck
@@ -369,10 +474,130 @@ def _lookup(p, chan, depth, si, ox, oy, oz, dx, dy, dz, mode, want, opts, out, t
         dsum /= cov
         for c in range(5):
             out[c] /= cov
-    hit = cov >= 0.5 - 1e-9
+    if not sdf_hit:
+        hit = cov >= 0.5 - 1e-9
+    elif cov > 0 and part:  # straddles the silhouette: the blended distance decides
+        sdf = 0.0
+        for k in range(nk):
+            wk = 1.0 if st_nearest else wst4[k]
+            if wk != 0.0:
+                sdf += wk * _uv_distance(p, bnd, btab, si, ist4[k], gu, gv, nearest_uv)
+        hit = sdf > 0
+    else:
+        hit = cov > 0
     if not dc:
         return hit, lam + dsum
-    return _depth_corrected(p, chan, depth, si, o3, d3, lam, ist4, wst4, dsum, cov, pinhole, opts, out, tmp)
+    return _depth_corrected(p, chan, depth, si, o3, d3, lam, ist4, wst4, dsum, cov, hit, pinhole, opts, out, tmp)
+
+
+@njit(cache=True, inline="always")
+def _model_lookup(p, chan, depth, bnd, btab, boxes, slab_of_m, si, ox, oy, oz, dx, dy, dz, mode, want, opts, out, tmp):
+    """`_lookup` of a model's line in slab si (`_choose`'s for d); with pinhole 'march', a line
+    that misses in a pinhole slab is looked up in the model's other pinhole slabs that face
+    it by more than FALLBACK_MIN_SCORE, best facing first (equal scores: the slab stored
+    first), until one hits: the surface the chosen pinhole never sees (docs/edges-study.md §3).
+    Returns (hit, t, the slab that hit, or si)."""
+    hit, t = _lookup(p, chan, depth, bnd, btab, boxes, si, ox, oy, oz, dx, dy, dz, mode, want, opts, out, tmp)
+    if hit or opts[O_MARCH] <= 0 or p[si, P_PIN] <= 0:
+        return hit, t, si
+    return _fallback(p, chan, depth, bnd, btab, boxes, slab_of_m, si, ox, oy, oz, dx, dy, dz, mode, want, opts, out, tmp)
+
+
+@njit(cache=True)
+def _fallback(p, chan, depth, bnd, btab, boxes, slab_of_m, si, ox, oy, oz, dx, dy, dz, mode, want, opts, out, tmp):
+    """`_model_lookup`'s fallback (out of line: rare, and the kernel stays smaller)."""
+    nrm = math.sqrt(dx * dx + dy * dy + dz * dz)
+    t = np.inf
+    tried = 0  # bit k: slab_of_m[k] looked up
+    while True:
+        best_k, best = -1, 0.0
+        for k in range(6):
+            sk = slab_of_m[k]
+            if sk < 0 or sk == si or (tried >> k) & 1 or p[sk, P_PIN] <= 0:
+                continue
+            a = int(p[sk, P_AXIS])
+            comp = dx if a == 0 else (dy if a == 1 else dz)
+            sc = -p[sk, P_SIGN] * comp / nrm
+            if sc > FALLBACK_MIN_SCORE and (best_k < 0 or sc > best or (sc == best and sk < slab_of_m[best_k])):
+                best_k, best = k, sc
+        if best_k < 0:
+            return False, t, si
+        tried |= 1 << best_k
+        sk = slab_of_m[best_k]
+        hit, t2 = _lookup(p, chan, depth, bnd, btab, boxes, sk, ox, oy, oz, dx, dy, dz, mode, want, opts, out, tmp)
+        if hit:
+            return True, t2, sk
+
+
+@njit(cache=True, inline="always")
+def _march_probe(p, chan, depth, bnd, btab, si, o3, d3, sp, lam, want, out):
+    """The point P = o + lam d seen from a pinhole slab's st point sp: (behind, err) with err
+    the distance of the surface the pinhole sees through P minus |P - sp| (inf where it sees
+    none; behind: it sees one and err <= 0); channels there in out (if want). The arithmetic
+    of `lftools.experiments.edges.pinhole_march`'s probe, in its order."""
+    a = int(p[si, P_AXIS])
+    b0 = 1 if a == 0 else 0
+    b1 = 1 if a == 2 else 2
+    cen = (p[si, P_CX], p[si, P_CY], p[si, P_CZ])
+    uh0, uh1 = p[si, P_UH0], p[si, P_UH1]
+    kx = o3[0] + lam * d3[0] - sp[0]
+    ky = o3[1] + lam * d3[1] - sp[1]
+    kz = o3[2] + lam * d3[2] - sp[2]
+    length = math.sqrt(kx * kx + ky * ky + kz * kz)
+    k3 = (kx / length, ky / length, kz / length)
+    lam_k = (cen[a] - sp[a]) / k3[a]
+    gu = (sp[b0] + lam_k * k3[b0] - cen[b0] + uh0) / (2 * uh0) * int(p[si, P_NU]) - 0.5
+    gv = (sp[b1] + lam_k * k3[b1] - cen[b1] + uh1) / (2 * uh1) * int(p[si, P_NV]) - 0.5
+    h, dep, cov, part = _uv_blend(p, chan, depth, si, 0, gu, gv, False, want, out)
+    if p[si, P_BND] > 0:
+        h = cov > 0 and (not part or _uv_distance(p, bnd, btab, si, 0, gu, gv, False) > 0)
+    if not h:
+        return False, np.inf
+    err = lam_k + dep - length
+    return err <= 0, err
+
+
+@njit(cache=True)
+def _march_pinhole(p, chan, depth, bnd, btab, boxes, si, o3, d3, want, opts, out):
+    """Ray-march the line o + λ d through pinhole slab si's one depth image (reprojection by
+    depth; `lftools.experiments.edges.pinhole_march`): march_steps + 1 points evenly over its
+    part inside the model's box, the first that lies behind the surface the pinhole sees is
+    refined by march_refine bisections, and the line hits where the surface there agrees with
+    the point (march_tol_cells uv cells + 2 depth steps). Returns (hit, t); channels in out."""
+    tmin, tmax = _box(boxes, int(p[si, P_MODEL]), o3, d3, 1e-6)
+    t0 = max(tmin, 0.0)
+    if not tmax >= t0:
+        return False, np.inf
+    a = int(p[si, P_AXIS])
+    b0 = 1 if a == 0 else 0
+    b1 = 1 if a == 2 else 2
+    sh0, sh1 = p[si, P_SH0], p[si, P_SH1]
+    # the st sample: `Slab.plane_point("st", ...)` of the slab's one st sample
+    sa = p[si, P_CX + a] + p[si, P_SIGN] * p[si, P_DIST]
+    sb0 = p[si, P_CX + b0] + (-sh0 + 0.5 * (2 * sh0 / p[si, P_NS]))
+    sb1 = p[si, P_CX + b1] + (-sh1 + 0.5 * (2 * sh1 / p[si, P_NT]))
+    sp = (sa if a == 0 else sb0, sa if a == 1 else (sb0 if a == 0 else sb1), sa if a == 2 else sb1)
+    steps = int(opts[O_STEPS])
+    lo = hi = t0
+    found = False
+    for j in range(steps + 1):
+        lam = t0 + (tmax - t0) * (j / steps)
+        if _march_probe(p, chan, depth, bnd, btab, si, o3, d3, sp, lam, False, out)[0]:
+            found = True
+            hi = lam
+            break
+        lo = lam
+    if not found:
+        return False, np.inf
+    for _ in range(int(opts[O_REFINE])):
+        mid = 0.5 * (lo + hi)
+        if _march_probe(p, chan, depth, bnd, btab, si, o3, d3, sp, mid, False, out)[0]:
+            hi = mid
+        else:
+            lo = mid
+    b, err = _march_probe(p, chan, depth, bnd, btab, si, o3, d3, sp, hi, want, out)
+    tol = opts[O_TOL] * p[si, P_CELL] + 2 * p[si, P_DSCALE]
+    return b and abs(err) <= tol, hi
 
 
 @njit(cache=True)
@@ -405,7 +630,7 @@ def _dc_eval(p, chan, depth, si, o3, d3, lam, z, ist4, wst4, want, cols, hk, err
         vk = spb1 + lam_k * rb1 / length - cen[b1]
         gu = (uk + uh0) / (2 * uh0) * nu - 0.5
         gv = (vk + uh1) / (2 * uh1) * nv - 0.5
-        h, dk, _ = _uv_blend(p, chan, depth, si, ist, gu, gv, False, want, cols[k])
+        h, dk, _, _ = _uv_blend(p, chan, depth, si, ist, gu, gv, False, want, cols[k])
         hk[k] = h
         err[k] = dk - (length - lam_k) if h else 0.0
 
@@ -447,7 +672,10 @@ def _slab_box_entry(p, si, o3, d3):
 
 
 @njit(cache=True)
-def _depth_corrected(p, chan, depth, si, o3, d3, lam, ist4, wst4, z0, cov0, pinhole, opts, out, tmp):
+def _depth_corrected(p, chan, depth, si, o3, d3, lam, ist4, wst4, z0, cov0, hit0, pinhole, opts, out, tmp):
+    """Depth correction (the reference's `_depth_corrected`) from the plain lookup's depth z0,
+    coverage cov0 and hit decision hit0 (dc_coverage 'quadrilinear' keeps hit0; pinholes and
+    'agreement' decide by the agreeing st weight). Returns (hit, t); channels in out."""
     tol = opts[4] * p[si, P_CELL] + 2 * p[si, P_DSCALE]
     started = cov0 > 0
     if pinhole and not started:
@@ -491,7 +719,7 @@ def _depth_corrected(p, chan, depth, si, o3, d3, lam, ist4, wst4, z0, cov0, pinh
             tmp[c] /= cov
     agreement = pinhole or opts[6] > 0
     if not agreement:
-        hit = cov0 >= 0.5 - 1e-9
+        hit = hit0
         if hit and cov <= 0:
             return True, lam + z0  # out already holds the quadrilinear channels
         if hit:
@@ -802,15 +1030,16 @@ def _render_tile(ti, slot, scene, rgb, obj_id, shadow, cast, tout):
     camera terms, w, h, om, rot, tra: model index and pose of each object, view_order and
     light_order: object indices nearest the camera / each light first, lp: one row per
     light (position, colour, direction, on, spot, cos inner, cos outer, inverse square),
-    params, chan, depth, slab_of, kinds, boxes, ambient: as `FastRenderer` stores them,
+    params, chan, depth, bnd, btab, slab_of, kinds, boxes, ambient: as `FastRenderer` stores them,
     mode, opts, then `_frame_setup`'s spheres, corners_cam, org_m, light_m, near, and the
     scratch array (threads, 10) for the lookups' outputs)."""
-    (ntx, tile, origin, view, w, h, om, rot, tra, view_order, lp, light_order, params, chan, depth, slab_of, kinds, boxes,
-     ambient, mode, opts, spheres, corners_cam, org_m, light_m, near, scratch) = scene
+    (ntx, tile, origin, view, w, h, om, rot, tra, view_order, lp, light_order, params, chan, depth, bnd, btab, slab_of, kinds,
+     boxes, ambient, mode, opts, spheres, corners_cam, org_m, light_m, near, scratch) = scene
     nobj = om.shape[0]
     nl = lp.shape[0]
     # the arrays that the per-pixel helpers receive, borrowed (see `_borrow`)
     params, chan, depth, slab_of, opts = _borrow(params), _borrow(chan), _borrow(depth), _borrow(slab_of), _borrow(opts)
+    bnd, btab = _borrow(bnd), _borrow(btab)
     view, rot, tra, boxes = _borrow(view), _borrow(rot), _borrow(tra), _borrow(boxes)
     out = _borrow(scratch[slot, :5])
     tmp = _borrow(scratch[slot, 5:])
@@ -878,7 +1107,8 @@ def _render_tile(ti, slot, scene, rgb, obj_id, shadow, cast, tout):
             si = _choose(slab_of[m], params, d[0], d[1], d[2])
             if si < 0:
                 continue
-            hit, t = _lookup(params, chan, depth, si, o[0], o[1], o[2], d[0], d[1], d[2], mode, True, opts, out, tmp)
+            hit, t, _ = _model_lookup(params, chan, depth, bnd, btab, boxes, slab_of[m], si, o[0], o[1], o[2], d[0], d[1],
+                                      d[2], mode, True, opts, out, tmp)
             if hit and t > 0 and t < best_t:
                 best_t = t
                 best = i
@@ -935,17 +1165,19 @@ def _render_tile(ti, slot, scene, rgb, obj_id, shadow, cast, tout):
                 continue  # no slab faces the light: unlit (the numpy reference does the same)
             if kinds[mb] == 1 and params[si, P_FLAT] > 0:
                 # a flat surface cannot shadow itself: cos θ from its stored normal, no lookup
-                hit, tsurf = False, 0.0
+                hit, tsurf, su = False, 0.0, si
             else:
-                hit, tsurf = _lookup(params, chan, depth, si, light_m[li, best, 0], light_m[li, best, 1],
-                                     light_m[li, best, 2], wdx, wdy, wdz, mode, kinds[mb] == 0, opts, out, tmp)
+                # su: the slab that answered (a pinhole's fallback), whose steps set the bias
+                hit, tsurf, su = _model_lookup(params, chan, depth, bnd, btab, boxes, slab_of[mb], si, light_m[li, best, 0],
+                                               light_m[li, best, 1], light_m[li, best, 2], wdx, wdy, wdz, mode,
+                                               kinds[mb] == 0, opts, out, tmp)
             if kinds[mb] == 0:
                 cos = out[3] / 255.0 if hit else 0.0
             else:
                 cos = lambert(nrm[k, 0], nrm[k, 1], nrm[k, 2], wdx, wdy, wdz)
             cc = min(max(cos, 1e-3), 1.0)
             tan = min(math.sqrt(1 - cc * cc) / cc, opts[2])
-            bias = opts[0] * params[si, P_DSCALE] + opts[1] * params[si, P_CELL] * tan
+            bias = opts[0] * params[su, P_DSCALE] + opts[1] * params[su, P_CELL] * tan
             if (hit and tsurf < dist - bias) or cos <= 0:
                 shadow[li, px] = True  # self-shadowed or facing away: dark, not a cast shadow
                 continue
@@ -997,9 +1229,9 @@ def _render_tile(ti, slot, scene, rgb, obj_id, shadow, cast, tout):
                 sj = _choose(slab_of[mj], params, wj[0], wj[1], wj[2])
                 if sj < 0:
                     continue
-                h2, t2 = _lookup(params, chan, depth, sj, lj[0], lj[1], lj[2], wj[0], wj[1], wj[2], mode, False, opts, out,
-                                 tmp)
-                if h2 and t2 > 0 and t2 < dj - opts[3] * params[sj, P_CELL]:
+                h2, t2, su = _model_lookup(params, chan, depth, bnd, btab, boxes, slab_of[mj], sj, lj[0], lj[1], lj[2], wj[0],
+                                           wj[1], wj[2], mode, False, opts, out, tmp)
+                if h2 and t2 > 0 and t2 < dj - opts[3] * params[su, P_CELL]:
                     blocked = True
                     break
             if blocked:

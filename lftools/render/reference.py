@@ -68,6 +68,13 @@ class RenderOptions:
     """depth-corrected: secant steps that move P along the view ray onto the surface."""
     background: tuple = (0.0, 0.0, 0.0)
     """Linear RGB of pixels that hit nothing."""
+    coverage: str = "auto"      # "auto": interpolated baked signed distance > 0 where the slab has boundary data,
+                                #   the paper's coverage >= 1/2 where it has none; "classic": always the paper's
+    pinhole: str = "march"      # 1x1-st slabs: "march" (pinhole_march + fallback to the model's other slabs,
+                                #   best facing first) | "classic" (today's depth-corrected agreement)
+    march_steps: int = 24
+    march_tol_cells: float = 1.5
+    march_refine: int = 6
 
 
 @dataclass
