@@ -48,9 +48,9 @@ def main(cfg: Config) -> int:
         raise ConfigError(f"no model named {unknown[0]!r} in {cfg.scene.name}")
     models = [scene.models[n] for n in names]
     est = bake_estimate(models)
-    print(f"lftools bake: {est.line()}", file=sys.stderr)
     check_output_path(cfg.output, need_bytes=est.output_bytes + est.scratch_bytes)  # before any work
     meshes = {m.name: load_mesh(m) for m in models}  # fail on a bad mesh before any work
+    print(f"lftools bake: {est.line()}", file=sys.stderr)  # every input checked: the work starts
     t0 = time.perf_counter()
     with cluster_runner(cfg.scheduler, cfg.workers) as runner, progress(total=est.rays, desc="bake rays", unit="ray") as bar:
         per_model = bake_to_file(cfg.output, scene.name, {"ambient": scene.ambient, "scene_file": str(cfg.scene)}, models,

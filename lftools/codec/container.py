@@ -33,9 +33,13 @@ from lftools.fields.container import (FIELDS_FORMAT, FIELDS_VERSION, Fields, Mod
                                       read_slab_arrays, read_slab_meta, write_model_meta, write_slab_meta)
 
 COMPRESSED_FORMAT = "lftools-compressed"
-COMPRESSED_VERSION = 2
+COMPRESSED_VERSION = 3
 """The newest version written (2: no wall-clock seconds in the file, and the whole-file
-checksum header of lftools.containers); read_compressed reads every version from 1 to it."""
+checksum header of lftools.containers; 3: each slab's boundary codes, when the fields have
+them, in a lossless stream); read_compressed reads every version from 1 to it."""
+
+BOUNDARY_SINCE = 3
+"""The first version whose slabs may carry a `boundary` stream."""
 
 SEALED_SINCE = 2
 """The first version whose files carry the checksum header; one of this version or later
@@ -97,6 +101,8 @@ class CompressedSlab:
     skip: bytes = b""
     index: bytes = b""
     side_depth: bytes = b""
+    boundary: bytes = b""
+    """The slab's boundary codes (fields.boundary), zstd; b"" when it has none."""
 
     @property
     def coded(self) -> int:
@@ -129,12 +135,13 @@ class CompressedModel:
 
     def stored_bytes(self) -> dict:
         """Bytes stored per part (what the table reports as coded sizes)."""
+        boundary = sum(len(s.boundary) for s in self.slabs.values())
         if self.raw:
             raw = sum(sf.fields.ambient.nbytes + sf.fields.diffuse.nbytes + sf.fields.depth.nbytes for sf in self.slabs.values())
-            return {"raw": raw, "codebook": 0, "tree": 0, "counts": 0, "skip": 0, "index": 0, "side": 0}
+            return {"raw": raw, "codebook": 0, "tree": 0, "counts": 0, "skip": 0, "index": 0, "side": 0, "boundary": boundary}
         return {"raw": 0, "codebook": len(self.codebook_blob), "tree": len(self.tree_blob), "counts": len(self.counts_blob),
                 "skip": sum(len(s.skip) for s in self.slabs.values()), "index": sum(len(s.index) for s in self.slabs.values()),
-                "side": sum(len(s.side_depth) for s in self.slabs.values())}
+                "side": sum(len(s.side_depth) for s in self.slabs.values()), "boundary": boundary}
 
 
 @dataclass
@@ -149,7 +156,10 @@ class CompressedFields:
 
 
 def _shell(sf: SlabFields, arrays=(None, None, None)) -> SlabFields:
-    return SlabFields(sf.slab, *arrays, depth_offset=sf.depth_offset, depth_scale=sf.depth_scale, depth_bits=sf.depth_bits)
+    """`sf`'s geometry, depth coding and boundary codes (stored losslessly: they are the
+    silhouettes, which the VQ must not move) with `arrays` (ambient, diffuse, depth)."""
+    return SlabFields(sf.slab, *arrays, depth_offset=sf.depth_offset, depth_scale=sf.depth_scale, depth_bits=sf.depth_bits,
+                      boundary=sf.boundary, boundary_bits=sf.boundary_bits, boundary_radius_cells=sf.boundary_radius_cells)
 
 
 def _meta(mf: ModelFields) -> ModelFields:
@@ -170,7 +180,8 @@ def compress_model(mf: ModelFields, codec: Codec = Codec(), *, progress=None, fi
 
     say = progress or (lambda s: None)
     if codec.codewords == 0:
-        slabs = {n: CompressedSlab(_shell(sf, (sf.ambient, sf.diffuse, sf.depth))) for n, sf in mf.slabs.items()}
+        slabs = {n: CompressedSlab(_shell(sf, (sf.ambient, sf.diffuse, sf.depth)), boundary=boundary_blob(sf))
+                 for n, sf in mf.slabs.items()}
         cm = CompressedModel(_meta(mf), codec, slabs)
         cm.stats = {"train_s": 0.0, "encode_s": 0.0, "decode_s": 0.0, "vectors": 0, "empty_blocks": 0,
                     "psnr_rgb": float("inf"), "psnr_diffuse": float("inf"), "psnr_depth": float("inf"), "psnr_field": float("inf")}
@@ -204,7 +215,7 @@ def compress_model(mf: ModelFields, codec: Codec = Codec(), *, progress=None, fi
         m = int((~b.empty).sum())
         cs = CompressedSlab(_shell(mf.slabs[n]), tuple(b.grid), len(b.empty), int(b.empty.sum()),
                             skip=zstd_compress(np.packbits(b.empty).tobytes()),
-                            index=coder.encode(idx[pos:pos + m], counts))
+                            index=coder.encode(idx[pos:pos + m], counts), boundary=boundary_blob(mf.slabs[n]))
         if spec.depth == "side":
             cs.side_depth = zstd_compress(np.ascontiguousarray(b.side_depth).tobytes())
         slabs[n] = cs
@@ -223,6 +234,11 @@ def compress_model(mf: ModelFields, codec: Codec = Codec(), *, progress=None, fi
                 **field_psnr(mf, dec)}
     cm.quantizer = vq  # in memory only (not stored): lets a sweep reuse the training
     return cm
+
+
+def boundary_blob(sf: SlabFields) -> bytes:
+    """The slab's boundary codes, zstd (b"" without): lossless, since they are the silhouettes."""
+    return b"" if sf.boundary is None else zstd_compress(np.ascontiguousarray(sf.boundary, np.uint8).tobytes())
 
 
 def clamp_block(codec: Codec, mf: ModelFields) -> Codec:
@@ -323,6 +339,8 @@ def decode_model(cm: CompressedModel) -> ModelFields:
                 raise DecodeError(f"{where}/side_depth: depth code {int(side.max())} beyond the miss code {sf.depth_miss}")
         a, d, z = from_blocks(vec, cs.grid, sf.slab.shape, spec, kind, sf.depth_miss, side_depth=side)
         mf.slabs[n] = _shell(sf, (a, d, z))
+        if sf.boundary is not None and not np.array_equal(sf.boundary >= 1 << (sf.boundary_bits - 1), z != sf.depth_miss):
+            raise DecodeError(f"{where}/boundary: the boundary codes' hit flags disagree with the decoded depth's MISS")
     if (seen != counts).any():
         raise DecodeError("index_model: the frequency table is not the symbol counts of the index streams")
     return mf
@@ -409,6 +427,10 @@ def write_compressed(path, cf: CompressedFields) -> None:
             for sname, cs in cm.slabs.items():
                 h = sg.create_group(sname)
                 write_slab_meta(h, cs.fields)
+                if cs.fields.boundary is not None:
+                    _blob(h, "boundary", cs.boundary, "zstd",
+                          bits=cs.fields.boundary_bits, radius_cells=cs.fields.boundary_radius_cells, axes="s,t,u,v",
+                          meaning="the fields container's boundary codes, losslessly")
                 if cm.raw:
                     for key in ("ambient", "diffuse", "depth"):
                         arr = getattr(cs.fields, key)
@@ -470,9 +492,16 @@ def read_compressed(path) -> CompressedFields:
                         raise r.error(r.path(g, "codebook"), f"{e} (disagrees with the model attributes or damaged)") from None
             for sname, h in r.groups(g, "slabs"):
                 slab, depth = read_slab_meta(r, h, sname, meta)
+                bnd = read_boundary_stream(r, h, slab)
+                bblob = bnd.pop("blob", b"")
+                depth.update(bnd)
                 if raw:
                     arrs = read_slab_arrays(r, h, slab, meta.diffuse_kind, depth["depth_bits"])
-                    cm.slabs[sname] = CompressedSlab(SlabFields(slab, arrs["ambient"], arrs["diffuse"], arrs["depth"], **depth))
+                    sf = SlabFields(slab, arrs["ambient"], arrs["diffuse"], arrs["depth"], **depth)
+                    if sf.boundary is not None:
+                        r.flags_agree(r.path(h, "boundary"), sf.boundary >= 1 << (sf.boundary_bits - 1), sf.hit,
+                                      "the boundary code", "the depth")
+                    cm.slabs[sname] = CompressedSlab(sf, boundary=bblob)
                     continue
                 grid = r.attr(h, "grid", int, shape=(4,), lo=1)
                 want = block_grid(slab.shape, codec.block)
@@ -487,13 +516,40 @@ def read_compressed(path) -> CompressedFields:
                     got = r.attr(ds, key, int, optional=True, default=want_n)
                     if got != want_n:
                         raise r.error(r.path(ds), f"attribute {key}: {got}, the slab's blocks make {want_n}")
-                cs = CompressedSlab(SlabFields(slab, None, None, None, **depth), grid, blocks, empty, skip, index)
+                cs = CompressedSlab(SlabFields(slab, None, None, None, **depth), grid, blocks, empty, skip, index,
+                                    boundary=bblob)
                 if codec.block.depth == "side":
                     cs.side_depth, _ = r.blob(h, "side_depth")
                 cm.slabs[sname] = cs
             models[mname] = cm
         scene = r.attr(r.f, "scene", str, optional=True, default="")
         return CompressedFields(models, scene, r.plain_attrs(r.f, skip=("scene",)))
+
+
+def read_boundary_stream(r, h, slab) -> dict:
+    """A compressed slab's boundary codes as SlabFields keywords and its stored bytes (`blob`;
+    {} when it has none): the zstd stream decoded to exactly the slab's rays, its bits and
+    clamp checked, codes below 2^bits (the hit-flag invariant is checked against the decoded
+    depth, `decode_model`)."""
+    if not r.has(h, "boundary"):
+        return {}
+    where = r.path(h, "boundary")
+    if r.version < BOUNDARY_SINCE:
+        raise r.error(where, f"a boundary stream in a version-{r.version} file (boundary streams exist since version {BOUNDARY_SINCE})")
+    blob, ds = r.blob(h, "boundary")
+    bits = r.attr(ds, "bits", int, lo=1, hi=8)
+    radius = r.attr(ds, "radius_cells", float)
+    if not radius > 0:
+        raise r.error(where, f"attribute radius_cells: {radius} must be positive")
+    with r.at(where):
+        check_allocation(slab.rays, "boundary codes")
+        try:
+            codes = np.frombuffer(zstd_decompress(blob, slab.rays), np.uint8).reshape(slab.shape)
+        except ValueError as e:
+            raise r.error(where, brief_error(e)) from None
+    if int(codes.max(initial=0)) >= 1 << bits:
+        raise r.error(where, f"boundary code {int(codes.max())} beyond the {(1 << bits) - 1} of {bits}-bit codes")
+    return dict(boundary=codes, boundary_bits=bits, boundary_radius_cells=radius, blob=blob)
 
 
 def decode_fields(cf: CompressedFields) -> Fields:

@@ -34,7 +34,7 @@ MB = 1e6
 COLUMNS = ("object", "slabs", "uv", "st", "raw_mb", "dim", "codewords", "codebook_mb", "index_mb", "total_mb", "rate",
            "index_coded_mb", "model_mb", "total_coded_mb", "rate_coded", "bits_per_index", "entropy_bits",
            "psnr_rgb", "psnr_diffuse", "psnr_depth", "empty_blocks", "rendered_psnr", "train_s", "encode_s", "decode_s",
-           "vectors", "codebook_coded_mb", "side_mb", "psnr_field", "coverage_rechosen", "rendered_loss_db")
+           "vectors", "codebook_coded_mb", "side_mb", "psnr_field", "coverage_rechosen", "rendered_loss_db", "boundary_mb")
 """Machine-readable columns of the container table (CSV header), the paper's first."""
 
 PAPER_COLUMNS = ("object", "slabs", "uv", "st", "raw_mb", "dim", "codewords", "codebook_mb", "index_mb", "total_mb", "rate",
@@ -50,7 +50,7 @@ LABELS = {"object": "Object", "slabs": "Plane pairs", "uv": "uv", "st": "st", "r
           "psnr_depth": "PSNR depth", "empty_blocks": "Empty blocks", "rendered_psnr": "Rendered PSNR",
           "train_s": "Train (s)", "encode_s": "Encode (s)", "decode_s": "Decode (s)", "vectors": "Vectors",
           "codebook_coded_mb": "Codebook coded (MB)", "side_mb": "Side depth (MB)", "psnr_field": "PSNR field",
-          "coverage_rechosen": "Coverage re-chosen", "rendered_loss_db": "Rendered loss (dB)", "paper_raw_mb": "Paper raw", "paper_codebook_mb": "Paper codebook",
+          "coverage_rechosen": "Coverage re-chosen", "rendered_loss_db": "Rendered loss (dB)", "boundary_mb": "Boundary (MB)", "paper_raw_mb": "Paper raw", "paper_codebook_mb": "Paper codebook",
           "paper_index_mb": "Paper index", "paper_total_mb": "Paper total", "paper_rate": "Paper rate",
           "consistent": "Consistent", "note": "Note"}
 
@@ -181,12 +181,14 @@ def model_row(cm, *, rendered_psnr: float | None = None) -> dict:
            "train_s": st.get("train_s"), "encode_s": st.get("encode_s"), "decode_s": st.get("decode_s"),
            "psnr_rgb": st.get("psnr_rgb"), "psnr_diffuse": st.get("psnr_diffuse"), "psnr_depth": st.get("psnr_depth"),
            "psnr_field": st.get("psnr_field"), "rendered_loss_db": (st.get("rate_control") or {}).get("loss_db")}
-    if cm.raw:
-        row.update(dim=None, codewords=0, codebook_mb=0.0, index_mb=0.0, total_mb=raw / MB, rate=1.0, index_coded_mb=0.0,
-                   model_mb=0.0, total_coded_mb=raw / MB, rate_coded=1.0, bits_per_index=None, entropy_bits=None,
-                   empty_blocks=0, vectors=0, codebook_coded_mb=0.0, side_mb=0.0, coverage_rechosen=0)
-        return row
     b = cm.stored_bytes()
+    row["boundary_mb"] = b["boundary"] / MB  # the boundary codes' lossless stream, in both totals
+    if cm.raw:
+        total = raw + b["boundary"]
+        row.update(dim=None, codewords=0, codebook_mb=0.0, index_mb=0.0, total_mb=total / MB, rate=raw / total,
+                   index_coded_mb=0.0, model_mb=0.0, total_coded_mb=total / MB, rate_coded=raw / total, bits_per_index=None,
+                   entropy_bits=None, empty_blocks=0, vectors=0, codebook_coded_mb=0.0, side_mb=0.0, coverage_rechosen=0)
+        return row
     k, dim = cm.codewords, cm.dim
     vectors = sum(cs.blocks for cs in cm.slabs.values())
     empty = sum(cs.empty for cs in cm.slabs.values())
@@ -195,8 +197,8 @@ def model_row(cm, *, rendered_psnr: float | None = None) -> dict:
     if cm.codec.block.depth == "side":
         fixed_bits += rays * 8 * (1 if first.depth_bits <= 8 else 2)
     counts = unpack_counts(cm.counts_blob, k)
-    total = k * dim + fixed_bits / 8
-    total_coded = b["codebook"] + b["tree"] + b["counts"] + b["skip"] + b["index"] + b["side"]
+    total = k * dim + fixed_bits / 8 + b["boundary"]
+    total_coded = b["codebook"] + b["tree"] + b["counts"] + b["skip"] + b["index"] + b["side"] + b["boundary"]
     rep = st.get("coverage_repair") or {}
     row.update(dim=dim, codewords=k, codebook_mb=k * dim / MB, index_mb=fixed_bits / 8 / MB, total_mb=total / MB,
                rate=raw / total, index_coded_mb=(b["index"] + b["skip"]) / MB, model_mb=(b["counts"] + b["tree"]) / MB,
@@ -223,7 +225,8 @@ def total_row(rows: list[dict]) -> dict:
     bits_per_index weighted by coded vectors; PSNR left empty (it does not add up)."""
     tot = {"object": "total", "slabs": sum(r["slabs"] for r in rows), "uv": "", "st": "", "dim": None, "codewords": None}
     for k in ("raw_mb", "codebook_mb", "index_mb", "total_mb", "index_coded_mb", "model_mb", "total_coded_mb",
-              "codebook_coded_mb", "side_mb", "train_s", "encode_s", "decode_s", "empty_blocks", "vectors", "coverage_rechosen"):
+              "codebook_coded_mb", "side_mb", "boundary_mb", "train_s", "encode_s", "decode_s", "empty_blocks", "vectors",
+              "coverage_rechosen"):
         vals = [r.get(k) for r in rows if r.get(k) is not None]
         tot[k] = sum(vals) if vals else None
     tot["rate"] = tot["raw_mb"] / tot["total_mb"] if tot["total_mb"] else None

@@ -10,7 +10,6 @@ from __future__ import annotations
 
 import contextlib
 import os
-import pickle
 import time
 from pathlib import Path
 
@@ -19,6 +18,14 @@ import numpy as np
 LINK_BYTES_PER_S = 125e6
 """The network the N-machine note assumes: 1 Gbit/s between the writer and the workers."""
 
+
+
+def wire_bytes(obj) -> int:
+    """Dask's estimate of the bytes `obj` takes in memory and on the wire (dask.sizeof): what
+    a task's arguments or result cost to move between processes."""
+    from dask.sizeof import sizeof
+
+    return int(sizeof(obj))
 
 def _rounds(modes: dict, repeat: int) -> dict:
     """Run every mode (name → fn() returning the output's bytes) `repeat` times, interleaved,
@@ -74,7 +81,7 @@ def bake_scaling(scene, models, meshes, work: Path, clients: dict, *, repeat: in
     for m in models:
         _, slabs = model_layout(m, meshes[m.name])
         per_ray = 3 + (1 if m.bake.diffuse == "ratio" else 2) + 4  # ambient, diffuse, float32 depth
-        task_in = len(pickle.dumps((m, meshes[m.name])))
+        task_in = wire_bytes((m, meshes[m.name]))
         for slab in slabs.values():
             rays += slab.rays
             out_bytes += slab.rays * per_ray
@@ -108,7 +115,7 @@ def compress_scaling(fields_path: Path, fields, codecs: dict, work: Path, client
         def run():
             path = work / f"scaling_compress_dask_{n}.h5"
             done = compress_on_cluster(client, fields_path, largest_first(fields), codecs)
-            sizes.update({k: len(pickle.dumps(v)) for k, v in done.items()})
+            sizes.update({k: wire_bytes(v) for k, v in done.items()})
             write_compressed(path, compressed_fields(fields, done))
             return path.read_bytes()
         return run
