@@ -339,11 +339,22 @@ def decode_model(cm: CompressedModel) -> ModelFields:
                 raise DecodeError(f"{where}/side_depth: depth code {int(side.max())} beyond the miss code {sf.depth_miss}")
         a, d, z = from_blocks(vec, cs.grid, sf.slab.shape, spec, kind, sf.depth_miss, side_depth=side)
         mf.slabs[n] = _shell(sf, (a, d, z))
-        if sf.boundary is not None and not np.array_equal(sf.boundary >= 1 << (sf.boundary_bits - 1), z != sf.depth_miss):
-            raise DecodeError(f"{where}/boundary: the boundary codes' hit flags disagree with the decoded depth's MISS")
     if (seen != counts).any():
         raise DecodeError("index_model: the frequency table is not the symbol counts of the index streams")
+    for n, sf in mf.slabs.items():
+        if sf.boundary is not None:
+            mf.slabs[n] = replace(sf, boundary=agree_with_depth(sf.boundary, sf.hit, sf.boundary_bits))
     return mf
+
+
+def agree_with_depth(codes: np.ndarray, hit: np.ndarray, bits: int) -> np.ndarray:
+    """Boundary codes whose sign (the top bit) is the decoded depth's hit flag: where the VQ
+    moved a ray's coverage, its code becomes the nearest code of the other sign (the edge
+    lies at that ray), so that the decoded fields keep the invariant of formats/fields.md;
+    elsewhere the codes are the stored ones."""
+    mid = 1 << (bits - 1)
+    out = np.where(hit, np.maximum(codes, mid), np.minimum(codes, mid - 1))
+    return out.astype(np.uint8)
 
 
 def _psnr(err2: float, peak: float) -> float:
@@ -499,8 +510,7 @@ def read_compressed(path) -> CompressedFields:
                     arrs = read_slab_arrays(r, h, slab, meta.diffuse_kind, depth["depth_bits"])
                     sf = SlabFields(slab, arrs["ambient"], arrs["diffuse"], arrs["depth"], **depth)
                     if sf.boundary is not None:
-                        r.flags_agree(r.path(h, "boundary"), sf.boundary >= 1 << (sf.boundary_bits - 1), sf.hit,
-                                      "the boundary code", "the depth")
+                        sf.boundary = agree_with_depth(sf.boundary, sf.hit, sf.boundary_bits)
                     cm.slabs[sname] = CompressedSlab(sf, boundary=bblob)
                     continue
                 grid = r.attr(h, "grid", int, shape=(4,), lo=1)

@@ -182,12 +182,14 @@ def model_row(cm, *, rendered_psnr: float | None = None) -> dict:
            "psnr_rgb": st.get("psnr_rgb"), "psnr_diffuse": st.get("psnr_diffuse"), "psnr_depth": st.get("psnr_depth"),
            "psnr_field": st.get("psnr_field"), "rendered_loss_db": (st.get("rate_control") or {}).get("loss_db")}
     b = cm.stored_bytes()
-    row["boundary_mb"] = b["boundary"] / MB  # the boundary codes' lossless stream, in both totals
+    # The boundary codes' lossless stream: in the coded total (what the file stores), not in
+    # the paper's fixed-length accounting (total_mb, rate), which has no such data.
+    row["boundary_mb"] = b["boundary"] / MB
     if cm.raw:
-        total = raw + b["boundary"]
-        row.update(dim=None, codewords=0, codebook_mb=0.0, index_mb=0.0, total_mb=total / MB, rate=raw / total,
-                   index_coded_mb=0.0, model_mb=0.0, total_coded_mb=total / MB, rate_coded=raw / total, bits_per_index=None,
-                   entropy_bits=None, empty_blocks=0, vectors=0, codebook_coded_mb=0.0, side_mb=0.0, coverage_rechosen=0)
+        coded = raw + b["boundary"]
+        row.update(dim=None, codewords=0, codebook_mb=0.0, index_mb=0.0, total_mb=raw / MB, rate=1.0, index_coded_mb=0.0,
+                   model_mb=0.0, total_coded_mb=coded / MB, rate_coded=raw / coded, bits_per_index=None, entropy_bits=None,
+                   empty_blocks=0, vectors=0, codebook_coded_mb=0.0, side_mb=0.0, coverage_rechosen=0)
         return row
     k, dim = cm.codewords, cm.dim
     vectors = sum(cs.blocks for cs in cm.slabs.values())
@@ -197,7 +199,7 @@ def model_row(cm, *, rendered_psnr: float | None = None) -> dict:
     if cm.codec.block.depth == "side":
         fixed_bits += rays * 8 * (1 if first.depth_bits <= 8 else 2)
     counts = unpack_counts(cm.counts_blob, k)
-    total = k * dim + fixed_bits / 8 + b["boundary"]
+    total = k * dim + fixed_bits / 8
     total_coded = b["codebook"] + b["tree"] + b["counts"] + b["skip"] + b["index"] + b["side"] + b["boundary"]
     rep = st.get("coverage_repair") or {}
     row.update(dim=dim, codewords=k, codebook_mb=k * dim / MB, index_mb=fixed_bits / 8 / MB, total_mb=total / MB,

@@ -122,7 +122,9 @@ class Measurer:
     which is rendered once per frame and kept (it does not depend on the fields).
 
     meshes: model name → MeshData (model frame); options: lftools.render.reference.RenderOptions
-    (default: quadrilinear); engine: 'numba' (default) or 'numpy'.
+    (default: quadrilinear with the paper's coverage and pinhole lookups, the renderer the
+    planner's quality model was fitted to; the [edges] modes are not planned for yet);
+    engine: 'numba' (default) or 'numpy'.
     """
 
     def __init__(self, scene: Scene, meshes: dict, *, options=None, engine: str = "numba"):
@@ -130,7 +132,7 @@ class Measurer:
         from lftools.render.truth import TruthRenderer
 
         self.scene = scene
-        self.options = options or RenderOptions()
+        self.options = options or RenderOptions(coverage="classic", pinhole="classic")
         self.engine = engine
         self._truth_renderer = TruthRenderer(scene, meshes)
         self._truth = {}

@@ -222,5 +222,6 @@ def test_a_huge_slab_whose_attributes_agree_is_refused_before_decoding(tmp_path,
         h.attrs["uv_res"], h.attrs["grid"], h.attrs["blocks"] = np.array([n, n]), grid, blocks
         h.attrs["empty_blocks"] = blocks - symbols
         h["skip"].attrs["count"] = blocks
+        del h["boundary"]  # its own size check would refuse the file at read (below), before decoding
     msg = decode_error(crafted(tmp_path, files[0], huge), r"more than this machine can hold")
     assert msg.startswith("c.h5: models/Ball/slabs/+x: block vectors: 87960930222080 bytes"), msg

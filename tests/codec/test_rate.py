@@ -167,8 +167,11 @@ def test_the_decision_honours_the_bound_rendered_independently(staged):
         loss = 10 * math.log10(se["compressed"] / se["fields"])
         assert loss <= 0.3 + 1e-6, (name, loss)
         assert loss == pytest.approx(rc["loss_db"], abs=1e-3)
-        # Every passing trial is at least as large as the choice.
-        assert all(t["coded_bytes"] >= chosen["coded_bytes"] for t in rc["trials"] if t["loss_db"] <= 0.3)
+        # Every passing search trial is at least as large as the choice's own search trial
+        # (the choice is then retrained on more vectors, which moves its size a little).
+        mine = [t for t in rc["trials"] if (t["block"], t["codewords"]) == (chosen["block"], chosen["codewords"])]
+        assert mine, rc["trials"]
+        assert all(t["coded_bytes"] >= min(m["coded_bytes"] for m in mine) for t in rc["trials"] if t["loss_db"] <= 0.3)
 
 
 def test_rate_control_is_deterministic(staged):

@@ -46,7 +46,7 @@ def independent_mean_psnr(scene, meshes, plan) -> float:
     from lftools.eval.metrics import psnr_srgb8
     from lftools.fields.bake import bake_model
     from lftools.fields.container import Fields
-    from lftools.render.reference import make_renderer
+    from lftools.render.reference import RenderOptions, make_renderer
     from lftools.render.truth import TruthRenderer
     from lftools.scene.model import BakeSettings
 
@@ -56,7 +56,9 @@ def independent_mean_psnr(scene, meshes, plan) -> float:
         bs = BakeSettings(slabs=tuple(b["slabs"]), uv=tuple(b["uv"]), st=tuple(b["st"]), diffuse=b["diffuse"],
                           depth_bits=b["depth_bits"], st_distance=b["st_distance"])
         models[n] = bake_model(replace(scene.models[n], bake=bs), meshes[n])
-    lf = make_renderer(Fields(models), scene.object_models, scene.ambient, engine="numba")
+    # the renderer the planner plans for: the paper's coverage and pinhole lookups (lftools.plan.measure)
+    lf = make_renderer(Fields(models), scene.object_models, scene.ambient, RenderOptions(coverage="classic", pinhole="classic"),
+                       engine="numba")
     truth = TruthRenderer(scene, meshes)
     return float(np.mean([psnr_srgb8(truth.render(f).rgb, lf.render(f).rgb) for f in scene.frames]))
 

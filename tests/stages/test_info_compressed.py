@@ -58,7 +58,11 @@ def test_info_on_a_vq_container(capsys):
 def test_info_on_a_raw_container(capsys):
     (m,) = info_json(BAD / "ok_compressed_raw.h5", capsys)["models"]
     assert m["storage"] == "raw" and m["codewords"] == 0 and m["dim"] is None
-    assert m["raw_mb"] == m["total_mb"] == m["total_coded_mb"] == pytest.approx(RAYS * BYTES_PER_RAY / 1e6)
+    assert m["raw_mb"] == m["total_mb"] == pytest.approx(RAYS * BYTES_PER_RAY / 1e6)
+    with h5py.File(BAD / "ok_compressed_raw.h5") as f:  # the raw arrays and the boundary codes' stream, as stored
+        stored = []
+        f["models/ball"].visititems(lambda name, o: stored.append(o.nbytes) if isinstance(o, h5py.Dataset) else None)
+    assert m["total_coded_mb"] == pytest.approx(sum(stored) / 1e6)
     assert m["rate"] == 1.0 and m["psnr_field"] == "inf"  # stored as baked: lossless
 
 
