@@ -53,6 +53,10 @@ class Config:
     """Seed of training samples and k-means; results depend on it."""
     workers: int = 2
     """Models compressed at once, in forked processes (one BLAS thread each); 1 = in process."""
+    coverage: str = "vq"
+    """Hit flags: 'vq' (in the vectors, repaired exact, skip maps) or 'stream' (lossless context-coded streams)."""
+    indices: str = "static"
+    """Index streams: 'static' (memoryless) or 'context' (conditioned on neighbouring blocks' indices)."""
 
 
 def main(cfg: Config) -> int:
@@ -73,7 +77,7 @@ def main(cfg: Config) -> int:
         print(f"lftools compress: note: {note}", file=sys.stderr)
     codecs = resolve_codecs(fields, settings, block=cfg.block, codewords=cfg.codewords, quantizer=cfg.quantizer,
                             search=cfg.search, coder=cfg.coder, depth_weight=cfg.depth_weight, train_size=cfg.train_size,
-                            beam=cfg.beam, seed=cfg.seed)
+                            beam=cfg.beam, seed=cfg.seed, coverage=cfg.coverage, indices=cfg.indices)
     with progress(total=len(fields.models), desc="compress", unit="model") as bar:
         def report(name, status):
             bar.set_postfix_str(name if status is None else f"{name}: {status}")

@@ -190,7 +190,7 @@ def _pad_to(a: np.ndarray, mult: tuple) -> np.ndarray:
     return np.pad(a, pad, mode="edge") if any(p[1] for p in pad) else a
 
 
-def _st_uv(shape: tuple) -> tuple:
+def block_axes(shape: tuple) -> tuple:
     """(bu, bv, bs, bt) → (bs, bt, bu, bv), the array axis order."""
     bu, bv, bs, bt = shape
     return (bs, bt, bu, bv)
@@ -205,37 +205,42 @@ def slab_rays(ambient: np.ndarray, diffuse: np.ndarray, depth: np.ndarray, depth
     return np.concatenate(parts, axis=-1)
 
 
-def fill_miss(vectors: np.ndarray, samples: int, channels: int, *, miss_threshold: int = MISS_THRESHOLD) -> np.ndarray:
-    """Copy of (N, dim) vectors whose MISS samples' non-depth channels hold the mean of the
-    block's hit samples (rounded); blocks without hits are left unchanged."""
+def fill_miss(vectors: np.ndarray, samples: int, channels: int, *, miss_threshold: int = MISS_THRESHOLD,
+              depth: bool = False) -> np.ndarray:
+    """Copy of (N, dim) vectors whose MISS samples' non-depth channels (and with `depth` the
+    depth too) hold the mean of the block's hit samples (rounded); blocks without hits are
+    left unchanged."""
     v = vectors.reshape(len(vectors), samples, channels).copy()
     hit = v[:, :, -1] < miss_threshold
     nhit = hit.sum(axis=1)
     part = (nhit > 0) & (nhit < samples)
     if part.any():
         vp, hp = v[part], hit[part]
-        col = vp[:, :, :-1].astype(np.float64)
+        c = channels if depth else channels - 1
+        col = vp[:, :, :c].astype(np.float64)
         mean = (col * hp[:, :, None]).sum(axis=1) / hp.sum(axis=1)[:, None]
         fill = np.rint(mean).astype(np.uint8)
-        vp[:, :, :-1] = np.where(hp[:, :, None], vp[:, :, :-1], fill[:, None, :])
+        vp[:, :, :c] = np.where(hp[:, :, None], vp[:, :, :c], fill[:, None, :])
         v[part] = vp
     return v.reshape(vectors.shape)
 
 
 def to_blocks(ambient: np.ndarray, diffuse: np.ndarray, depth: np.ndarray, depth_miss: int, spec=BLOCK_PRESETS["80"], *,
-              depth_top: int = DEPTH_TOP, fill: bool = True) -> Blocks:
+              depth_top: int = DEPTH_TOP, fill: bool = True, fill_depth: bool = False) -> Blocks:
     """Group a slab's fields into block vectors.
 
     ambient (Ns, Nt, Nu, Nv, 3) uint8, diffuse (Ns, Nt, Nu, Nv[, 2]) uint8, depth
     (Ns, Nt, Nu, Nv) uint8|uint16 with code depth_miss = MISS. `fill` replaces the colour of
-    MISS samples by the block's mean hit colour (see module docstring).
+    MISS samples by the block's mean hit colour (see module docstring); `fill_depth` their
+    depth too, by the mean hit depth (when the coverage is coded apart from the vectors, a
+    MISS sample is don't-care in every channel). `empty` is the baked coverage either way.
     """
     spec = block_spec(spec)
     kind = "ratio" if diffuse.ndim == 4 else "normal"
     in_vec = spec.depth == "vector"
     rays = slab_rays(ambient, diffuse, depth, depth_miss, depth_in_vector=in_vec, depth_top=depth_top)
     shape = tuple(depth.shape)
-    b = _st_uv(spec.shape)
+    b = block_axes(spec.shape)
     padded = _pad_to(rays, b)
     c = padded.shape[-1]
     grid = tuple(n // m for n, m in zip(padded.shape[:4], b))
@@ -246,7 +251,7 @@ def to_blocks(ambient: np.ndarray, diffuse: np.ndarray, depth: np.ndarray, depth
     if in_vec:
         empty = (v.reshape(len(v), spec.samples, c)[:, :, -1] == MISS_CODE).all(axis=1)
         if fill:
-            v = fill_miss(v, spec.samples, c)
+            v = fill_miss(v, spec.samples, c, depth=fill_depth)
         side = None
     else:
         dpad = _pad_to(depth, b).reshape(grid[0], b[0], grid[1], b[1], grid[2], b[2], grid[3], b[3])
@@ -257,22 +262,27 @@ def to_blocks(ambient: np.ndarray, diffuse: np.ndarray, depth: np.ndarray, depth
 
 def from_blocks(vectors: np.ndarray, grid: tuple, shape: tuple, spec, diffuse_kind: str, depth_miss: int, *,
                 side_depth: np.ndarray | None = None, depth_top: int = DEPTH_TOP,
-                miss_threshold: int = MISS_THRESHOLD) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+                miss_threshold: int = MISS_THRESHOLD, hit: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Inverse of `to_blocks`: (N, dim) uint8 vectors → (ambient, diffuse, depth) arrays of `shape`.
 
     Colour and diffuse channels of MISS samples are set to 0 (the bake's convention).
     With spec.depth == 'side' the depth is `side_depth` (required), and its MISS zeroes
-    the colour the same way.
+    the colour the same way. `hit` (shape, bool): the coverage decoded apart from the
+    vectors; a hit then takes its depth from its component whatever its value (never MISS),
+    and every other ray is MISS.
     """
     spec = block_spec(spec)
-    b = _st_uv(spec.shape)
+    b = block_axes(spec.shape)
     c = spec.channels(diffuse_kind)
     g = tuple(int(x) for x in grid)
     a = np.asarray(vectors, np.uint8).reshape(g[0], g[1], g[2], g[3], b[0], b[1], b[2], b[3], c)
     a = a.transpose(0, 4, 1, 5, 2, 6, 3, 7, 8).reshape(g[0] * b[0], g[1] * b[1], g[2] * b[2], g[3] * b[3], c)
     a = a[: shape[0], : shape[1], : shape[2], : shape[3]]
     nd = 1 if diffuse_kind == "ratio" else 2
-    if spec.depth == "vector":
+    if spec.depth == "vector" and hit is not None:
+        depth = depth_from_vector(a[..., -1], depth_miss, depth_top=depth_top, miss_threshold=MISS_CODE + 1)
+        depth[~hit] = depth_miss
+    elif spec.depth == "vector":
         depth = depth_from_vector(a[..., -1], depth_miss, depth_top=depth_top, miss_threshold=miss_threshold)
     else:
         if side_depth is None:

@@ -72,13 +72,15 @@ def _block(v: str):
 
 def resolve_codecs(fields: Fields, settings: dict, *, block=(), codewords=(), quantizer: str = "tree", search: str = "tree",
                    coder: str = "ans", depth_weight: float = 4.0, train_size: int = 524288, beam: int = 2,
-                   seed: int = 0) -> dict[str, Codec]:
+                   seed: int = 0, coverage: str = "vq", indices: str = "static") -> dict[str, Codec]:
     """Model name → Codec for every model of `fields`.
 
     settings: model name → CodecSettings (missing models: the defaults); block: items
     MODEL=SHAPE or SHAPE for all, SHAPE a preset (80, 20, 16) or bu,bv,bs,bt; codewords:
     items MODEL=K or K for all (0 = raw); the rest apply to every model (Codec;
-    train_size and beam are tree-quantizer parameters, lftools.codec.vq.TreeVQ)."""
+    train_size and beam are tree-quantizer parameters, lftools.codec.vq.TreeVQ; coverage
+    'stream' applies to the models with depth in the vector)."""
+    from lftools.codec.blocks import block_spec
     from lftools.scene.model import CodecSettings
 
     names = list(fields.models)
@@ -92,9 +94,13 @@ def resolve_codecs(fields: Fields, settings: dict, *, block=(), codewords=(), qu
             k = int(kws[n]) if n in kws else int(cs.codewords)
         except ValueError:
             raise ConfigError(f"--codewords {kws[n]}: not an integer") from None
-        codecs[n] = Codec(block=shape, codewords=k, quantizer=quantizer, search=search, coder=coder,
-                          weights={"depth": float(depth_weight)}, seed=seed,
-                          params={"train_size": int(train_size), "beam": int(beam)} if quantizer.startswith("tree") else {})
+        try:
+            codecs[n] = Codec(block=shape, codewords=k, quantizer=quantizer, search=search, coder=coder,
+                              weights={"depth": float(depth_weight)}, seed=seed,
+                              params={"train_size": int(train_size), "beam": int(beam)} if quantizer.startswith("tree") else {},
+                              coverage=coverage if block_spec(shape).depth == "vector" else "vq", indices=indices)
+        except ValueError as e:
+            raise ConfigError(f"model {n}: {e}") from None
     return codecs
 
 

@@ -23,19 +23,27 @@ import numpy as np
 
 from lftools import __version__
 from lftools.containers import brief as brief_error
-from lftools.codec.blocks import (DEPTH_TOP, MISS_THRESHOLD, BlockSpec, block_spec, channel_weights, empty_vector,
+from lftools.codec.blocks import (DEPTH_TOP, MISS_THRESHOLD, BlockSpec, block_axes, block_spec, channel_weights, empty_vector,
                      enforce_coverage, from_blocks, slab_to_blocks)
 from lftools.codec.entropy import (BYTE_CODERS, CODERS, entropy_bits, get_coder, pack_array, pack_counts, symbol_counts,
                                    unpack_array, unpack_counts, zstd_compress, zstd_decompress)
 from lftools.containers import READ_ERRORS, check_allocation, open_container, read_container, writing  # noqa: F401 - open_container: public name
+from lftools.codec.context import COVERAGE_TABLES, INDEX_TABLES
 from lftools.errors import ContainerError
 from lftools.fields.container import (FIELDS_FORMAT, FIELDS_VERSION, Fields, ModelFields, SlabFields, read_model_meta,
                                       read_slab_arrays, read_slab_meta, write_model_meta, write_slab_meta)
 
 COMPRESSED_FORMAT = "lftools-compressed"
-COMPRESSED_VERSION = 2
-"""The newest version written (2: no wall-clock seconds in the file, and the whole-file
-checksum header of lftools.containers); read_compressed reads every version from 1 to it."""
+COMPRESSED_VERSION = 3
+"""The newest version written (3: optional lossless coverage streams and context-coded
+index streams, lftools.codec.context; 2: no wall-clock seconds in the file, and the
+whole-file checksum header of lftools.containers); read_compressed reads every version
+from 1 to it."""
+
+COVERAGES = ("vq", "stream")
+"""Codec.coverage values (version 3; older files are 'vq')."""
+INDEX_MODELS = ("static", "context")
+"""Codec.indices values (version 3; older files are 'static')."""
 
 SEALED_SINCE = 2
 """The first version whose files carry the checksum header; one of this version or later
@@ -69,20 +77,36 @@ class Codec:
     """Lossless coder of the codebook bytes (lftools.codec.entropy.BYTE_CODERS)."""
     seed: int = 0
     """Seed of the training sample and of k-means; results depend on it."""
+    coverage: str = "vq"
+    """Where the hit flags go: 'vq' (the vectors' depth, made exact by coverage repair, and a
+    skip map) or 'stream' (a lossless context-coded stream per slab, lftools.codec.context;
+    the VQ then ignores MISS samples: they are filled with their block's mean hit values)."""
+    indices: str = "static"
+    """Index streams: 'static' (one memoryless model of the symbol counts) or 'context'
+    (conditioned on neighbouring blocks' indices, lftools.codec.context; ANS only)."""
 
     def __post_init__(self):
         object.__setattr__(self, "block", block_spec(self.block))
         if int(self.codewords) < 0:
             raise ValueError("codewords must be >= 0")
+        if self.coverage not in COVERAGES or self.indices not in INDEX_MODELS:
+            raise ValueError(f"coverage must be one of {COVERAGES} and indices one of {INDEX_MODELS}, "
+                             f"got {self.coverage!r}, {self.indices!r}")
+        if self.coverage == "stream" and self.block.depth == "side":
+            raise ValueError("coverage 'stream' needs depth in the vector (side depth is lossless already)")
+        if self.indices == "context" and self.coder != "ans":
+            raise ValueError(f"indices 'context' are ANS-coded; coder {self.coder!r} does not apply")
 
     def to_dict(self) -> dict:
         return {"block": self.block.to_dict(), "codewords": int(self.codewords), "quantizer": self.quantizer,
                 "params": dict(self.params), "weights": dict(self.weights), "search": self.search,
-                "coder": self.coder, "codebook_coder": self.codebook_coder, "seed": int(self.seed), "depth_top": DEPTH_TOP, "miss_threshold": MISS_THRESHOLD}
+                "coder": self.coder, "codebook_coder": self.codebook_coder, "seed": int(self.seed), "depth_top": DEPTH_TOP, "miss_threshold": MISS_THRESHOLD,
+                "coverage": self.coverage, "indices": self.indices}
 
     @classmethod
     def from_dict(cls, d: dict) -> "Codec":
-        keys = ("block", "codewords", "quantizer", "params", "weights", "search", "coder", "codebook_coder", "seed")
+        keys = ("block", "codewords", "quantizer", "params", "weights", "search", "coder", "codebook_coder", "seed",
+                "coverage", "indices")
         return cls(**{k: d[k] for k in keys if k in d})
 
 
@@ -97,6 +121,7 @@ class CompressedSlab:
     skip: bytes = b""
     index: bytes = b""
     side_depth: bytes = b""
+    coverage: bytes = b""  # the lossless coverage stream (codec coverage 'stream'; replaces skip)
 
     @property
     def coded(self) -> int:
@@ -114,6 +139,7 @@ class CompressedModel:
     counts_blob: bytes = b""
     stats: dict = field(default_factory=dict)
     quantizer: object = None  # the fitted quantizer, in memory after compress_model only
+    coverage_blob: bytes = b""  # the coverage streams' model (codec coverage 'stream')
 
     @property
     def raw(self) -> bool:
@@ -128,12 +154,13 @@ class CompressedModel:
         return 0 if self.codebook is None else len(self.codebook)
 
     def stored_bytes(self) -> dict:
-        """Bytes stored per part (what the table reports as coded sizes)."""
+        """Bytes stored per part (what the table reports as coded sizes); "skip" is the
+        coverage: the skip maps, or the coverage streams and their model that replace them."""
         if self.raw:
             raw = sum(sf.fields.ambient.nbytes + sf.fields.diffuse.nbytes + sf.fields.depth.nbytes for sf in self.slabs.values())
             return {"raw": raw, "codebook": 0, "tree": 0, "counts": 0, "skip": 0, "index": 0, "side": 0}
         return {"raw": 0, "codebook": len(self.codebook_blob), "tree": len(self.tree_blob), "counts": len(self.counts_blob),
-                "skip": sum(len(s.skip) for s in self.slabs.values()), "index": sum(len(s.index) for s in self.slabs.values()),
+                "skip": sum(len(s.skip) + len(s.coverage) for s in self.slabs.values()) + len(self.coverage_blob), "index": sum(len(s.index) for s in self.slabs.values()),
                 "side": sum(len(s.side_depth) for s in self.slabs.values())}
 
 
@@ -177,8 +204,9 @@ def compress_model(mf: ModelFields, codec: Codec = Codec(), *, progress=None, fi
         return cm
     codec = clamp_block(codec, mf)
     spec, kind = codec.block, mf.diffuse_kind
+    lossless = codec.coverage == "stream"
     say("blocks")
-    blocks = {n: slab_to_blocks(sf, spec) for n, sf in mf.slabs.items()}
+    blocks = {n: slab_to_blocks(sf, spec, fill_depth=lossless) for n, sf in mf.slabs.items()}
     X = np.concatenate([b.vectors[~b.empty] for b in blocks.values()]) if blocks else np.zeros((0, spec.dim(kind)), np.uint8)
     w = channel_weights(spec, kind, codec.weights)
     say("train")
@@ -193,24 +221,20 @@ def compress_model(mf: ModelFields, codec: Codec = Codec(), *, progress=None, fi
     idx = vq.transform(X, search=codec.search) if len(X) else np.zeros(0, np.int64)
     codebook = vq.codebook_
     repair = None
-    if spec.depth == "vector":
+    if spec.depth == "vector" and not lossless:
         codebook, idx, repair = enforce_coverage(X, idx, codebook, spec.samples, spec.channels(kind), w)
     codebook = canonical_codebook(codebook, spec, kind)
-    K = len(codebook)
-    counts = symbol_counts(idx, K)
-    coder = get_coder(codec.coder)
-    slabs, pos = {}, 0
+    slabs, parts, pos = {}, {}, 0
     for n, b in blocks.items():
         m = int((~b.empty).sum())
-        cs = CompressedSlab(_shell(mf.slabs[n]), tuple(b.grid), len(b.empty), int(b.empty.sum()),
-                            skip=zstd_compress(np.packbits(b.empty).tobytes()),
-                            index=coder.encode(idx[pos:pos + m], counts))
+        slabs[n] = CompressedSlab(_shell(mf.slabs[n]), tuple(b.grid), len(b.empty), int(b.empty.sum()))
         if spec.depth == "side":
-            cs.side_depth = zstd_compress(np.ascontiguousarray(b.side_depth).tobytes())
-        slabs[n] = cs
+            slabs[n].side_depth = zstd_compress(np.ascontiguousarray(b.side_depth).tobytes())
+        parts[n] = (idx[pos:pos + m], b.empty.reshape(b.grid))
         pos += m
     cm = CompressedModel(_meta(mf), codec, slabs, codebook, pack_array(codebook, codec.codebook_coder, groups=spec.channels(kind)),
-                         zstd_compress(vq.tree_shape_.astype("<u4").tobytes()), pack_counts(counts))
+                         zstd_compress(vq.tree_shape_.astype("<u4").tobytes()))
+    code_streams(cm, parts, {n: sf.hit for n, sf in mf.slabs.items()})
     encode_s = time.perf_counter() - t0
     say("verify")
     t0 = time.perf_counter()
@@ -218,11 +242,54 @@ def compress_model(mf: ModelFields, codec: Codec = Codec(), *, progress=None, fi
     decode_s = time.perf_counter() - t0
     cm.stats = {"train_s": train_s, "encode_s": encode_s, "decode_s": decode_s, "vectors": int(sum(len(b.empty) for b in blocks.values())),
                 "empty_blocks": int(sum(b.empty.sum() for b in blocks.values())), "coded_vectors": int(len(X)),
-                "codewords_trained": int(vq.n_codewords_), "entropy_bits": entropy_bits(counts),
+                "codewords_trained": int(vq.n_codewords_), "entropy_bits": entropy_bits(symbol_counts(idx, len(codebook))),
                 "tree_depth": int(vq.depth_), "coverage_repair": repair.to_dict() if repair else None,
                 **field_psnr(mf, dec)}
     cm.quantizer = vq  # in memory only (not stored): lets a sweep reuse the training
     return cm
+
+
+def code_streams(cm: CompressedModel, parts: dict, hits: dict) -> None:
+    """Entropy-code a `vq` model's streams into `cm` (its slabs' skip or coverage and index
+    streams, its index and coverage models), as its codec says. parts: slab → (indices of
+    the non-empty blocks in block order, empty (grid) bool); hits: slab → (Ns, Nt, Nu, Nv)
+    bool hit mask (read with coverage 'stream')."""
+    from lftools.codec import context
+
+    K, codec = cm.codewords, cm.codec
+    if codec.coverage == "stream":
+        cov = context.ContextModel.empty(np.array([0, 0]))
+        block = block_axes(codec.block.shape)
+        for n in parts:
+            context.coverage_counts(hits[n], block, cov)
+        cm.coverage_blob = cov.pack(context.COVERAGE_TABLES)
+        for n in parts:
+            cm.slabs[n].coverage = context.encode_coverage_stream(hits[n], block, cov)
+    else:
+        for n, (_, empty) in parts.items():
+            cm.slabs[n].skip = zstd_compress(np.packbits(empty.reshape(-1)).tobytes())
+    if codec.indices == "context":
+        model = context.ContextModel.empty(index_groups(cm))
+        for idx, empty in parts.values():
+            context.index_counts(idx, empty, model)
+        cm.counts_blob = model.pack(context.INDEX_TABLES)
+        for n, (idx, empty) in parts.items():
+            cm.slabs[n].index = context.encode_index_stream(idx, empty, model)
+    else:
+        counts = symbol_counts(np.concatenate([p[0] for p in parts.values()]) if parts else np.zeros(0, np.int64), K)
+        coder = get_coder(codec.coder)
+        cm.counts_blob = pack_counts(counts)
+        for n, (idx, _) in parts.items():
+            cm.slabs[n].index = coder.encode(idx, counts)
+
+
+def index_groups(cm: CompressedModel) -> np.ndarray:
+    """(G + 1,) bounds of the codebook's groups for context-coded indices: the subtrees of the
+    root's children in the stored tree shape (lftools.codec.context.tree_groups)."""
+    from lftools.codec.context import tree_groups
+
+    tree = np.frombuffer(zstd_decompress(cm.tree_blob, limit=4 * (2 * max(cm.codewords, 1) + 1)), "<u4")
+    return tree_groups(tree.astype(np.int64), cm.codewords)
 
 
 def clamp_block(codec: Codec, mf: ModelFields) -> Codec:
@@ -287,11 +354,8 @@ def decode_model(cm: CompressedModel) -> ModelFields:
     if dim != spec.dim(kind):
         raise DecodeError(f"codebook: vectors of {dim} bytes, the codec's block makes {spec.dim(kind)}")
     coded = sum(cs.coded for cs in cm.slabs.values())
-    counts = _stream("index_model", unpack_counts, cm.counts_blob, K)
-    if int(counts.sum()) != coded:
-        raise DecodeError(f"index_model: counts {int(counts.sum())} symbols, the slabs code {coded} blocks")
-    coder = get_coder(cm.codec.coder)
-    seen = np.zeros(K, np.int64)
+    index_stream, seen = _index_decoder(cm, coded)
+    coverage_stream = _coverage_decoder(cm)
     for n, cs in cm.slabs.items():
         sf, where = cs.fields, f"slabs/{n}"
         grid = block_grid(sf.slab.shape, spec)
@@ -301,16 +365,22 @@ def decode_model(cm: CompressedModel) -> ModelFields:
         item = 1 if sf.depth_bits <= 8 else 2
         _stream(where, check_allocation, cs.blocks * dim, "block vectors")
         _stream(where, check_allocation, sf.slab.rays * 3, "decoded ambient")
-        bits = np.unpackbits(np.frombuffer(_stream(f"{where}/skip", zstd_decompress, cs.skip, (cs.blocks + 7) // 8), np.uint8))
-        if bits[cs.blocks:].any():
-            raise DecodeError(f"{where}/skip: bits set past its {cs.blocks} blocks")
-        empty = bits[:cs.blocks].astype(bool)
+        hit = None
+        if coverage_stream is None:
+            bits = np.unpackbits(np.frombuffer(_stream(f"{where}/skip", zstd_decompress, cs.skip, (cs.blocks + 7) // 8), np.uint8))
+            if bits[cs.blocks:].any():
+                raise DecodeError(f"{where}/skip: bits set past its {cs.blocks} blocks")
+            empty = bits[:cs.blocks].astype(bool)
+        else:
+            hit, empty = _stream(f"{where}/coverage", coverage_stream, cs.coverage, sf.slab.shape)
         if int(empty.sum()) != cs.empty:
-            raise DecodeError(f"{where}/skip: {int(empty.sum())} empty blocks, the slab says {cs.empty}")
-        idx = _stream(f"{where}/index", coder.decode, cs.index, cs.coded, counts)
+            raise DecodeError(f"{where}/{'skip' if hit is None else 'coverage'}: {int(empty.sum())} empty blocks, "
+                              f"the slab says {cs.empty}")
+        idx = _stream(f"{where}/index", index_stream, cs.index, empty.reshape(grid))
         if len(idx) and (idx.min() < 0 or idx.max() >= K):
             raise DecodeError(f"{where}/index: index {idx.max()} outside the codebook ({K})")
-        seen += np.bincount(idx, minlength=K)
+        if seen is not None:
+            seen += np.bincount(idx, minlength=K)
         vec = np.empty((cs.blocks, dim), np.uint8)
         vec[empty] = empty_vector(spec, kind)
         vec[~empty] = cm.codebook[idx]
@@ -321,11 +391,47 @@ def decode_model(cm: CompressedModel) -> ModelFields:
                 np.uint8 if item == 1 else np.uint16)
             if int(side.max(initial=0)) > sf.depth_miss:
                 raise DecodeError(f"{where}/side_depth: depth code {int(side.max())} beyond the miss code {sf.depth_miss}")
-        a, d, z = from_blocks(vec, cs.grid, sf.slab.shape, spec, kind, sf.depth_miss, side_depth=side)
+        a, d, z = from_blocks(vec, cs.grid, sf.slab.shape, spec, kind, sf.depth_miss, side_depth=side, hit=hit)
         mf.slabs[n] = _shell(sf, (a, d, z))
-    if (seen != counts).any():
+    if seen is not None and (seen != _stream("index_model", unpack_counts, cm.counts_blob, K)).any():
         raise DecodeError("index_model: the frequency table is not the symbol counts of the index streams")
     return mf
+
+
+def _index_decoder(cm: CompressedModel, coded: int):
+    """(decode(data, empty grid) → indices of the non-empty blocks, symbol counts to check
+    against, or None) of a `vq` model's index streams; `coded` the blocks they code. A
+    static model must count `coded` symbols; a context model's counts are its own."""
+    from lftools.codec import context
+
+    K = cm.codewords
+    if cm.codec.indices == "context":
+        bounds = _stream("tree_shape", index_groups, cm)
+        model = _stream("index_model", context.ContextModel.unpack, cm.counts_blob, bounds, context.INDEX_TABLES)
+        if int(model.mode_counts.sum()) != coded:
+            raise DecodeError(f"index_model: counts {int(model.mode_counts.sum())} modes, the slabs code {coded} blocks")
+        return (lambda data, empty: context.decode_index_stream(data, empty, model)), None
+    counts = _stream("index_model", unpack_counts, cm.counts_blob, K)
+    if int(counts.sum()) != coded:
+        raise DecodeError(f"index_model: counts {int(counts.sum())} symbols, the slabs code {coded} blocks")
+    coder = get_coder(cm.codec.coder)
+    return (lambda data, empty: coder.decode(data, int((~empty).sum()), counts)), np.zeros(K, np.int64)
+
+
+def _coverage_decoder(cm: CompressedModel):
+    """decode(data, slab shape) → (hit (Ns, Nt, Nu, Nv) bool, empty blocks (blocks,) bool) of a
+    model whose coverage is coded in streams; None for coverage 'vq' (skip maps)."""
+    from lftools.codec import context
+
+    if cm.codec.coverage != "stream":
+        return None
+    model = _stream("coverage_model", context.ContextModel.unpack, cm.coverage_blob, np.array([0, 0]), context.COVERAGE_TABLES)
+    block = block_axes(cm.codec.block.shape)
+
+    def decode(data, shape):
+        hit = context.decode_coverage_stream(data, shape, block, model)
+        return hit, (context.block_classes(hit, block) == 0).reshape(-1)
+    return decode
 
 
 def _psnr(err2: float, peak: float) -> float:
@@ -403,8 +509,15 @@ def write_compressed(path, cf: CompressedFields) -> None:
                       axes="codeword, component (s,t,u,v,c order within the block)", units="vector-space uint8")
                 _blob(g, "tree_shape", cm.tree_blob, "zstd", dtype="<u4",
                       meaning="children per node in depth-first preorder; leaves in that order are codewords")
-                _blob(g, "index_model", cm.counts_blob, "varint+zstd", alphabet=cm.codewords,
-                      meaning="symbol counts of the index streams of all slabs")
+                if cm.codec.indices == "context":
+                    _blob(g, "index_model", cm.counts_blob, "varint+zstd", alphabet=cm.codewords,
+                          tables=",".join(INDEX_TABLES), meaning="symbol counts per context of the index streams of all slabs")
+                else:
+                    _blob(g, "index_model", cm.counts_blob, "varint+zstd", alphabet=cm.codewords,
+                          meaning="symbol counts of the index streams of all slabs")
+                if cm.codec.coverage == "stream":
+                    _blob(g, "coverage_model", cm.coverage_blob, "varint+zstd", tables=",".join(COVERAGE_TABLES),
+                          meaning="symbol counts per context of the coverage streams of all slabs")
             sg = g.create_group("slabs")
             for sname, cs in cm.slabs.items():
                 h = sg.create_group(sname)
@@ -419,9 +532,13 @@ def write_compressed(path, cf: CompressedFields) -> None:
                 h.attrs["grid"] = np.asarray(cs.grid, np.int64)
                 h.attrs["blocks"] = cs.blocks
                 h.attrs["empty_blocks"] = cs.empty
-                _blob(h, "skip", cs.skip, "zstd(packbits)", count=cs.blocks, axes="block (C order over grid s,t,u,v)")
-                _blob(h, "index", cs.index, cm.codec.coder, symbols=cs.coded, word="<u4",
-                      axes="non-empty block (C order over grid)")
+                if cm.codec.coverage == "stream":
+                    _blob(h, "coverage", cs.coverage, "context-ans", count=cs.blocks, word="<u4",
+                          axes="block classes, then rays of mixed blocks, by wavefront")
+                else:
+                    _blob(h, "skip", cs.skip, "zstd(packbits)", count=cs.blocks, axes="block (C order over grid s,t,u,v)")
+                _blob(h, "index", cs.index, "context-ans" if cm.codec.indices == "context" else cm.codec.coder,
+                      symbols=cs.coded, word="<u4", axes="non-empty block (C order over grid)")
                 if cm.codec.block.depth == "side":
                     _blob(h, "side_depth", cs.side_depth, "zstd", dtype="<u1" if cs.fields.depth_bits <= 8 else "<u2",
                           axes="s,t,u,v")
@@ -462,6 +579,8 @@ def read_compressed(path) -> CompressedFields:
                 cm.codebook_blob, _ = r.blob(g, "codebook")
                 cm.tree_blob, _ = r.blob(g, "tree_shape")
                 cm.counts_blob, _ = r.blob(g, "index_model")
+                if codec.coverage == "stream":
+                    cm.coverage_blob, _ = r.blob(g, "coverage_model")
                 with r.at(r.path(g, "codebook")):
                     check_allocation(k * dim, "codebook")
                     try:
@@ -481,13 +600,17 @@ def read_compressed(path) -> CompressedFields:
                     raise r.error(r.path(h), f"attributes grid {grid} and blocks {blocks}: the slab's shape and the block "
                                              f"make grid {want}, {int(np.prod(want))} blocks")
                 empty = r.attr(h, "empty_blocks", int, lo=0, hi=blocks)
-                skip, skip_ds = r.blob(h, "skip")
+                cover, cover_ds = r.blob(h, "coverage" if codec.coverage == "stream" else "skip")
                 index, index_ds = r.blob(h, "index")
-                for ds, key, want_n in ((skip_ds, "count", blocks), (index_ds, "symbols", blocks - empty)):
+                for ds, key, want_n in ((cover_ds, "count", blocks), (index_ds, "symbols", blocks - empty)):
                     got = r.attr(ds, key, int, optional=True, default=want_n)
                     if got != want_n:
                         raise r.error(r.path(ds), f"attribute {key}: {got}, the slab's blocks make {want_n}")
-                cs = CompressedSlab(SlabFields(slab, None, None, None, **depth), grid, blocks, empty, skip, index)
+                cs = CompressedSlab(SlabFields(slab, None, None, None, **depth), grid, blocks, empty, index=index)
+                if codec.coverage == "stream":
+                    cs.coverage = cover
+                else:
+                    cs.skip = cover
                 if codec.block.depth == "side":
                     cs.side_depth, _ = r.blob(h, "side_depth")
                 cm.slabs[sname] = cs

@@ -228,7 +228,7 @@ CONFIG_KEYS = {  # the keys of each stage's saved *.config.json "config" (commit
                "animation_width"],
     "verify": ["scene", "fields", "compressed", "output", "interp", "engine", "frames", "sheets", "table", "page", "charts"],
     "compress": ["fields", "output", "table", "scene", "models", "block", "codewords", "quantizer", "search", "coder",
-                 "depth_weight", "train_size", "beam", "seed", "workers"],
+                 "depth_weight", "train_size", "beam", "seed", "workers", "coverage", "indices"],
     "plan": ["scene", "output", "scene_out", "target_psnr", "max_mb", "rounds"],
     "stability": ["output", "sweeps", "resolution", "engine"],
     "bench": ["output", "scene", "fields", "compressed", "work", "sections", "frames", "repeat", "rd_sweep", "rd_codewords",
