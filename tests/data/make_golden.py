@@ -4,7 +4,8 @@
 
 tests/data/fields_vN.h5 (a 1.0 × 0.5 × 0.25 m box, six slabs, 4×4 uv, 2×2 st) and
 tests/data/compressed_vN.h5 (a 0.1 m sphere, slabs +x and -z at K = 8, and +y raw; 4×4 uv,
-2×2 st), N the version this lftools writes. A file that exists is never rewritten: it is the
+2×2 st; from version 3 the sphere with its coverage in streams and context-coded indices),
+N the version this lftools writes. A file that exists is never rewritten: it is the
 frozen example of its version, and the tests check that it keeps opening and decoding to
 the digest recorded when it was made (printed here). Procedural meshes, seeded codecs.
 """
@@ -52,7 +53,8 @@ def main() -> None:
         ball = {"kind": "sphere", "radius": 0.1}
         fields = Fields({"Ball": bake("Ball", ball, ("+x", "-z")), "Raw": bake("Raw", ball, ("+y",))}, scene_name="golden",
                         attrs={"ambient": np.array([0.2, 0.2, 0.2]), "scene_file": "golden.toml"})
-        write_compressed(out, compress_fields(fields, {"Ball": Codec("80", 8), "Raw": Codec("80", 0)}))
+        ball_codec = Codec("80", 8, coverage="stream", indices="context") if COMPRESSED_VERSION >= 3 else Codec("80", 8)
+        write_compressed(out, compress_fields(fields, {"Ball": ball_codec, "Raw": Codec("80", 0)}))
         print(out.name, digest(decode_compressed(out)))
 
 

@@ -1,0 +1,96 @@
+"""Compressed container version 3: lossless coverage streams and context-coded indices.
+
+Against independent answers: the coverage decodes to the baked hit flags exactly (with no
+coverage repair); context-coded indices decode to the very fields the static coder gives
+for the same training; the file is byte-deterministic; damage is a one-line error."""
+import zlib
+
+import h5py
+import numpy as np
+import pytest
+
+from lftools.codec.container import Codec, compress_fields, compress_model, decode_compressed, decode_model, write_compressed
+from lftools.containers import seal
+from lftools.fields.container import ContainerError, Fields
+
+from test_compressed import baked
+
+
+@pytest.fixture(scope="module")
+def fields():
+    models = {"Ball": baked(), "Flat": baked("Flat", kind="plane", slabs=("+z",), uv=(16, 8), st=(1, 1))}
+    return Fields(models=models, scene_name="tiny", attrs={"ambient": np.array([0.1, 0.2, 0.3])})
+
+
+def codecs(**kw):
+    return {"Ball": Codec("80", 32, **kw), "Flat": Codec("20", 8, **kw)}
+
+
+@pytest.fixture(scope="module")
+def both(tmp_path_factory, fields):
+    cf = compress_fields(fields, codecs(coverage="stream", indices="context"))
+    path = tmp_path_factory.mktemp("v3") / "both.h5"
+    write_compressed(path, cf)
+    return path, cf
+
+
+def test_lossless_coverage_is_the_baked_coverage_without_repair(both, fields):
+    path, cf = both
+    dec = decode_compressed(path)
+    for n, mf in fields.models.items():
+        assert cf.models[n].stats["coverage_repair"] is None
+        for s, sf in mf.slabs.items():
+            d = dec.models[n].slabs[s]
+            np.testing.assert_array_equal(d.hit, sf.hit)
+            assert (d.ambient[~d.hit] == 0).all() and (d.diffuse[~d.hit] == 0).all()
+            m = decode_model(cf.models[n]).slabs[s]
+            for k in ("ambient", "diffuse", "depth"):
+                np.testing.assert_array_equal(getattr(d, k), getattr(m, k))
+
+
+@pytest.mark.parametrize("coverage", ["vq", "stream"])
+def test_context_indices_decode_to_what_the_static_coder_gives(fields, coverage):
+    for n, mf in fields.models.items():
+        static = compress_model(mf, codecs(coverage=coverage)[n])
+        ctx = compress_model(mf, codecs(coverage=coverage, indices="context")[n], fitted=static.quantizer)
+        a, b = decode_model(static), decode_model(ctx)
+        for s in mf.slabs:
+            for k in ("ambient", "diffuse", "depth"):
+                np.testing.assert_array_equal(getattr(a.slabs[s], k), getattr(b.slabs[s], k))
+
+
+def test_version_3_file_is_byte_deterministic(both, fields, tmp_path):
+    path, cf = both
+    again = tmp_path / "again.h5"
+    write_compressed(again, compress_fields(fields, codecs(coverage="stream", indices="context")))
+    assert again.read_bytes() == path.read_bytes()
+    with h5py.File(path, "r") as f:
+        assert f.attrs["version"] == 3
+        g = f["models/Ball"]
+        assert "coverage_model" in g and "coverage" in g["slabs/+x"] and "skip" not in g["slabs/+x"]
+        assert g["slabs/+x/index"].attrs["codec"] == "context-ans"
+
+
+@pytest.mark.parametrize("stream", ["coverage", "index"])
+def test_a_damaged_stream_is_a_one_line_error(both, tmp_path, stream):
+    path, _ = both
+    bad = tmp_path / "bad.h5"
+    bad.write_bytes(path.read_bytes())
+    name = f"models/Ball/slabs/+x/{stream}"
+    with h5py.File(bad, "r+") as f:  # the stream cut by one word, its CRC-32 and the file's checksum made to match
+        cut, attrs = f[name][()][:-4], dict(f[name].attrs)
+        del f[name]
+        ds = f.create_dataset(name, data=cut)
+        ds.attrs.update({**attrs, "crc32": zlib.crc32(cut.tobytes())})
+    seal(bad)
+    with pytest.raises(ContainerError, match=rf"^bad.h5: models/Ball/slabs/\+x/{stream}: {stream} stream: [^\n]*$"):
+        decode_compressed(bad)
+
+
+def test_codec_combinations_that_cannot_work_are_refused():
+    with pytest.raises(ValueError, match="side depth"):
+        Codec("16", 8, coverage="stream")
+    with pytest.raises(ValueError, match="ANS"):
+        Codec("80", 8, indices="context", coder="range")
+    with pytest.raises(ValueError, match="coverage must be"):
+        Codec("80", 8, coverage="lossless")
