@@ -336,35 +336,22 @@ def _stream(where: str, decode, *args):
         raise DecodeError(f"{where}: {e}") from None
 
 
-def decode_model(cm: CompressedModel) -> ModelFields:
-    """The model's (quantised) fields, as lftools.fields.container.ModelFields.
-
-    Every size is checked before it is used: a slab's grid, block and empty-block counts
-    against its shape and its skip map, the symbols of every index stream against the
-    frequency table (which must be the streams' own symbol counts), every decoded length
-    against what it must be, every stream consumed exactly (lftools.codec.entropy). A
-    mismatch raises DecodeError naming the stream (``slabs/+z/index: ...``)."""
-    mf = replace(cm.meta, slabs={})
-    if cm.raw:
-        for n, cs in cm.slabs.items():
-            mf.slabs[n] = cs.fields
-        return mf
-    spec, kind = cm.codec.block, cm.meta.diffuse_kind
-    K, dim = cm.codebook.shape
-    if dim != spec.dim(kind):
-        raise DecodeError(f"codebook: vectors of {dim} bytes, the codec's block makes {spec.dim(kind)}")
-    coded = sum(cs.coded for cs in cm.slabs.values())
-    index_stream, seen = _index_decoder(cm, coded)
+def decode_streams(cm: CompressedModel) -> dict:
+    """slab → (indices of its non-empty blocks in block order, empty (blocks,) bool, hit mask
+    (Ns, Nt, Nu, Nv) bool or None) of a `vq` model: its skip or coverage and index streams
+    decoded, every size checked (a slab's grid, block and empty-block counts against its
+    shape, the symbols of the index streams against the index model, which must be their own
+    symbol counts, every stream consumed exactly); a mismatch raises DecodeError."""
+    K = cm.codewords
+    index_stream, seen = _index_decoder(cm, sum(cs.coded for cs in cm.slabs.values()))
     coverage_stream = _coverage_decoder(cm)
+    out = {}
     for n, cs in cm.slabs.items():
         sf, where = cs.fields, f"slabs/{n}"
-        grid = block_grid(sf.slab.shape, spec)
+        grid = block_grid(sf.slab.shape, cm.codec.block)
         if tuple(cs.grid) != grid or cs.blocks != int(np.prod(grid)) or not 0 <= cs.empty <= cs.blocks:
             raise DecodeError(f"{where}: grid {tuple(cs.grid)}, {cs.blocks} blocks, {cs.empty} empty; the slab's "
                              f"shape and the block make grid {grid}, {int(np.prod(grid))} blocks")
-        item = 1 if sf.depth_bits <= 8 else 2
-        _stream(where, check_allocation, cs.blocks * dim, "block vectors")
-        _stream(where, check_allocation, sf.slab.rays * 3, "decoded ambient")
         hit = None
         if coverage_stream is None:
             bits = np.unpackbits(np.frombuffer(_stream(f"{where}/skip", zstd_decompress, cs.skip, (cs.blocks + 7) // 8), np.uint8))
@@ -381,6 +368,34 @@ def decode_model(cm: CompressedModel) -> ModelFields:
             raise DecodeError(f"{where}/index: index {idx.max()} outside the codebook ({K})")
         if seen is not None:
             seen += np.bincount(idx, minlength=K)
+        out[n] = (idx, empty, hit)
+    if seen is not None and (seen != _stream("index_model", unpack_counts, cm.counts_blob, K)).any():
+        raise DecodeError("index_model: the frequency table is not the symbol counts of the index streams")
+    return out
+
+
+def decode_model(cm: CompressedModel) -> ModelFields:
+    """The model's (quantised) fields, as lftools.fields.container.ModelFields.
+
+    Every size is checked before it is used (`decode_streams`; the decoded arrays against
+    lftools.containers.check_allocation). A mismatch raises DecodeError naming the stream
+    (``slabs/+z/index: ...``)."""
+    mf = replace(cm.meta, slabs={})
+    if cm.raw:
+        for n, cs in cm.slabs.items():
+            mf.slabs[n] = cs.fields
+        return mf
+    spec, kind = cm.codec.block, cm.meta.diffuse_kind
+    K, dim = cm.codebook.shape
+    if dim != spec.dim(kind):
+        raise DecodeError(f"codebook: vectors of {dim} bytes, the codec's block makes {spec.dim(kind)}")
+    for n, cs in cm.slabs.items():
+        _stream(f"slabs/{n}", check_allocation, cs.blocks * dim, "block vectors")
+        _stream(f"slabs/{n}", check_allocation, cs.fields.slab.rays * 3, "decoded ambient")
+    for n, (idx, empty, hit) in decode_streams(cm).items():
+        cs = cm.slabs[n]
+        sf, where = cs.fields, f"slabs/{n}"
+        item = 1 if sf.depth_bits <= 8 else 2
         vec = np.empty((cs.blocks, dim), np.uint8)
         vec[empty] = empty_vector(spec, kind)
         vec[~empty] = cm.codebook[idx]
@@ -393,8 +408,6 @@ def decode_model(cm: CompressedModel) -> ModelFields:
                 raise DecodeError(f"{where}/side_depth: depth code {int(side.max())} beyond the miss code {sf.depth_miss}")
         a, d, z = from_blocks(vec, cs.grid, sf.slab.shape, spec, kind, sf.depth_miss, side_depth=side, hit=hit)
         mf.slabs[n] = _shell(sf, (a, d, z))
-    if seen is not None and (seen != _stream("index_model", unpack_counts, cm.counts_blob, K)).any():
-        raise DecodeError("index_model: the frequency table is not the symbol counts of the index streams")
     return mf
 
 
