@@ -191,14 +191,15 @@ def model_row(cm, *, rendered_psnr: float | None = None) -> dict:
     fixed_bits = coded * index_bits(k) + (vectors if empty else 0)
     if cm.codec.block.depth == "side":
         fixed_bits += rays * 8 * (1 if first.depth_bits <= 8 else 2)
-    counts = unpack_counts(cm.counts_blob, k)
+    # H0 of the indices: from the static model's counts, or as compress measured it (a context model's tables are not the counts)
+    h0 = entropy_bits(unpack_counts(cm.counts_blob, k)) if cm.codec.indices == "static" else st.get("entropy_bits")
     total = k * dim + fixed_bits / 8
     total_coded = b["codebook"] + b["tree"] + b["counts"] + b["skip"] + b["index"] + b["side"]
     rep = st.get("coverage_repair") or {}
     row.update(dim=dim, codewords=k, codebook_mb=k * dim / MB, index_mb=fixed_bits / 8 / MB, total_mb=total / MB,
                rate=raw / total, index_coded_mb=(b["index"] + b["skip"]) / MB, model_mb=(b["counts"] + b["tree"]) / MB,
                total_coded_mb=total_coded / MB, rate_coded=raw / total_coded,
-               bits_per_index=8 * b["index"] / coded if coded else None, entropy_bits=entropy_bits(counts),
+               bits_per_index=8 * b["index"] / coded if coded else None, entropy_bits=h0,
                empty_blocks=empty, vectors=vectors, codebook_coded_mb=b["codebook"] / MB, side_mb=b["side"] / MB,
                coverage_rechosen=rep.get("rechosen", 0))
     return row

@@ -94,3 +94,15 @@ def test_codec_combinations_that_cannot_work_are_refused():
         Codec("80", 8, indices="context", coder="range")
     with pytest.raises(ValueError, match="coverage must be"):
         Codec("80", 8, coverage="lossless")
+
+
+def test_table_reports_the_indices_entropy_and_the_coverage_bytes(both):
+    from lftools.codec.table import container_table
+
+    _, cf = both
+    rows = {r["object"]: r for r in container_table(cf)[:-1]}
+    for n, cm in cf.models.items():
+        b = cm.stored_bytes()
+        assert rows[n]["entropy_bits"] == cm.stats["entropy_bits"]
+        assert b["skip"] == sum(len(cs.coverage) for cs in cm.slabs.values()) + len(cm.coverage_blob)
+        assert rows[n]["total_coded_mb"] * 1e6 == pytest.approx(sum(v for k, v in b.items() if k != "raw"))
