@@ -3,7 +3,8 @@
 `blocks` cuts a slab's 5-channel rays into (bu, bv, bs, bt) block vectors and back
 (coverage repaired so a MISS never moves); `vq` is the tree-structured vector quantizer
 (scikit-learn estimator contract); `entropy` codes index streams with constriction;
-`container` compresses models, decodes them, and reads and writes the compressed container
+`context` codes coverage and index streams conditioned on their neighbours (container
+version 3); `container` compresses models, decodes them, and reads and writes the compressed container
 (`formats/compressed.md`); `compress` resolves every model's codec from the scene file and
 overrides and compresses all models in worker processes; `table` is the paper's Table 1
 accounting.
