@@ -58,7 +58,7 @@ def index_figures(cm, parts: dict) -> dict:
 def rendered_loss(scene, reference, variants: dict, frames=FRAMES, *, engine: str = "numba") -> dict:
     """label → {model: PSNR dB over the model's own pixels} of each variant's renders (Fields)
     against the renders of `reference` (Fields), frames `frames` pooled; plus 'scene': the
-    PSNR over every object pixel."""
+    mean over the frames of the PSNR over their object pixels."""
     from lftools.eval.compare import compare_frame, pool_frames
     from lftools.render.reference import RenderOptions, make_renderer
 
@@ -74,7 +74,7 @@ def rendered_loss(scene, reference, variants: dict, frames=FRAMES, *, engine: st
     out = {}
     for k, c in comps.items():
         p = pool_frames(c)
-        out[k] = {**p.model_psnr_db, "scene": p.psnr_objects}
+        out[k] = {**p.model_psnr_db, "scene": p.mean_psnr_db}
     return out
 
 
