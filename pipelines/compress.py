@@ -76,6 +76,10 @@ class Config:
     """Rate control: trainings a model at most during the search."""
     rate_train_size: int = 131072
     """Rate control: training sample of the search's trials (the choice is retrained on --train-size)."""
+    coverage: str = "vq"
+    """Hit flags: 'vq' (in the vectors, repaired exact, skip maps) or 'stream' (lossless context-coded streams)."""
+    indices: str = "static"
+    """Index streams: 'static' (memoryless) or 'context' (conditioned on neighbouring blocks' indices)."""
 
 
 def main(cfg: Config) -> int:
@@ -107,7 +111,7 @@ def main(cfg: Config) -> int:
               file=sys.stderr)
     codecs = resolve_codecs(fields, settings, block=cfg.block, codewords=cfg.codewords, quantizer=cfg.quantizer,
                             search=cfg.search, coder=cfg.coder, depth_weight=cfg.depth_weight, train_size=cfg.train_size,
-                            beam=cfg.beam, seed=cfg.seed)
+                            beam=cfg.beam, seed=cfg.seed, coverage=cfg.coverage, indices=cfg.indices)
     with progress(total=len(fields.models), desc="compress", unit="model") as bar:
         def report(name, status):
             bar.set_postfix_str(name if status is None else f"{name}: {status}")
