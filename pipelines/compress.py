@@ -80,6 +80,8 @@ class Config:
     """Hit flags: 'vq' (in the vectors, repaired exact, skip maps) or 'stream' (lossless context-coded streams)."""
     indices: str = "static"
     """Index streams: 'static' (memoryless) or 'context' (conditioned on neighbouring blocks' indices)."""
+    boundary_bits: int = 0
+    """Bits of the stored boundary codes (1-8; 0 = as baked); fewer bits requantize the distance, never the hit flags."""
 
 
 def main(cfg: Config) -> int:
@@ -111,7 +113,8 @@ def main(cfg: Config) -> int:
               file=sys.stderr)
     codecs = resolve_codecs(fields, settings, block=cfg.block, codewords=cfg.codewords, quantizer=cfg.quantizer,
                             search=cfg.search, coder=cfg.coder, depth_weight=cfg.depth_weight, train_size=cfg.train_size,
-                            beam=cfg.beam, seed=cfg.seed, coverage=cfg.coverage, indices=cfg.indices)
+                            beam=cfg.beam, seed=cfg.seed, coverage=cfg.coverage, indices=cfg.indices,
+                            boundary_bits=cfg.boundary_bits)
     with progress(total=len(fields.models), desc="compress", unit="model") as bar:
         def report(name, status):
             bar.set_postfix_str(name if status is None else f"{name}: {status}")

@@ -86,14 +86,15 @@ def _block(v: str):
 
 def resolve_codecs(fields: Fields, settings: dict, *, block=(), codewords=(), quantizer: str = "tree", search: str = "tree",
                    coder: str = "ans", depth_weight: float = 4.0, train_size: int = 524288, beam: int = 2,
-                   seed: int = 0, coverage: str = "vq", indices: str = "static") -> dict[str, Codec]:
+                   seed: int = 0, coverage: str = "vq", indices: str = "static", boundary_bits: int = 0) -> dict[str, Codec]:
     """Model name → Codec for every model of `fields`.
 
     settings: model name → CodecSettings (missing models: the defaults); block: items
     MODEL=SHAPE or SHAPE for all, SHAPE a preset (80, 20, 16) or bu,bv,bs,bt; codewords:
     items MODEL=K or K for all (0 = raw); the rest apply to every model (Codec;
     train_size and beam are tree-quantizer parameters, lftools.codec.vq.TreeVQ; coverage
-    'stream' applies to the models with depth in the vector)."""
+    'stream' applies to the models with depth in the vector; boundary_bits 0 keeps the
+    fields' boundary codes as they are)."""
     from lftools.codec.blocks import block_spec
     from lftools.scene.model import CodecSettings
 
@@ -112,7 +113,8 @@ def resolve_codecs(fields: Fields, settings: dict, *, block=(), codewords=(), qu
             codecs[n] = Codec(block=shape, codewords=k, quantizer=quantizer, search=search, coder=coder,
                               weights={"depth": float(depth_weight)}, seed=seed,
                               params={"train_size": int(train_size), "beam": int(beam)} if quantizer.startswith("tree") else {},
-                              coverage=coverage if block_spec(shape).depth == "vector" else "vq", indices=indices)
+                              coverage=coverage if block_spec(shape).depth == "vector" else "vq", indices=indices,
+                              boundary_bits=boundary_bits)
         except ValueError as e:
             raise ConfigError(f"model {n}: {e}") from None
     return codecs

@@ -89,6 +89,10 @@ class Codec:
     indices: str = "static"
     """Index streams: 'static' (one memoryless model of the symbol counts) or 'context'
     (conditioned on neighbouring blocks' indices, lftools.codec.context; ANS only)."""
+    boundary_bits: int = 0
+    """Bits of the boundary codes stored (1 … 8; 0 = as the fields have them). Fewer bits
+    requantize the distance (lftools.fields.boundary.requantize_boundary); the hit flags,
+    the codes' top bit, stay exact."""
 
     def __post_init__(self):
         object.__setattr__(self, "block", block_spec(self.block))
@@ -101,17 +105,19 @@ class Codec:
             raise ValueError("coverage 'stream' needs depth in the vector (side depth is lossless already)")
         if self.indices == "context" and self.coder != "ans":
             raise ValueError(f"indices 'context' are ANS-coded; coder {self.coder!r} does not apply")
+        if not 0 <= int(self.boundary_bits) <= 8:
+            raise ValueError(f"boundary_bits must be 0 (as the fields) or 1 … 8, got {self.boundary_bits!r}")
 
     def to_dict(self) -> dict:
         return {"block": self.block.to_dict(), "codewords": int(self.codewords), "quantizer": self.quantizer,
                 "params": dict(self.params), "weights": dict(self.weights), "search": self.search,
                 "coder": self.coder, "codebook_coder": self.codebook_coder, "seed": int(self.seed), "depth_top": DEPTH_TOP, "miss_threshold": MISS_THRESHOLD,
-                "coverage": self.coverage, "indices": self.indices}
+                "coverage": self.coverage, "indices": self.indices, "boundary_bits": int(self.boundary_bits)}
 
     @classmethod
     def from_dict(cls, d: dict) -> "Codec":
         keys = ("block", "codewords", "quantizer", "params", "weights", "search", "coder", "codebook_coder", "seed",
-                "coverage", "indices")
+                "coverage", "indices", "boundary_bits")
         return cls(**{k: d[k] for k in keys if k in d})
 
 
@@ -184,7 +190,7 @@ class CompressedFields:
 
 
 def _shell(sf: SlabFields, arrays=(None, None, None)) -> SlabFields:
-    """`sf`'s geometry, depth coding and boundary codes (stored losslessly: they are the
+    """`sf`'s geometry, depth coding and boundary codes (stored apart from the VQ: they are the
     silhouettes, which the VQ must not move) with `arrays` (ambient, diffuse, depth)."""
     return SlabFields(sf.slab, *arrays, depth_offset=sf.depth_offset, depth_scale=sf.depth_scale, depth_bits=sf.depth_bits,
                       boundary=sf.boundary, boundary_bits=sf.boundary_bits, boundary_radius_cells=sf.boundary_radius_cells)
@@ -207,6 +213,7 @@ def compress_model(mf: ModelFields, codec: Codec = Codec(), *, progress=None, fi
     from lftools.registry import make_quantizer
 
     say = progress or (lambda s: None)
+    mf = with_boundary_bits(mf, codec.boundary_bits)
     if codec.codewords == 0:
         slabs = {n: CompressedSlab(_shell(sf, (sf.ambient, sf.diffuse, sf.depth)), boundary=boundary_blob(sf))
                  for n, sf in mf.slabs.items()}
@@ -262,8 +269,22 @@ def compress_model(mf: ModelFields, codec: Codec = Codec(), *, progress=None, fi
     return cm
 
 
+def with_boundary_bits(mf: ModelFields, bits: int) -> ModelFields:
+    """`mf` with every slab's boundary codes of more than `bits` bits requantized to `bits`
+    (0: `mf` itself); slabs without codes, or with `bits` or fewer, as they are."""
+    from lftools.fields.boundary import requantize_boundary
+
+    if not bits or all(sf.boundary is None or sf.boundary_bits <= bits for sf in mf.slabs.values()):
+        return mf
+    slabs = {n: sf if sf.boundary is None or sf.boundary_bits <= bits else
+             replace(sf, boundary=requantize_boundary(sf.boundary, bits=sf.boundary_bits, to_bits=bits,
+                                                      radius_cells=sf.boundary_radius_cells), boundary_bits=bits)
+             for n, sf in mf.slabs.items()}
+    return replace(mf, slabs=slabs)
+
+
 def boundary_blob(sf: SlabFields) -> bytes:
-    """The slab's boundary codes, zstd (b"" without): lossless, since they are the silhouettes."""
+    """The slab's boundary codes, zstd (b"" without), apart from the VQ: they are the silhouettes."""
     return b"" if sf.boundary is None else zstd_compress(np.ascontiguousarray(sf.boundary, np.uint8).tobytes())
 
 
@@ -569,7 +590,7 @@ def write_compressed(path, cf: CompressedFields) -> None:
                 if cs.fields.boundary is not None:
                     _blob(h, "boundary", cs.boundary, "zstd",
                           bits=cs.fields.boundary_bits, radius_cells=cs.fields.boundary_radius_cells, axes="s,t,u,v",
-                          meaning="the fields container's boundary codes, losslessly")
+                          meaning="the fields container's boundary codes (requantized to `bits` where the codec asks fewer)")
                 if cm.raw:
                     for key in ("ambient", "diffuse", "depth"):
                         arr = getattr(cs.fields, key)

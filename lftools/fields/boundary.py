@@ -152,3 +152,12 @@ def dequantize_boundary(q: np.ndarray, *, bits: int = BOUNDARY_BITS, radius_cell
     levels = 1 << bits
     step = 2 * radius_cells / (levels - 1)
     return ((q.astype(np.float32) - (levels - 1) / 2) * step).astype(np.float32)
+
+
+def requantize_boundary(q: np.ndarray, *, bits: int, to_bits: int, radius_cells: float = BOUNDARY_RADIUS_CELLS) -> np.ndarray:
+    """`bits`-bit codes as `to_bits`-bit codes (to_bits <= bits) of the same clamp: each code's
+    distance requantized to the nearest coarser level. The sign, so the hit flag, is kept
+    (a hit's distance is at least half a step above 0). uint8."""
+    if not 1 <= to_bits <= bits:
+        raise ValueError(f"boundary codes of {bits} bits cannot become {to_bits} bits")
+    return quantize_boundary(dequantize_boundary(q, bits=bits, radius_cells=radius_cells), bits=to_bits, radius_cells=radius_cells)

@@ -122,3 +122,26 @@ def test_a_stream_codec_in_an_older_version_file_is_refused(both, tmp_path):
     with pytest.raises(ContainerError, match=r"old.h5: models/Ball: attribute codec: coverage 'stream', indices 'context' "
                                              r"in a version-3 file"):
         decode_compressed(bad)
+
+
+def test_fewer_boundary_bits_requantize_the_distance_never_the_hit_flags(fields, both, tmp_path):
+    """Codec.boundary_bits 5 on 8-bit codes: the file stores 5-bit codes (attribute bits),
+    the hit flags are the baked ones exactly and every distance is the baked one to within
+    half a 5-bit step; the stream is smaller than the 8-bit one."""
+    from lftools.fields.boundary import dequantize_boundary
+
+    path = tmp_path / "b5.h5"
+    write_compressed(path, compress_fields(fields, codecs(coverage="stream", indices="context", boundary_bits=5)))
+    dec = decode_compressed(path)
+    with h5py.File(path, "r") as f, h5py.File(both[0], "r") as g:
+        assert f["models/Ball/slabs/+x/boundary"].attrs["bits"] == 5
+        assert f["models/Ball/slabs/+x/boundary"].size < g["models/Ball/slabs/+x/boundary"].size
+    for n, mf in fields.models.items():
+        for s, sf in mf.slabs.items():
+            d = dec.models[n].slabs[s]
+            assert d.boundary_bits == 5 and sf.boundary_bits == 8
+            np.testing.assert_array_equal(d.boundary >= 16, sf.hit)
+            r = sf.boundary_radius_cells
+            err = np.abs(dequantize_boundary(d.boundary, bits=5, radius_cells=r) - dequantize_boundary(sf.boundary, bits=8, radius_cells=r))
+            assert err.max() <= r / 31 + 1e-6
+

@@ -3,7 +3,7 @@ import numpy as np
 import pytest
 
 from lftools.fields.bake import cast, raycasting_scene
-from lftools.fields.boundary import band_cells, bake_boundary, dequantize_boundary, quantize_boundary
+from lftools.fields.boundary import band_cells, bake_boundary, dequantize_boundary, quantize_boundary, requantize_boundary
 from lftools.fields.slabs import make_slabs, model_box
 from lftools.scene.meshes import load_mesh
 from lftools.scene.model import Model
@@ -126,3 +126,21 @@ def test_quantisation_rounds_within_half_a_step_inside_the_clamp(bits, radius):
     assert inside.sum() > 1000
     assert np.abs(back[inside] - x[inside]).max() <= step / 2 + 1e-6
     np.testing.assert_allclose(np.abs(back[np.abs(x) > radius]), radius, rtol=1e-6)  # the end codes are ±radius
+
+
+@pytest.mark.parametrize("bits,to_bits,radius", [(8, 6, 2.0), (8, 1, 2.0), (6, 4, 4.0), (8, 8, 2.0)])
+def test_requantised_codes_keep_the_sign_and_land_within_half_a_coarse_step(bits, to_bits, radius):
+    """Every code of `bits` bits (all of them, so none is left out) as a `to_bits`-bit code:
+    the hit flag (top bit) is unchanged, and its distance is the old one to within half a
+    coarse step, the sign-forced codes next to 0 included (they stand for ±half a step)."""
+    q = np.arange(1 << bits, dtype=np.uint8)
+    r = requantize_boundary(q, bits=bits, to_bits=to_bits, radius_cells=radius)
+    assert r.dtype == np.uint8 and int(r.max()) < (1 << to_bits)
+    np.testing.assert_array_equal(r >= (1 << (to_bits - 1)), q >= (1 << (bits - 1)))
+    step = 2 * radius / ((1 << to_bits) - 1)
+    d, back = dequantize_boundary(q, bits=bits, radius_cells=radius), dequantize_boundary(r, bits=to_bits, radius_cells=radius)
+    assert np.abs(back - d).max() <= step / 2 + 1e-6
+    if to_bits == bits:
+        np.testing.assert_array_equal(r, q)
+    with pytest.raises(ValueError, match="cannot become"):
+        requantize_boundary(q, bits=bits, to_bits=bits + 1, radius_cells=radius)
