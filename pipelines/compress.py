@@ -56,8 +56,8 @@ class Config:
     """Encoder search: 'tree' or 'full' (the exhaustive reference)."""
     coder: str = "ans"
     """Entropy coder of the index streams (lftools.codec.entropy.CODERS)."""
-    depth_weight: float = 4.0
-    """Distortion weight of depth against colour (lftools.codec.blocks.CHANNEL_WEIGHTS)."""
+    depth_weight: float = 8.0
+    """Distortion weight of depth against colour (lftools.codec.blocks.CHANNEL_WEIGHTS); 8 measured better rendered than 4 (README)."""
     train_size: int = 524288
     """Training sample of vectors per model (seeded)."""
     beam: int = 2
@@ -76,12 +76,12 @@ class Config:
     """Rate control: trainings a model at most during the search."""
     rate_train_size: int = 131072
     """Rate control: training sample of the search's trials (the choice is retrained on --train-size)."""
-    coverage: str = "vq"
-    """Hit flags: 'vq' (in the vectors, repaired exact, skip maps) or 'stream' (lossless context-coded streams)."""
-    indices: str = "static"
-    """Index streams: 'static' (memoryless) or 'context' (conditioned on neighbouring blocks' indices)."""
-    boundary_bits: int = 0
-    """Bits of the stored boundary codes (1-8; 0 = as baked); fewer bits requantize the distance, never the hit flags."""
+    coverage: str = "stream"
+    """Hit flags: 'stream' (lossless context-coded streams) or 'vq' (in the vectors, repaired exact, skip maps; container version 3's)."""
+    indices: str = "context"
+    """Index streams: 'context' (conditioned on neighbouring blocks' indices) or 'static' (memoryless; version 3's)."""
+    boundary_bits: int = 6
+    """Bits of the stored boundary codes (1-8; 0 = as baked); fewer bits requantize the distance, never the hit flags (6: README)."""
 
 
 def main(cfg: Config) -> int:

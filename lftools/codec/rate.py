@@ -42,7 +42,7 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 
-from lftools.codec.blocks import BlockSpec, empty_blocks
+from lftools.codec.blocks import BlockSpec, block_spec, empty_blocks
 from lftools.codec.container import Codec, CompressedFields, CompressedModel, clamp_block, compress_model, decode_model
 from lftools.codec.entropy import zstd_compress
 
@@ -331,7 +331,9 @@ def rate_control(fields, codecs: dict, scene, meshes, *, options: RateOptions = 
             return
         full = p["codec"].params.get("train_size")
         params = {**p["codec"].params, **({"train_size": int(min(ts, full) if full else ts)} if ts else {})}
-        running[pool.submit(_compress_one, n, replace(p["codec"], block=spec, codewords=int(k), params=params))] = n
+        coverage = p["codec"].coverage if block_spec(spec).depth == "vector" else "vq"  # side depth: exact coverage already
+        trial = replace(p["codec"], block=spec, codewords=int(k), params=params, coverage=coverage)
+        running[pool.submit(_compress_one, n, trial)] = n
 
     try:
         judge = Judge(scene_fields or fields, scene, meshes, options.frames)
