@@ -15,7 +15,8 @@ per question (below) and bench.config.json. Sections (``--sections``, all by def
 - ``render``: ms per 320×240 frame against rendered PSNR for every interpolation at re-baked
   uv/st resolutions, from the fields and from the compressed container (load time too);
   numba against numpy in the same run (the paper's coverage and pinhole lookups), and the
-  numpy reference in the [edges] modes (coverage auto, pinhole march) at uv x1, st x1; the numba engine against its frozen pre-[speed]
+  numpy reference and the numba engine in the [edges] modes (coverage auto, pinhole march: the
+  renderer's defaults) at uv x1, st x1; the numba engine against its frozen pre-[speed]
   version (lftools/experiments/numba_engine_v0.py) at each of ``--speed-resolutions``, paired,
   wall and CPU time, with a check that both draw the same pixels; where a frame's time goes,
   for both kernels in the same loop. Chart: render_time.png.
@@ -367,6 +368,10 @@ def section_render(ctx: _Context) -> dict:
             _say("render: numpy engine, coverage auto + pinhole march")
             var["runs"].append(B.render_eval(fields, scene, cfg.frames, truths, engine="numpy", options=RenderOptions(),
                                              repeat=cfg.repeat, reference=ref))
+            # ... and in the numba engine: the renderer's default options (issue 13's targets)
+            _say("render: numba engine, coverage auto + pinhole march")
+            var["runs"].append(B.render_eval(fields, scene, cfg.frames, truths, options=RenderOptions(), repeat=cfg.repeat,
+                                             reference=ref))
         for run in var["runs"]:
             ref_ms += run.get("ref_ms_frames", [])
         out["variants"].append(var)
@@ -604,13 +609,15 @@ def chart_render(rs: dict, path: Path) -> None:
             numpy_ = run["engine"] == "numpy"
             edges = run.get("coverage", "classic") != "classic"
             ax.plot(run["ratio_to_ref"] * ref, run["psnr_db"], marker=EDGES_MARKER if edges else "x" if numpy_ else mk, ls="none",
-                    ms=7 if not numpy_ else 8, mfc="none" if comp else c, color=c)
+                    ms=7 if not numpy_ else 8, mfc="none" if comp or (edges and numpy_) else c, color=c)
     for key, mk in markers.items():
         ax.plot([], [], marker=mk, ls="none", color="k", mfc="none" if key == "compressed" else "k",
                 label=key if key != "compressed" else "from the compressed container (uv x1, st x1)")
     ax.plot([], [], marker="x", ls="none", color="k", label="numpy engine (uv x1, st x1)")
     ax.plot([], [], marker=EDGES_MARKER, ls="none", color="k",
-            label="numpy engine, coverage auto (baked signed distance) + pinhole march (uv x1, st x1)")
+            label="coverage auto (baked signed distance) + pinhole march, numba (uv x1, st x1)")
+    ax.plot([], [], marker=EDGES_MARKER, ls="none", color="k", mfc="none",
+            label="coverage auto + pinhole march, numpy engine (uv x1, st x1)")
     for interp, c in INTERP_COLORS.items():
         ax.plot([], [], "-", color=c, label=interp)
     ax.axvline(33.3, color="k", ls=":", lw=0.8)

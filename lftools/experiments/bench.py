@@ -360,6 +360,11 @@ def headlines(sections: dict) -> dict:
                                 "configuration in the render section (it is timed alongside each point)",
                                 "gt_ms_per_frame": r["lf_vs_gt"]["gt"]["ms"], "lf_ms_alongside_gt": r["lf_vs_gt"]["lf"]["ms"],
                                 "gt_over_lf": r["gt_over_lf"]}
+            e = next((x for x in base["runs"] if x["engine"] == "numba" and x.get("coverage", "classic") != "classic"), None)
+            if e:
+                h["default_options"] = {"coverage": e["coverage"], "pinhole": e["pinhole"], "interp": e["interp"], "engine": "numba",
+                                        "rendered_psnr_db": e["psnr_db"], "ms_per_frame": e["ms"],
+                                        "over_paper_modes": e.get("ratio_to_ref")}
             h["numba_over_numpy_speed"] = {i: _run(base, i, "numpy")["ratio_to_ref"] / _run(base, i)["ratio_to_ref"]
                                            for i in INTERP_ORDER if _run(base, i, "numpy") and _run(base, i)}
         if comp:

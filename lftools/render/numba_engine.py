@@ -35,7 +35,9 @@ frozen in lftools/experiments/numba_engine_v0.py, and the bench times both in on
   the boxes' distances and corners) is computed once, in `_frame_setup`.
 - The hot helpers are inlined (``inline="always"``; the compiled kernels are cached on disk,
   ``cache=True``), and the arrays they receive are borrowed without their reference count
-  (`_borrow`).
+  (`_borrow`). A lookup blends only the channels its caller reads (`want`: all five for the
+  view ray, the diffuse ratio for a ratio model's self-shadow line, none for an occluder),
+  and each thread allocates its tiles' scratch arrays once per frame (`_workspace`).
 - The calling thread and numba.get_num_threads() - 1 helper threads take tiles one at a
   time from a shared counter (`_main_tiles`, `_helper_tiles`), so tiles of unequal cost do
   not leave a thread idle, and the calling thread never waits for a helper that another
@@ -73,6 +75,10 @@ P_BOFF, table row `btab[slab]`); P_MODEL: the slab's model index (its box bounds
 P_SHAPE = (P_NS, P_NT, P_NU, P_NV)
 # opts entries (FastRenderer.render) past the shadow biases, depth correction and background (0-9)
 O_MARCH, O_STEPS, O_TOL, O_REFINE = range(10, 14)
+WANT_NONE, WANT_RATIO, WANT_ALL = range(3)
+"""A lookup's `want`: which of out[0..4] it fills: none (hit and depth only: the occluders),
+the diffuse ratio out[3] alone (a ratio model's self-shadow line: its cos θ), or all five
+(the view ray). The channels a lookup does not fill keep what they held."""
 BTAB_LEVELS = 256
 """Columns of the dequantisation tables: codes of up to 8 bits."""
 
@@ -138,9 +144,12 @@ class FastRenderer:
                 cell = max(2 * s.uv_half[0] / nu, 2 * s.uv_half[1] / nv)
                 slab_of[mi, SLAB_NAMES.index(sname)] = len(params)
                 use_b = sdf and sf.boundary is not None
+                # P_FLAT is read for 'normal' models only (a ratio model's self-shadow always
+                # looks up): the scan over every depth code is skipped for the others (most rays).
+                flat = kinds[mi] == 1 and is_flat(sf, cell, self.options)
                 params.append([*s.center, s.axis, s.sign, s.distance, *s.uv_half, *s.st_half, ns, nt, nu, nv, off,
                                sf.depth_offset, sf.depth_scale, sf.depth_miss, cell, float(is_pinhole(sf, cell, self.options)),
-                               float(is_flat(sf, cell, self.options)), *s.half, float(use_b), boff, mi])
+                               float(flat), *s.half, float(use_b), boff, mi])
                 _pack(np.ascontiguousarray(sf.ambient).reshape(-1, 3), np.ascontiguousarray(sf.diffuse).reshape(s.rays, -1),
                       np.ascontiguousarray(sf.depth).reshape(-1), self.chan[off:off + s.rays], self.depth[off:off + s.rays])
                 tables.append(_boundary_table(sf) if use_b else np.zeros(BTAB_LEVELS))
@@ -339,9 +348,19 @@ def _choose(slab_of_m, params, dx, dy, dz):
 
 
 @njit(cache=True, inline="always")
+def _channels(want):
+    """The range [c0, c1) of out's channels that a lookup with `want` (WANT_*) fills."""
+    if want == WANT_ALL:
+        return 0, 5
+    if want == WANT_RATIO:
+        return 3, 4
+    return 0, 0
+
+
+@njit(cache=True, inline="always")
 def _uv_blend(p, chan, depth, si, ist, gu, gv, nearest, want, out):
     """Coverage-aware blend of the (1 or 4) uv samples around (gu, gv) in st sample ist.
-    out[0..4] = channels (if want); returns (hit, depth, coverage, part): part is whether a
+    out[c0..c1) = channels (`_channels(want)`); returns (hit, depth, coverage, part): part is whether a
     sample of positive weight misses (only then can the baked distances decide otherwise
     than "coverage > 0": see `_uv_distance`)."""
     nu, nv = int(p[si, P_NU]), int(p[si, P_NV])
@@ -351,10 +370,11 @@ def _uv_blend(p, chan, depth, si, ist, gu, gv, nearest, want, out):
     base = int(p[si, P_OFF]) + ist * nu * nv
     miss = int(p[si, P_MISS])
     doff, dsc = p[si, P_DOFF], p[si, P_DSCALE]
+    c0, c1 = _channels(want)
     cov = 0.0
     dsum = 0.0
     part = False
-    for c in range(5):
+    for c in range(c0, c1):
         out[c] = 0.0
     if not inside:
         return False, 0.0, 0.0, False
@@ -372,14 +392,12 @@ def _uv_blend(p, chan, depth, si, ist, gu, gv, nearest, want, out):
             continue
         cov += w
         dsum += w * (doff + dsc * q)
-        if want:
-            for c in range(5):
-                out[c] += w * chan[idx, c]
+        for c in range(c0, c1):
+            out[c] += w * chan[idx, c]
     if cov > 0:
         dsum /= cov
-        if want:
-            for c in range(5):
-                out[c] /= cov
+        for c in range(c0, c1):
+            out[c] /= cov
     return cov >= 0.5 - 1e-9, dsum, cov, part
 
 
@@ -410,8 +428,8 @@ def _uv_distance(p, bnd, btab, si, ist, gu, gv, nearest):
 @njit(cache=True, inline="always")
 def _lookup(p, chan, depth, bnd, btab, boxes, si, ox, oy, oz, dx, dy, dz, mode, want, opts, out, tmp):
     """Interpolate slab si along the line o + λ d (model frame, d unit).
-    Returns (hit, t) with t the ray parameter of the surface point; channels in out[0..4]
-    as raw codes (0-255; the caller scales them). A pinhole slab is ray-marched
+    Returns (hit, t) with t the ray parameter of the surface point; the channels that `want`
+    names (WANT_*) in out as raw codes (0-255; the caller scales them). A pinhole slab is ray-marched
     (`_march_pinhole`, pinhole 'march') or depth-corrected ('classic'); elsewhere the hit is
     the blended signed distance > 0 with some coverage where the slab has boundary codes
     (P_BND), else coverage >= 1/2, and mode 'depth-corrected' corrects the values of that hit
@@ -446,10 +464,11 @@ def _lookup(p, chan, depth, bnd, btab, boxes, si, ox, oy, oz, dx, dy, dz, mode, 
     sdf_hit = p[si, P_BND] > 0 and not pinhole
     dc = pinhole or mode == DEPTH_CORRECTED
     # quadrilinear (or fewer) blend: coverage over all corners at once
+    c0, c1 = _channels(want)
     cov = 0.0
     dsum = 0.0
     part = False
-    for c in range(5):
+    for c in range(c0, c1):
         out[c] = 0.0
     ist4 = (s0 * nt + t0, s0 * nt + t1, s1 * nt + t0, s1 * nt + t1)
     wst4 = ((1 - fs) * (1 - ft), (1 - fs) * ft, fs * (1 - ft), fs * ft)
@@ -458,18 +477,17 @@ def _lookup(p, chan, depth, bnd, btab, boxes, si, ox, oy, oz, dx, dy, dz, mode, 
         wk = 1.0 if st_nearest else wst4[k]
         if wk == 0.0:
             continue
-        h, dk, ck, pk = _uv_blend(p, chan, depth, si, ist4[k], gu, gv, nearest_uv, want or dc, tmp)
+        h, dk, ck, pk = _uv_blend(p, chan, depth, si, ist4[k], gu, gv, nearest_uv, want, tmp)
         part = part or pk
         if ck <= 0:
             continue
         cov += wk * ck
         dsum += wk * ck * dk
-        if want or dc:
-            for c in range(5):
-                out[c] += wk * ck * tmp[c]
+        for c in range(c0, c1):
+            out[c] += wk * ck * tmp[c]
     if cov > 0:
         dsum /= cov
-        for c in range(5):
+        for c in range(c0, c1):
             out[c] /= cov
     if not sdf_hit:
         hit = cov >= 0.5 - 1e-9
@@ -484,7 +502,7 @@ def _lookup(p, chan, depth, bnd, btab, boxes, si, ox, oy, oz, dx, dy, dz, mode, 
         hit = cov > 0
     if not dc:
         return hit, lam + dsum
-    return _depth_corrected(p, chan, depth, si, o3, d3, lam, ist4, wst4, dsum, cov, hit, pinhole, opts, out, tmp)
+    return _depth_corrected(p, chan, depth, si, o3, d3, lam, ist4, wst4, dsum, cov, hit, pinhole, want, opts, out, tmp)
 
 
 @njit(cache=True, inline="always")
@@ -530,7 +548,7 @@ def _fallback(p, chan, depth, bnd, btab, boxes, slab_of_m, si, ox, oy, oz, dx, d
 def _march_probe(p, chan, depth, bnd, btab, si, o3, d3, sp, lam, want, out):
     """The point P = o + lam d seen from a pinhole slab's st point sp: (behind, err) with err
     the distance of the surface the pinhole sees through P minus |P - sp| (inf where it sees
-    none; behind: it sees one and err <= 0); channels there in out (if want). The arithmetic
+    none; behind: it sees one and err <= 0); the channels `want` names there in out. The arithmetic
     of `lftools.experiments.edges.pinhole_march`'s probe, in its order."""
     a = int(p[si, P_AXIS])
     b0 = 1 if a == 0 else 0
@@ -579,7 +597,7 @@ def _march_pinhole(p, chan, depth, bnd, btab, boxes, si, o3, d3, want, opts, out
     found = False
     for j in range(steps + 1):
         lam = t0 + (tmax - t0) * (j / steps)
-        if _march_probe(p, chan, depth, bnd, btab, si, o3, d3, sp, lam, False, out)[0]:
+        if _march_probe(p, chan, depth, bnd, btab, si, o3, d3, sp, lam, WANT_NONE, out)[0]:
             found = True
             hi = lam
             break
@@ -588,7 +606,7 @@ def _march_pinhole(p, chan, depth, bnd, btab, boxes, si, o3, d3, want, opts, out
         return False, np.inf
     for _ in range(int(opts[O_REFINE])):
         mid = 0.5 * (lo + hi)
-        if _march_probe(p, chan, depth, bnd, btab, si, o3, d3, sp, mid, False, out)[0]:
+        if _march_probe(p, chan, depth, bnd, btab, si, o3, d3, sp, mid, WANT_NONE, out)[0]:
             hi = mid
         else:
             lo = mid
@@ -669,10 +687,11 @@ def _slab_box_entry(p, si, o3, d3):
 
 
 @njit(cache=True)
-def _depth_corrected(p, chan, depth, si, o3, d3, lam, ist4, wst4, z0, cov0, hit0, pinhole, opts, out, tmp):
+def _depth_corrected(p, chan, depth, si, o3, d3, lam, ist4, wst4, z0, cov0, hit0, pinhole, want, opts, out, tmp):
     """Depth correction (the reference's `_depth_corrected`) from the plain lookup's depth z0,
     coverage cov0 and hit decision hit0 (dc_coverage 'quadrilinear' keeps hit0; pinholes and
     'agreement' decide by the agreeing st weight). Returns (hit, t); channels in out."""
+    c0, c1 = _channels(want)
     tol = opts[4] * p[si, P_CELL] + 2 * p[si, P_DSCALE]
     started = cov0 > 0
     if pinhole and not started:
@@ -685,11 +704,11 @@ def _depth_corrected(p, chan, depth, si, o3, d3, lam, ist4, wst4, z0, cov0, hit0
     hk = np.zeros(4, np.bool_)
     err = np.zeros(4)
     z_prev = z0 if started else 0.0
-    _dc_eval(p, chan, depth, si, o3, d3, lam, z_prev, ist4, wst4, False, cols, hk, err)
+    _dc_eval(p, chan, depth, si, o3, d3, lam, z_prev, ist4, wst4, WANT_NONE, cols, hk, err)
     f_prev, ok = _dc_residual(wst4, hk, err, tol)
     z = z_prev + f_prev
     for _ in range(int(opts[5])):
-        _dc_eval(p, chan, depth, si, o3, d3, lam, z, ist4, wst4, False, cols, hk, err)
+        _dc_eval(p, chan, depth, si, o3, d3, lam, z, ist4, wst4, WANT_NONE, cols, hk, err)
         f, ok = _dc_residual(wst4, hk, err, tol)
         if abs(f) <= DC_CONVERGED * tol:
             break
@@ -699,20 +718,20 @@ def _depth_corrected(p, chan, depth, si, o3, d3, lam, ist4, wst4, z0, cov0, hit0
         z_prev, f_prev = z, f
         if ok:
             z = z + step
-    _dc_eval(p, chan, depth, si, o3, d3, lam, z, ist4, wst4, True, cols, hk, err)
+    _dc_eval(p, chan, depth, si, o3, d3, lam, z, ist4, wst4, want, cols, hk, err)
     cov = 0.0
     zc = 0.0
-    for c in range(5):
+    for c in range(c0, c1):
         tmp[c] = 0.0
     for k in range(4):
         if hk[k] and abs(err[k]) <= tol:
             cov += wst4[k]
             zc += wst4[k] * err[k]
-            for c in range(5):
+            for c in range(c0, c1):
                 tmp[c] += wst4[k] * cols[k, c]
     if cov > 0:
         z = z + zc / cov
-        for c in range(5):
+        for c in range(c0, c1):
             tmp[c] /= cov
     agreement = pinhole or opts[6] > 0
     if not agreement:
@@ -720,10 +739,10 @@ def _depth_corrected(p, chan, depth, si, o3, d3, lam, ist4, wst4, z0, cov0, hit0
         if hit and cov <= 0:
             return True, lam + z0  # out already holds the quadrilinear channels
         if hit:
-            for c in range(5):
+            for c in range(c0, c1):
                 out[c] = tmp[c]
         return hit, lam + z
-    for c in range(5):
+    for c in range(c0, c1):
         out[c] = tmp[c]
     return started and cov >= 0.5 - 1e-9, lam + z
 
@@ -972,11 +991,12 @@ def _helper_tiles(nxt, done, slot, scene, rgb, obj_id, shadow, cast, tout):
     into this helper's own buffers (rgb ... tout, frame-sized), then mark it done[ti] =
     slot + 1 (slot: this helper's number, 1 and up)."""
     ntiles = done.shape[0]
+    ws = _workspace(scene[1] * scene[1], scene[6].shape[0])
     while True:
         ti = _fetch_add(nxt, 0, 1)
         if ti >= ntiles:
             return
-        _render_tile(ti, slot, scene, rgb, obj_id, shadow, cast, tout)
+        _render_tile(ti, slot, scene, ws, rgb, obj_id, shadow, cast, tout)
         _fetch_add(done, ti, slot + 1)
 
 
@@ -989,18 +1009,19 @@ def _main_tiles(nxt, done, scene, rgb, obj_id, shadow, cast, tout, h_rgb, h_id, 
     ntiles = done.shape[0]
     ntx, tile, w, h = scene[0], scene[1], scene[4], scene[5]
     nl = shadow.shape[0]
+    ws = _workspace(tile * tile, scene[6].shape[0])
     while True:
         ti = _fetch_add(nxt, 0, 1)
         if ti >= ntiles:
             break
-        _render_tile(ti, 0, scene, rgb, obj_id, shadow, cast, tout)
+        _render_tile(ti, 0, scene, ws, rgb, obj_id, shadow, cast, tout)
         _fetch_add(done, ti, 1)
     for ti in range(ntiles):
         mark = _fetch_add(done, ti, 0)
         if mark == 1:
             continue
         if mark == 0:
-            _render_tile(ti, 0, scene, rgb, obj_id, shadow, cast, tout)
+            _render_tile(ti, 0, scene, ws, rgb, obj_id, shadow, cast, tout)
             continue
         k = mark - 2
         y0 = ti // ntx * tile
@@ -1017,11 +1038,25 @@ def _main_tiles(nxt, done, scene, rgb, obj_id, shadow, cast, tout, h_rgb, h_id, 
 
 
 @njit(cache=True)
-def _render_tile(ti, slot, scene, rgb, obj_id, shadow, cast, tout):
+def _workspace(npx, nobj):
+    """One thread's scratch arrays for `_render_tile` (tiles of up to npx pixels, nobj objects),
+    allocated once per thread and frame: pix (npx,) the tile's pixels as indices into the
+    frame's arrays; cand, occ (nobj,) culled object lists; pts (8, 3), pmin, pmax (3,) the
+    box of the lit points; per pixel best_o (object hit), alb, nrm, pw (world hit, m), col,
+    dirs, pmod (hit in its model frame, m) (npx, 3), code (npx, 2), cosv, scl (npx,), todo."""
+    return (np.empty(npx, np.int64), np.empty(nobj, np.int64), np.empty(nobj, np.int64), np.empty((8, 3)), np.empty(3),
+            np.empty(3), np.empty(npx, np.int64), np.empty((npx, 3)), np.empty((npx, 3)), np.empty((npx, 2)),
+            np.empty((npx, 3)), np.empty((npx, 3)), np.empty(npx), np.empty(npx), np.empty(npx, np.bool_), np.empty((npx, 3)),
+            np.empty((npx, 3)))
+
+
+@njit(cache=True)
+def _render_tile(ti, slot, scene, ws, rgb, obj_id, shadow, cast, tout):
     """Render tile ti (row-major, tile × tile pixels) into rgb (H·W, 3) float32, obj_id (H·W,)
     int16, shadow and cast (lights, H·W) bool and tout (H·W,): every pixel of the tile is
     written. Primary visibility of its pixels, then per light the self-shadow and, for the
-    points left lit, the occluders. slot: the calling thread's row of the scratch array.
+    points left lit, the occluders. slot: the calling thread's row of the scratch array;
+    ws: the calling thread's `_workspace`.
 
     scene = (ntx: tiles a row, tile, origin: camera position (3,), view: `_pixel_dir`'s
     camera terms, w, h, om, rot, tra: model index and pose of each object, view_order and
@@ -1047,33 +1082,18 @@ def _render_tile(ti, slot, scene, rgb, obj_id, shadow, cast, tout):
     y1 = min(y0 + tile, h)
     tw = x1 - x0
     npx = tw * (y1 - y0)
-    pix = np.empty(npx, np.int64)  # the tile's pixels (row-major) as indices into the frame's arrays
+    pix, cand, occ, pts, pmin, pmax, best_o, alb, nrm, code, pw, col, cosv, scl, todo, dirs, pmod = ws
     for y in range(y0, y1):
         for x in range(x0, x1):
             pix[(y - y0) * tw + x - x0] = y * w + x
     for k in range(npx):  # what a pixel shows when nothing hits it and no light is blocked
         px = pix[k]
+        best_o[k] = -1
         obj_id[px] = -1
         tout[px] = np.inf
         for li in range(nl):
             shadow[li, px] = False
             cast[li, px] = False
-    cand = np.empty(nobj, np.int64)
-    occ = np.empty(nobj, np.int64)
-    pts = np.empty((8, 3))
-    pmin = np.empty(3)
-    pmax = np.empty(3)
-    best_o = np.full(npx, -1, np.int64)
-    alb = np.zeros((npx, 3))
-    nrm = np.zeros((npx, 3))
-    code = np.zeros((npx, 2))
-    pw = np.zeros((npx, 3))
-    col = np.zeros((npx, 3))
-    cosv = np.zeros(npx)
-    scl = np.zeros(npx)
-    todo = np.zeros(npx, np.bool_)
-    dirs = np.empty((npx, 3))
-    pmod = np.empty((npx, 3))  # the hit point in its object's model frame
     for y in range(y0, y1):  # a loop of its own: the square roots and divisions overlap
         for x in range(x0, x1):
             k = (y - y0) * tw + x - x0
@@ -1105,7 +1125,7 @@ def _render_tile(ti, slot, scene, rgb, obj_id, shadow, cast, tout):
             if si < 0:
                 continue
             hit, t, _ = _model_lookup(params, chan, depth, bnd, btab, boxes, slab_of[m], si, o[0], o[1], o[2], d[0], d[1],
-                                      d[2], mode, True, opts, out, tmp)
+                                      d[2], mode, WANT_ALL, opts, out, tmp)
             if hit and t > 0 and t < best_t:
                 best_t = t
                 best = i
@@ -1167,7 +1187,7 @@ def _render_tile(ti, slot, scene, rgb, obj_id, shadow, cast, tout):
                 # su: the slab that answered (a pinhole's fallback), whose steps set the bias
                 hit, tsurf, su = _model_lookup(params, chan, depth, bnd, btab, boxes, slab_of[mb], si, light_m[li, best, 0],
                                                light_m[li, best, 1], light_m[li, best, 2], wdx, wdy, wdz, mode,
-                                               kinds[mb] == 0, opts, out, tmp)
+                                               WANT_RATIO if kinds[mb] == 0 else WANT_NONE, opts, out, tmp)
             if kinds[mb] == 0:
                 cos = out[3] / 255.0 if hit else 0.0
             else:
@@ -1227,7 +1247,7 @@ def _render_tile(ti, slot, scene, rgb, obj_id, shadow, cast, tout):
                 if sj < 0:
                     continue
                 h2, t2, su = _model_lookup(params, chan, depth, bnd, btab, boxes, slab_of[mj], sj, lj[0], lj[1], lj[2], wj[0],
-                                           wj[1], wj[2], mode, False, opts, out, tmp)
+                                           wj[1], wj[2], mode, WANT_NONE, opts, out, tmp)
                 if h2 and t2 > 0 and t2 < dj - opts[3] * params[su, P_CELL]:
                     blocked = True
                     break

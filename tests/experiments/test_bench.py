@@ -101,6 +101,9 @@ def test_bench_stage_on_a_tiny_scene(tiny):
     assert tp["coders"]["ans"]["encode_symbols_per_s"] > 0
     h = res["headline"]
     assert h["default"]["ms_per_frame"] > 0 and "meets_33ms" in h["compressed"]
+    # the numba engine in its default options (coverage auto, pinhole march), beside the paper's modes
+    assert h["default_options"]["coverage"] == "auto" and h["default_options"]["pinhole"] == "march"
+    assert h["default_options"]["ms_per_frame"] > 0 and h["default_options"]["over_paper_modes"] > 0
     for name in ("rd_field.png", "rd_rendered.png", "rd_rendered_ball.png", "vq_time.png", "render_time.png", "complexity.png",
                  "throughput.png"):
         assert (out / name).stat().st_size > 1000, name

@@ -9,6 +9,8 @@ tile), a ball is cut by the image border, a box sits partly behind the camera, a
 point light hangs inside the ball's bounding box. Randomness: the cameras of the ray test
 come from a seeded generator (numpy default_rng(13)); the results depend on that seed only.
 """
+from dataclasses import replace
+
 import numba
 import numpy as np
 import pytest
@@ -16,7 +18,7 @@ import pytest
 from lftools.render.numba_engine import FastRenderer, _pixel_dir
 from lftools.render.reference import LightFieldRenderer, RenderOptions
 from lftools.scene import tiny
-from lftools.scene.model import Camera
+from lftools.scene.model import Camera, Pose
 from lftools.scene.tiny import bake_doc
 
 
@@ -85,6 +87,38 @@ def test_culling_matches_the_numpy_reference_at_its_edges(room):
             np.testing.assert_array_equal(a.shadow, b.shadow)
             np.testing.assert_array_equal(a.extra["cast_shadow"], b.extra["cast_shadow"])
             assert np.abs(a.rgb - b.rgb).max() < 1e-4  # the bound of test_numba_engine_matches_the_numpy_reference
+
+
+def _moved(fr, objects: dict, lights: dict):
+    """Frame fr with the named objects and lights at other positions (world, m)."""
+    objs = tuple(replace(o, pose=Pose(o.pose.rotation, np.asarray(objects[o.name], float))) if o.name in objects else o
+                 for o in fr.objects)
+    return replace(fr, objects=objs, lights=tuple(replace(l, position=np.asarray(lights[l.name], float))
+                                                  if l.name in lights else l for l in fr.lights))
+
+
+def test_culling_keeps_shadows_of_objects_out_of_view(room):
+    """Objects that no tile's pyramid holds still shadow what the view sees: frame 0 with the
+    ball wholly behind the camera and the lamp behind the ball, the block wholly off screen
+    to the left, both between the lamp and the floor. Neither object shows, each casts
+    shadows into the view (the reference's shadows change without it), and the engine renders
+    what the reference renders at every tile size."""
+    scene, fields, _ = room
+    fr = _moved(scene.frames[0], {"ball": [0.2, 2.0, 2.9], "block": [-1.0, 1.2, 1.4]},
+                {"lamp": [0.2, 2.6, 4.0], "spot": [-1.4, 2.8, 1.6]})
+    ref = LightFieldRenderer(fields, scene.object_models, scene.ambient)
+    a = ref.render(fr)
+    names = [o.name for o in fr.objects]
+    assert {names[i] for i in np.unique(a.object_id[a.object_id >= 0])} == {"floor", "back", "side"}
+    for gone in ("ball", "block"):
+        without = ref.render(replace(fr, objects=tuple(o for o in fr.objects if o.name != gone)))
+        assert (without.extra["cast_shadow"] != a.extra["cast_shadow"]).sum() > 20
+    for tile in (1, 5, 16, 1000):
+        b = FastRenderer(fields, scene.object_models, scene.ambient, tile_px=tile).render(fr)
+        np.testing.assert_array_equal(a.object_id, b.object_id)
+        np.testing.assert_array_equal(a.shadow, b.shadow)
+        np.testing.assert_array_equal(a.extra["cast_shadow"], b.extra["cast_shadow"])
+        assert np.abs(a.rgb - b.rgb).max() < 1e-4  # the bound of test_numba_engine_matches_the_numpy_reference
 
 
 @pytest.mark.parametrize("interp", ["nearest", "quadrilinear"])
