@@ -6,8 +6,10 @@ tests/render/test_render.py::test_numba_engine_matches_the_numpy_reference; the 
 built to put the culling tests at their edges: the camera stands inside a room of flat
 single-slab models (walls and floor whose boxes reach behind the camera and across every
 tile), a ball is cut by the image border, a box sits partly behind the camera, and the
-point light hangs inside the ball's bounding box. Randomness: the cameras of the ray test
-come from a seeded generator (numpy default_rng(13)); the results depend on that seed only.
+point light hangs inside the ball's bounding box; a moved copy of frame 0 puts the ball wholly
+behind the camera and the block wholly off screen, both shadowing the view. Randomness: the
+cameras of the ray test come from a seeded generator (numpy default_rng(13)); the results
+depend on that seed only.
 """
 from dataclasses import replace
 
