@@ -52,6 +52,9 @@ class EdgeOptions:
     P is taken as lit at grazing incidence, cos θ = `grazing_cos`, instead of unlit (the
     classic reading, cos θ = 0). P lies on the model, so a near miss is the light's
     silhouette (the terminator) placed a little off. 0: off."""
+    terminator: str = "sqrt"
+    """RenderOptions.terminator: the ratio where the light's line straddles the silhouette
+    ('sqrt', the product's, or 'blend', the hit samples' blend as before)."""
     grazing_cos: float = 1e-3
     """cos θ of a grazing point (see grazing_cells): lit for the shadow mask, dark in colour.
     Not the samples' ratio: near a curved silhouette cos θ rises like the square root of the
@@ -106,7 +109,8 @@ def with_baked_boundary(scene, fields: Fields, meshes: dict | None = None, edge:
 
 def render_options(edge: EdgeOptions, interp: str) -> RenderOptions:
     """The RenderOptions that render variant `edge` from its `study_fields`."""
-    return RenderOptions(interp=interp, coverage="classic" if edge.coverage == "classic" else "auto", pinhole=edge.pinhole)
+    return RenderOptions(interp=interp, coverage="classic" if edge.coverage == "classic" else "auto", pinhole=edge.pinhole,
+                         terminator=edge.terminator)
 
 
 class EdgeRenderer(LightFieldRenderer):
@@ -213,6 +217,8 @@ VARIANTS = {
     "coarse sdf + march": (EdgeOptions(coverage="coarse-sdf", **MARCH), "quadrilinear", False),
     "sdf 4 bit + march": (EdgeOptions(coverage="sdf", bits=4, radius_cells=2.0, **MARCH), "quadrilinear", True),
     "sdf 6 bit + march": (EdgeOptions(coverage="sdf", bits=6, radius_cells=2.0, **MARCH), "quadrilinear", True),
+    "sdf 8 bit + march, blended ratio": (EdgeOptions(coverage="sdf", bits=8, radius_cells=2.0, terminator="blend", **MARCH),
+                                         "quadrilinear", True),
     "sdf 8 bit + march": (EdgeOptions(coverage="sdf", bits=8, radius_cells=2.0, **MARCH), "quadrilinear", True),
     "sdf 8 bit + march + grazing": (EdgeOptions(coverage="sdf", bits=8, radius_cells=2.0, grazing_cells=np.inf, **MARCH),
                                     "quadrilinear", True),

@@ -69,7 +69,9 @@ NEAREST, BILINEAR_UV, QUADRILINEAR, DEPTH_CORRECTED = range(4)
 (P_CX, P_CY, P_CZ, P_AXIS, P_SIGN, P_DIST, P_UH0, P_UH1, P_SH0, P_SH1, P_NS, P_NT, P_NU, P_NV,
  P_OFF, P_DOFF, P_DSCALE, P_MISS, P_CELL, P_PIN, P_FLAT, P_HX, P_HY, P_HZ, P_BND, P_BOFF, P_MODEL, P_NCOL) = range(28)
 """P_BND: 1 where the slab's hits are decided by its baked signed distance (codes in `bnd` from
-P_BOFF, table row `btab[slab]`); P_MODEL: the slab's model index (its box bounds the march)."""
+P_BOFF, table row `btab[slab]`), 2 where moreover its diffuse channel is a ratio read with the
+terminator factor (RenderOptions.terminator 'sqrt': `_lookup`); P_MODEL: the slab's model index
+(its box bounds the march)."""
 P_SHAPE = (P_NS, P_NT, P_NU, P_NV)
 # opts entries (FastRenderer.render) past the shadow biases, depth correction and background (0-9)
 O_MARCH, O_STEPS, O_TOL, O_REFINE = range(10, 14)
@@ -138,9 +140,10 @@ class FastRenderer:
                 cell = max(2 * s.uv_half[0] / nu, 2 * s.uv_half[1] / nv)
                 slab_of[mi, SLAB_NAMES.index(sname)] = len(params)
                 use_b = sdf and sf.boundary is not None
+                bnd_flag = (2.0 if kinds[mi] == 0 and self.options.terminator == "sqrt" else 1.0) if use_b else 0.0
                 params.append([*s.center, s.axis, s.sign, s.distance, *s.uv_half, *s.st_half, ns, nt, nu, nv, off,
                                sf.depth_offset, sf.depth_scale, sf.depth_miss, cell, float(is_pinhole(sf, cell, self.options)),
-                               float(is_flat(sf, cell, self.options)), *s.half, float(use_b), boff, mi])
+                               float(is_flat(sf, cell, self.options)), *s.half, bnd_flag, boff, mi])
                 _pack(np.ascontiguousarray(sf.ambient).reshape(-1, 3), np.ascontiguousarray(sf.diffuse).reshape(s.rays, -1),
                       np.ascontiguousarray(sf.depth).reshape(-1), self.chan[off:off + s.rays], self.depth[off:off + s.rays])
                 tables.append(_boundary_table(sf) if use_b else np.zeros(BTAB_LEVELS))
@@ -393,18 +396,23 @@ def _uv_distance(p, bnd, btab, si, ist, gu, gv, nearest):
     the hit samples (the contract's invariant, checked by `_pack_boundary`) and their
     distances are > 0, so where every sample of positive weight hits the blend is > 0 and
     where none does the coverage is 0: only a lookup that straddles the silhouette reads
-    the codes. (gu, gv) must be on the grid (`_uv_blend`'s inside)."""
+    the codes. (gu, gv) must be on the grid (`_uv_blend`'s inside). Returns (the blend, the
+    same over the hit samples alone: their distances are the positive ones)."""
     nu, nv = int(p[si, P_NU]), int(p[si, P_NV])
     u0, u1, fu = _corner(gu, nu, nearest)
     v0, v1, fv = _corner(gv, nv, nearest)
     base = int(p[si, P_BOFF]) + ist * nu * nv
     dist = 0.0
+    inside = 0.0
     for k in range(1 if nearest else 4):
         iu = u0 if k < 2 else u1
         iv = v0 if (k % 2) == 0 else v1
         w = (1.0 - fu if k < 2 else fu) * (1.0 - fv if (k % 2) == 0 else fv)
-        dist += w * btab[si, bnd[base + iu * nv + iv]]
-    return dist
+        x = btab[si, bnd[base + iu * nv + iv]]
+        dist += w * x
+        if x > 0:
+            inside += w * x
+    return dist, inside
 
 
 @njit(cache=True, inline="always")
@@ -415,7 +423,10 @@ def _lookup(p, chan, depth, bnd, btab, boxes, si, ox, oy, oz, dx, dy, dz, mode, 
     (`_march_pinhole`, pinhole 'march') or depth-corrected ('classic'); elsewhere the hit is
     the blended signed distance > 0 with some coverage where the slab has boundary codes
     (P_BND), else coverage >= 1/2, and mode 'depth-corrected' corrects the values of that hit
-    (the reference's `lookup`)."""
+    (the reference's `lookup`). Where P_BND is 2 and the lookup straddles the silhouette, the
+    ratio out[3] is scaled by the terminator factor sqrt(x / x̄) (the reference's
+    `terminator_factor`, which it applies to the light's lines: a view lookup's ratio is not
+    read)."""
     pinhole = p[si, P_PIN] > 0
     if pinhole and opts[O_MARCH] > 0:
         return _march_pinhole(p, chan, depth, bnd, btab, boxes, si, (ox, oy, oz), (dx, dy, dz), want, opts, out)
@@ -471,20 +482,29 @@ def _lookup(p, chan, depth, bnd, btab, boxes, si, ox, oy, oz, dx, dy, dz, mode, 
         dsum /= cov
         for c in range(5):
             out[c] /= cov
+    factor = 1.0
     if not sdf_hit:
         hit = cov >= 0.5 - 1e-9
     elif cov > 0 and part:  # straddles the silhouette: the blended distance decides
         sdf = 0.0
+        xin = 0.0
         for k in range(nk):
             wk = 1.0 if st_nearest else wst4[k]
             if wk != 0.0:
-                sdf += wk * _uv_distance(p, bnd, btab, si, ist4[k], gu, gv, nearest_uv)
+                dk_, xk_ = _uv_distance(p, bnd, btab, si, ist4[k], gu, gv, nearest_uv)
+                sdf += wk * dk_
+                xin += wk * xk_
         hit = sdf > 0
+        if hit and want and p[si, P_BND] > 1:
+            factor = math.sqrt(sdf / (xin / cov))
     else:
         hit = cov > 0
     if not dc:
+        out[3] *= factor
         return hit, lam + dsum
-    return _depth_corrected(p, chan, depth, si, o3, d3, lam, ist4, wst4, dsum, cov, hit, pinhole, opts, out, tmp)
+    hit, t = _depth_corrected(p, chan, depth, si, o3, d3, lam, ist4, wst4, dsum, cov, hit, pinhole, opts, out, tmp)
+    out[3] *= factor
+    return hit, t
 
 
 @njit(cache=True, inline="always")
@@ -547,7 +567,7 @@ def _march_probe(p, chan, depth, bnd, btab, si, o3, d3, sp, lam, want, out):
     gv = (sp[b1] + lam_k * k3[b1] - cen[b1] + uh1) / (2 * uh1) * int(p[si, P_NV]) - 0.5
     h, dep, cov, part = _uv_blend(p, chan, depth, si, 0, gu, gv, False, want, out)
     if p[si, P_BND] > 0:
-        h = cov > 0 and (not part or _uv_distance(p, bnd, btab, si, 0, gu, gv, False) > 0)
+        h = cov > 0 and (not part or _uv_distance(p, bnd, btab, si, 0, gu, gv, False)[0] > 0)
     if not h:
         return False, np.inf
     err = lam_k + dep - length

@@ -55,6 +55,8 @@ COVERAGES = ("auto", "classic")
 """RenderOptions.coverage: the hit decision of a lookup."""
 PINHOLES = ("march", "classic")
 """RenderOptions.pinhole: the lookup in 1x1 st slabs."""
+TERMINATORS = ("sqrt", "blend")
+"""RenderOptions.terminator: the ratio read where the light's line straddles the silhouette."""
 FALLBACK_MIN_SCORE = 0.05
 """pinhole 'march': a fallback slab must face the line by at least this cosine (its uv
 crossing is finite)."""
@@ -101,6 +103,12 @@ class RenderOptions:
     """pinhole 'march': agreement tolerance, uv cells (plus two depth steps)."""
     march_refine: int = 6
     """pinhole 'march': bisection steps on the first crossing."""
+    terminator: str = "sqrt"
+    """cos θ of 'ratio' models where the light's line straddles the model's silhouette seen
+    from the light (the terminator) in a slab with boundary codes: 'sqrt' scales the ratio
+    blended over the hit samples by sqrt(x / x̄), x the line's interpolated distance to the
+    silhouette and x̄ the hit samples' (`terminator_factor`); 'blend' keeps the blend
+    (docs/design.md §5.4). Without boundary codes the blend either way."""
 
 
 @dataclass
@@ -236,14 +244,32 @@ def _sdf(lut: _Lut, idx, w, valid):
     return (w * np.where(valid, lut.table[lut.bnd[idx]], lut.table[0])).sum(axis=1)
 
 
+def terminator_factor(lut: _Lut, idx, w, valid, margin, cov) -> np.ndarray:
+    """(N,) factor on the ratio blended over the hit samples of lookups idx (N, K) with
+    weights w (N, K) (`_sdf`'s arguments; margin (N,) its result, cov (N,) the hit samples'
+    weight): sqrt(x / x̄) where the lookup hits and some sample of positive weight misses, x =
+    margin the line's distance to the silhouette and x̄ = Σ w·x_k / cov over the hit samples
+    (uv cells, all > 0); 1 elsewhere.
+
+    Near a smooth silhouette seen along d, n·(−d) rises like the square root of the distance
+    from it, so the blend of the hit samples, which lie x̄ inside, reads cos θ at x̄, not at
+    the line's x < x̄ (the light leak of docs/design.md §5.4)."""
+    h = lut.hit[idx] & valid
+    straddle = ((~h) & (w > 0)).any(axis=1) & (margin > 0) & (cov > 0)
+    xbar = (np.where(h, w, 0.0) * lut.table[lut.bnd[idx]]).sum(axis=1) / np.where(cov > 0, cov, 1.0)
+    return np.where(straddle, np.sqrt(np.clip(margin, 0.0, None) / np.where(straddle, xbar, 1.0)), 1.0)
+
+
 def lookup(lut: _Lut, origins: np.ndarray, dirs: np.ndarray, *, mode: str = "quadrilinear", want_chan: bool = True,
-           options: RenderOptions | None = None):
+           options: RenderOptions | None = None, terminator: bool = False):
     """Interpolate a slab along lines (model frame). dirs must be unit, facing the slab.
 
     The hit: with boundary codes (lut.bnd) the interpolated signed distance is > 0 and some
     sample hits; without, the coverage reaches 1/2 (the paper's). Values are blended over
     the samples that hit either way. A pinhole slab (1x1 st, not flat) is depth-corrected
     here (pinhole 'classic'; 'march' goes through `pinhole_march`, LightFieldRenderer._lookup_one).
+    terminator: the diffuse column is a ratio read along a light's line: with boundary codes
+    and RenderOptions.terminator 'sqrt' it is scaled by `terminator_factor`.
     Returns hit (N,) bool, t (N,) ray parameter of the surface point (metres from origin along
     dirs), chan (N, C) float (ambient RGB then diffuse), margin (N,): how far inside the
     silhouette the line passes, > 0 for a hit (the signed distance in uv cells with boundary
@@ -275,11 +301,16 @@ def lookup(lut: _Lut, origins: np.ndarray, dirs: np.ndarray, *, mode: str = "qua
     if lut.bnd is not None:
         margin = _sdf(lut, idx, w, valid)
         hit = (margin > 0) & (cov > 0)
+    factor = None
+    if terminator and want_chan and lut.bnd is not None and options.terminator == "sqrt":
+        factor = terminator_factor(lut, idx, w, valid, margin, cov)
     if mode == "depth-corrected":
         hit, depth, chan, cov = _depth_corrected(lut, origins, dirs, lam, st_idx, st_w, depth, cov, hit, chan, options,
                                                  coverage=options.dc_coverage)
         if lut.bnd is None or options.dc_coverage == "agreement":
             margin = 2 * (cov - 0.5)
+    if factor is not None:
+        chan[:, 3] *= factor
     return hit, lam + depth, (chan if want_chan else None), margin
 
 
@@ -495,6 +526,8 @@ def check_render_inputs(fields: Fields, object_models: dict, options: RenderOpti
         raise ConfigError(f"unknown coverage {options.coverage!r}; choose from {', '.join(COVERAGES)}")
     if options.pinhole not in PINHOLES:
         raise ConfigError(f"unknown pinhole lookup {options.pinhole!r}; choose from {', '.join(PINHOLES)}")
+    if options.terminator not in TERMINATORS:
+        raise ConfigError(f"unknown terminator {options.terminator!r}; choose from {', '.join(TERMINATORS)}")
     missing = sorted({m for m in object_models.values() if m not in fields.models})
     if missing:
         raise ContainerError(f"the container has no light fields for model(s) {', '.join(missing)}")
@@ -591,12 +624,14 @@ class LightFieldRenderer:
 
     # -- internals ---------------------------------------------------------------------------
 
-    def _lookup_one(self, m: _Model, name: str, o: np.ndarray, d: np.ndarray, want_chan: bool):
+    def _lookup_one(self, m: _Model, name: str, o: np.ndarray, d: np.ndarray, want_chan: bool, terminator: bool = False):
         """Lookup of model-frame lines (unit d) in slab `name` of model m: `pinhole_march` for
-        a pinhole slab under pinhole 'march', else `lookup`. Returns hit, t, chan or None, margin (N,)."""
+        a pinhole slab under pinhole 'march', else `lookup` (terminator: as there). Returns
+        hit, t, chan or None, margin (N,)."""
         lut = m.luts[name]
         if not (lut.pinhole and self.options.pinhole == "march"):
-            return lookup(lut, o, d, mode=self.options.interp, want_chan=want_chan, options=self.options)
+            return lookup(lut, o, d, mode=self.options.interp, want_chan=want_chan, options=self.options,
+                          terminator=terminator)
         t0, t1 = _box_hits(o, d, m.bmin, m.bmax, pad=1e-6)
         t0 = np.maximum(t0, 0.0)
         hit = np.zeros(len(o), bool)
@@ -612,14 +647,14 @@ class LightFieldRenderer:
                 chan[sel] = c_
         return hit, t, chan, np.where(hit, 1.0, -np.inf)
 
-    def _slab_lookup(self, m: _Model, o: np.ndarray, d: np.ndarray, *, want_chan: bool, skip=None):
+    def _slab_lookup(self, m: _Model, o: np.ndarray, d: np.ndarray, *, want_chan: bool, skip=None, terminator=False):
         """The one lookup of a model's fields that the view, self-shadow and occluder lookups
         share (so shadow edges move with the silhouettes): model-frame lines (unit d) in the
         slab chosen per line (`choose_slab`); under pinhole 'march', lines that miss in a
         pinhole slab are looked up in the model's other pinhole slabs, best facing first.
 
         skip: optional (n_slabs,) bool, slabs whose lines are not looked up (their caller
-        handles them). Returns hit (N,), t (N,), chan (N, C) or None, used (N,) index into names
+        handles them). terminator: the lines come from a light (`lookup`). Returns hit (N,), t (N,), chan (N, C) or None, used (N,) index into names
         of the slab that answered (-1: none faces the line), names, margin (N,) (`lookup`).
         """
         n = len(o)
@@ -633,7 +668,7 @@ class LightFieldRenderer:
             sel = np.flatnonzero(idx == k)
             if sel.size == 0 or (skip is not None and skip[k]):
                 continue
-            h_, t_, c_, g_ = self._lookup_one(m, name, o[sel], d[sel], want_chan)
+            h_, t_, c_, g_ = self._lookup_one(m, name, o[sel], d[sel], want_chan, terminator)
             hit[sel], t[sel], margin[sel] = h_, t_, g_
             if want_chan:
                 chan[sel] = c_
@@ -648,7 +683,7 @@ class LightFieldRenderer:
                 ok = todo & (scores[np.arange(n), alt] > FALLBACK_MIN_SCORE) & pin[alt]
                 for k in np.unique(alt[ok]):
                     sel = np.flatnonzero(ok & (alt == k))
-                    h_, t_, c_, g_ = self._lookup_one(m, names[k], o[sel], d[sel], want_chan)
+                    h_, t_, c_, g_ = self._lookup_one(m, names[k], o[sel], d[sel], want_chan, terminator)
                     got = sel[h_]
                     hit[got], t[got], used[got], margin[got] = True, t_[h_], k, g_[h_]
                     if want_chan:
@@ -671,7 +706,8 @@ class LightFieldRenderer:
         skip = np.array([normals is not None and m.luts[nm].flat for nm in names])
         # The ratio channel is cos θ for a light anywhere on this line (no falloff baked).
         hit, t_surf, chan, used, _, margin = self._slab_lookup(m, np.broadcast_to(lm, pm.shape), wd,
-                                                               want_chan=normals is None, skip=skip)
+                                                               want_chan=normals is None, skip=skip,
+                                                               terminator=normals is None)
         faced = used >= 0
         cos = np.zeros(len(pm))
         if normals is None:

@@ -169,6 +169,45 @@ def test_unknown_modes_are_config_errors():
     from lftools.errors import ConfigError
 
     scene, fields, _ = tiny.bake_doc(tiny.ball_on_floor())
-    for bad in (dict(coverage="sdf"), dict(pinhole="reproject")):
+    for bad in (dict(coverage="sdf"), dict(pinhole="reproject"), dict(terminator="linear")):
         with pytest.raises(ConfigError, match="unknown"):
             LightFieldRenderer(fields, scene.object_models, scene.ambient, RenderOptions(**bad))
+
+
+def terminator_points(light, radius, cos_at_p, n=720):
+    """(n, 3) points around a sphere of `radius` centred on the origin where the light at
+    `light` (3,) falls at incidence cos θ = cos_at_p, and their exact cos θ (n,)."""
+    dist = np.linalg.norm(light)
+    w = light / dist
+    e1 = np.cross(w, [1.0, 0.0, 0.0])
+    e1 /= np.linalg.norm(e1)
+    e2 = np.cross(w, e1)
+    beta = np.linspace(0.0, np.pi / 2, 20001)  # angle of the normal from the light's axis
+    cos_beta = np.cos(beta)
+    cos_p = (dist * cos_beta - radius) / np.sqrt(dist ** 2 + radius ** 2 - 2 * dist * radius * cos_beta)
+    b = beta[np.argmin(np.abs(cos_p - cos_at_p))]
+    phi = np.linspace(0.0, 2 * np.pi, n, endpoint=False)
+    normals = np.cos(b) * w + np.sin(b) * (np.cos(phi)[:, None] * e1 + np.sin(phi)[:, None] * e2)
+    p = radius * normals
+    to_l = light - p
+    return p, np.einsum("ij,ij->i", normals, to_l / np.linalg.norm(to_l, axis=1)[:, None])
+
+
+def test_the_terminator_ratio_follows_the_analytic_cosine_at_the_lights_silhouette():
+    # Points of the ball near the terminator of a point light: the light's lines straddle the
+    # ball's silhouette seen from the light, where the hit samples' blend reads cos θ of points
+    # farther inside (a light leak); 'sqrt' scales it to the line's own distance.
+    scene, fields, _ = tiny.bake_doc(tiny.ball_on_floor())
+    light = np.array([0.9, 2.3, 1.1])  # ball model frame; the sphere has radius 0.5 at the origin
+
+    def cosines(terminator, cos_at_p):
+        r = LightFieldRenderer(fields, scene.object_models, scene.ambient, RenderOptions(terminator=terminator))
+        p, exact = terminator_points(light, 0.5, cos_at_p)
+        return r._light_lookup(r.models["ball"], light, p, None)[0], exact
+
+    for cos_at_p in (0.02, 0.05, 0.1, 0.6):
+        (sqrt, exact), (blend, _) = cosines("sqrt", cos_at_p), cosines("blend", cos_at_p)
+        assert (sqrt <= blend + 1e-7).all()  # the factor only ever lowers the blend
+        if cos_at_p <= 0.1:
+            e_sqrt, e_blend = np.abs(sqrt - exact).mean(), np.abs(blend - exact).mean()
+            assert e_sqrt < 0.7 * e_blend, (cos_at_p, e_sqrt, e_blend)
