@@ -349,9 +349,11 @@ def _kind_words(fmt: str) -> str:
 
 
 def _crc_after_userblock(fh) -> int:
-    """zlib CRC-32 of everything after the user block of the open binary file `fh`."""
+    """zlib CRC-32 of everything after the user block of the open binary file `fh` (read
+    in pieces of at most _CHUNK bytes into one buffer no larger than the file)."""
+    size = os.fstat(fh.fileno()).st_size
     fh.seek(USERBLOCK)
-    crc, buf = 0, bytearray(_CHUNK)
+    crc, buf = 0, bytearray(max(1, min(_CHUNK, size - USERBLOCK)))
     view = memoryview(buf)
     while True:
         n = fh.readinto(buf)

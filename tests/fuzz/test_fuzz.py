@@ -6,23 +6,24 @@ read_fields, read_compressed / decode_compressed, load_light_fields — returns 
 object or raises only lftools.errors.USER_ERRORS, with a one-line message naming the file;
 never another exception, never a crash, never an output file.
 
-Each container example's readers run in a reader process (`ReaderProcess`: one forked
-child that reads one example at a time, on request, and sends back one outcome line), so
-that a crash (a segfault in the HDF5 library, say) fails that example, with its input,
-instead of killing the run; the next example gets a new reader process. A child forked per
-example (before) cost more than the readers: on the same 80 container examples, paired, 179
-ms against 24 ms through the reader process (medians, load 19-25); whole runs of 110 cases
-went from 1.7-2.1 to 3.1 cases/s (ABBA, load 16-22; tests/fuzz/conftest.py prints cases/s).
-Examples whose bytes fail the whole-file checksum (the "checksum" outcome) reach no HDF5
-code; they take the reader process too, which costs them as little as reading in process.
-The readers are warmed up in the parent first (imports, the scene schema) and the reader
-process is forked from it. Scene
-documents are read in process: their readers are Python (tomllib, json, jsonschema, numpy)
-and raise rather than crash; a crash there still fails the run. Example files live in
-/dev/shm where there is one (a tmpfs: the writers' fsync costs nothing there).
+Container examples are read out of process, by a pool of READER_PROCESSES reader
+processes (`ReaderPool`: forked children that each read one example at a time, on
+request, and send back one outcome line), so that a crash (a segfault in the HDF5 library,
+say) fails that example, with its input, instead of killing the run; a reader that died
+is replaced for the next example. While the readers read, the parent builds the next
+examples (both cores busy): an example is judged (`judge`) when its outcome comes back,
+and one that breaks the contract is kept (its folder moved to a `lftools-fuzz-failed-*`
+folder in the system's temporary folder) and fails its test once the test's last example
+was read (`ReaderPool.drain`), with the kept input named. Examples whose bytes fail the
+whole-file checksum (the "checksum" outcome) reach no HDF5 code; they take the readers
+too. The readers are warmed up in the parent first (imports, the scene schema) and the
+reader processes are forked from it. Scene documents are read in process: their readers
+are Python (tomllib, json, jsonschema, numpy) and raise rather than crash; a crash there
+still fails the run. Example files live in /dev/shm where there is one (a tmpfs: the
+writers' fsync costs nothing there).
 
 Examples: LFTOOLS_FUZZ_EXAMPLES in all (default 300, what `make test` runs; `make fuzz`
-sets 20,000), shared out by SHARE; seeded by hypothesis' derandomisation, so a run is the
+sets 20,500), shared out by SHARE; seeded by hypothesis' derandomisation, so a run is the
 same every time. The counts by input kind and mutation are printed at the end of the run
 and, with LFTOOLS_FUZZ_RESULTS set, written there as JSON (tests/fuzz/conftest.py).
 """
@@ -33,10 +34,12 @@ import contextlib
 import json
 import math
 import os
+import select
 import shutil
 import tempfile
 import traceback
 from collections import Counter
+from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
@@ -48,6 +51,8 @@ TOTAL = int(os.environ.get("LFTOOLS_FUZZ_EXAMPLES", "300"))
 SHARE = {"scene_valid": 0.03, "scene": 0.45, "fields_valid": 0.02, "fields": 0.22, "compressed": 0.28}
 COUNTS: Counter = Counter()
 """(input kind, mutation, outcome) → examples run; read by tests/fuzz/conftest.py."""
+READER_PROCESSES = 2
+"""Reader processes (this machine's two cores: the parent builds while they read)."""
 
 
 def fuzz(share: str):
@@ -62,10 +67,14 @@ def fuzz(share: str):
 class ReaderProcess:
     """A forked child that runs container readers on request, one example at a time.
 
-    `run(reader, path)` sends one request line (a name in READERS and a file) and returns
-    the child's outcome, {"ok": summary} | {"user": message, "type": ...} | {"error":
-    traceback}, or {"signal": n} when the child died of signal n while reading that file
-    (then the next request forks a new child)."""
+    `send(reader, path)` sends one request line (a name in READERS and a file) and
+    `receive()` returns the child's outcome, {"ok": summary} | {"user": message, "type":
+    ...} | {"error": traceback}, or {"signal": n} when the child died of signal n while
+    reading that file (then the next request forks a new child); `run` does both."""
+
+    PARENT_ENDS: set = set()
+    """The parent's ends of every live child's pipes: a child closes those it inherits, so
+    that another child sees the end of its requests when the parent closes them."""
 
     def __init__(self):
         self.pid = None
@@ -76,8 +85,8 @@ class ReaderProcess:
         pid = os.fork()
         if pid == 0:  # child
             try:
-                os.close(req_w)
-                os.close(rep_r)
+                for fd in ReaderProcess.PARENT_ENDS | {req_w, rep_r}:
+                    os.close(fd)
                 with os.fdopen(req_r, "rb") as requests, os.fdopen(rep_w, "wb") as replies:
                     for line in requests:
                         reader, path = json.loads(line)
@@ -88,16 +97,17 @@ class ReaderProcess:
         os.close(req_r)
         os.close(rep_w)
         self.pid, self.requests, self.replies = pid, os.fdopen(req_w, "wb"), os.fdopen(rep_r, "rb")
+        ReaderProcess.PARENT_ENDS |= {req_w, rep_r}
 
-    def run(self, reader: str, path: Path) -> dict:
+    def send(self, reader: str, path: Path) -> None:
         if self.pid is None:
             self._start()
-        try:
+        with contextlib.suppress(BrokenPipeError):  # a child that died: receive() says how
             self.requests.write(json.dumps([reader, str(path)]).encode() + b"\n")
             self.requests.flush()
-            line = self.replies.readline()
-        except BrokenPipeError:
-            line = b""
+
+    def receive(self) -> dict:
+        line = self.replies.readline()
         if line:
             return json.loads(line)
         self.close()
@@ -106,15 +116,82 @@ class ReaderProcess:
             return {"signal": os.WTERMSIG(status)}
         return {"error": f"the reader process ended with status {status} and no outcome"}
 
+    def run(self, reader: str, path: Path) -> dict:
+        self.send(reader, path)
+        return self.receive()
+
     def close(self) -> None:
         """End the child (it exits at the end of its requests) and reap it."""
         if self.pid is None:
             return
+        ReaderProcess.PARENT_ENDS -= {self.requests.fileno(), self.replies.fileno()}
         for f in (self.requests, self.replies):
             with contextlib.suppress(OSError):
                 f.close()
         _, self.status = os.waitpid(self.pid, 0)
         self.pid = None
+
+
+@dataclass
+class Example:
+    """One container example in its own folder: `reader` (a name in READERS) reads `path`;
+    `expect_ok`: a valid file, which must read as valid."""
+    kind: str
+    mutation: str
+    reader: str
+    path: Path
+    expect_ok: bool = False
+    before: list = field(default_factory=list)
+    """The folder's file names when the example was handed over (nothing may be added)."""
+
+
+class ReaderPool:
+    """Container examples read by `n` ReaderProcess children while the parent goes on.
+
+    `submit(example)` hands the example to an idle reader, first waiting for a busy one to
+    finish when none is idle; each finished example is judged (`judge`): its folder is
+    removed, or, when it breaks the contract, moved to `kept` and listed in `failures`.
+    `drain()` waits for every example handed over and returns (and clears) the failures."""
+
+    def __init__(self, n: int):
+        self.readers = [ReaderProcess() for _ in range(n)]
+        self.busy: dict[int, Example] = {}
+        self.failures: list[str] = []
+        self.kept: Path | None = None
+
+    def submit(self, ex: Example) -> None:
+        ex.before = sorted(p.name for p in ex.path.parent.iterdir())
+        while len(self.busy) == len(self.readers):
+            self._finish_one()
+        i = next(i for i in range(len(self.readers)) if i not in self.busy)
+        self.readers[i].send(ex.reader, ex.path)
+        self.busy[i] = ex
+
+    def _finish_one(self) -> None:
+        ready, _, _ = select.select([self.readers[i].replies for i in self.busy], [], [])
+        i = next(i for i in self.busy if self.readers[i].replies in ready)
+        out, ex = self.readers[i].receive(), self.busy.pop(i)
+        problem = judge(ex.kind, ex.mutation, out, ex.path.name, ex.path.parent, ex.before)
+        if problem is None and ex.expect_ok and "ok" not in out:
+            problem = f"{ex.kind}/{ex.mutation}: a valid file did not read as valid: {out}"
+        if problem is None:
+            shutil.rmtree(ex.path.parent, ignore_errors=True)
+            return
+        if self.kept is None:
+            self.kept = Path(tempfile.mkdtemp(prefix="lftools-fuzz-failed-"))
+        kept = self.kept / f"{len(self.failures):04d}"
+        shutil.move(str(ex.path.parent), kept)
+        self.failures.append(f"{problem}\n  (the input is kept in {kept})")
+
+    def drain(self) -> list[str]:
+        while self.busy:
+            self._finish_one()
+        failures, self.failures = self.failures, []
+        return failures
+
+    def close(self) -> None:
+        for r in self.readers:
+            r.close()
 
 
 def in_process(fn) -> dict:
@@ -140,27 +217,41 @@ def warm_up():
 
 
 warm_up()
-READER = ReaderProcess()
-atexit.register(READER.close)
+POOL = ReaderPool(READER_PROCESSES)
+atexit.register(POOL.close)
 SHM = "/dev/shm" if os.access("/dev/shm", os.W_OK) else None
 """Where example files are written (None: the system's temporary folder)."""
 
 
-def check(kind: str, mutation: str, outcome, name: str, folder: Path) -> dict:
-    """The contract for one example, whose readers `outcome()` runs; counts it."""
-    before = sorted(p.name for p in folder.iterdir())
-    out = outcome()
+def judge(kind: str, mutation: str, out: dict, name: str, folder: Path, before: list) -> str | None:
+    """Count one example's outcome `out` (its readers' in_process result) and return the
+    contract it breaks, in words (None: kept). `before`: the folder's file names before
+    the readers ran."""
     outcome = next(iter(out))
     if outcome == "user" and "checksum" in out["user"]:
         outcome = "checksum"  # refused by the whole-file checksum: HDF5 parsed nothing
     COUNTS[(kind, mutation, outcome)] += 1
-    assert "signal" not in out, f"{kind}/{mutation}: the reader crashed (signal {out.get('signal')}) on {name}"
-    assert "error" not in out, f"{kind}/{mutation}: not a user error:\n{out.get('error')}"
+    if "signal" in out:
+        return f"{kind}/{mutation}: the reader crashed (signal {out['signal']}) on {name}"
+    if "error" in out:
+        return f"{kind}/{mutation}: not a user error:\n{out['error']}"
     if "user" in out:
         msg = out["user"]
-        assert "\n" not in msg and msg.strip(), repr(msg)
-        assert name in msg, f"the message does not name {name}: {msg}"
-    assert sorted(p.name for p in folder.iterdir()) == before, "a reader wrote a file"
+        if "\n" in msg or not msg.strip():
+            return f"{kind}/{mutation}: not a one-line message: {msg!r}"
+        if name not in msg:
+            return f"{kind}/{mutation}: the message does not name {name}: {msg}"
+    if sorted(p.name for p in folder.iterdir()) != before:
+        return f"{kind}/{mutation}: a reader wrote a file"
+    return None
+
+
+def check(kind: str, mutation: str, outcome, name: str, folder: Path) -> dict:
+    """The contract for one example read in process, whose readers `outcome()` runs."""
+    before = sorted(p.name for p in folder.iterdir())
+    out = outcome()
+    problem = judge(kind, mutation, out, name, folder, before)
+    assert problem is None, problem
     return out
 
 
@@ -273,36 +364,56 @@ def read_fields_twice(p: Path) -> str:
     return s
 
 
-def read_compressed_all(p: Path) -> str:
-    from lftools.codec.container import decode_compressed, read_compressed
+def read_compressed_twice(p: Path) -> str:
+    """decode_compressed (whose first step is read_compressed, its errors unchanged) and
+    load_light_fields."""
+    from lftools.codec.container import decode_compressed
     from lftools.fields.load import load_light_fields
 
-    read_compressed(p)
     s = valid_fields(decode_compressed(p))
     valid_fields(load_light_fields(p))
     return s
 
 
-READERS = {"fields": read_fields_twice, "compressed": read_compressed_all}
-"""What the reader process runs on an example of each kind."""
+READERS = {"fields": read_fields_twice, "compressed": read_compressed_twice}
+"""What a reader process runs on an example of each kind."""
+
+
+def read_all(build) -> None:
+    """Run the hypothesis test `build`, which hands its examples to POOL, then wait for the
+    last of them; fails with every example that broke the contract."""
+    try:
+        build()
+    finally:
+        failures = POOL.drain()
+    assert not failures, f"{len(failures)} examples broke the contract:\n" + "\n".join(failures)
+
+
+def example_folder() -> Path:
+    """A new folder for one example (POOL removes it once the example was read)."""
+    return Path(tempfile.mkdtemp(prefix="ex-", dir=SHM))
 
 
 @fuzz("fields_valid")
 @given(fields=S.synthetic_fields())
-def test_valid_fields_containers_read_back(fields):
-    with tempfile.TemporaryDirectory(dir=SHM) as d:
-        p = S.fields_file(fields, Path(d) / "fuzz.h5")
-        out = check("fields", "none", lambda: READER.run("fields", p), p.name, Path(d))
-    assert "ok" in out, out
+def build_valid_fields(fields):
+    p = S.fields_file(fields, example_folder() / "fuzz.h5")
+    POOL.submit(Example("fields", "none", "fields", p, expect_ok=True))
+
+
+def test_valid_fields_containers_read_back():
+    read_all(build_valid_fields)
 
 
 @fuzz("fields")
-@given(fields=S.synthetic_fields(), data=st.data())
-def test_mutated_fields_containers(fields, data):
-    with tempfile.TemporaryDirectory(dir=SHM) as d:
-        p = S.fields_file(fields, Path(d) / "fuzz.h5")
-        mutation = data.draw(S.container_mutation(p))
-        check("fields", mutation, lambda: READER.run("fields", p), p.name, Path(d))
+@given(fields=S.synthetic_fields(), seed=S.SEEDS)
+def build_mutated_fields(fields, seed):
+    p = S.fields_file(fields, example_folder() / "fuzz.h5")
+    POOL.submit(Example("fields", S.mutate_container(p, seed), "fields", p))
+
+
+def test_mutated_fields_containers():
+    read_all(build_mutated_fields)
 
 
 _BASES = tempfile.mkdtemp(prefix="lftools-fuzz-", dir=SHM)
@@ -310,24 +421,37 @@ atexit.register(shutil.rmtree, _BASES, ignore_errors=True)
 
 
 @fuzz("compressed")
-@given(which=st.integers(0, 100), data=st.data())
-def test_mutated_compressed_containers(which, data):
+@given(which=st.integers(0, 100), seed=S.SEEDS)
+def build_mutated_compressed(which, seed):
     bases = S.compressed_bases(_BASES)
-    with tempfile.TemporaryDirectory(dir=SHM) as d:
-        p = Path(d) / "fuzz.h5"
-        base = bases[which % len(bases)]
-        shutil.copyfile(base, p)
-        mutation = data.draw(S.container_mutation(p))
-        check("compressed", mutation, lambda: READER.run("compressed", p), p.name, Path(d))
+    p = example_folder() / "fuzz.h5"
+    shutil.copyfile(bases[which % len(bases)], p)
+    POOL.submit(Example("compressed", S.mutate_container(p, seed), "compressed", p))
+
+
+def test_mutated_compressed_containers():
+    read_all(build_mutated_compressed)
 
 
 def test_the_compressed_bases_are_valid():
-    for base in S.compressed_bases(_BASES):
-        with tempfile.TemporaryDirectory(dir=SHM) as d:
-            p = Path(d) / "fuzz.h5"
+    def build():
+        for base in S.compressed_bases(_BASES):
+            p = example_folder() / "fuzz.h5"
             shutil.copyfile(base, p)
-            out = check("compressed", "none", lambda: READER.run("compressed", p), p.name, Path(d))
-            assert "ok" in out, (base.name, out)
+            POOL.submit(Example("compressed", "none", "compressed", p, expect_ok=True))
+    read_all(build)
+
+
+def test_fields_file_writes_what_write_fields_writes(tmp_path):
+    """The fuzzer's fast writer (a file of the same layout, its arrays overwritten) gives
+    write_fields' bytes, for layouts seen before and new ones."""
+    from lftools.fields.container import write_fields
+
+    for seed in (1, 2, 3, 1, 2, 3, 4):
+        fields = S.fields_from_seed(seed)
+        write_fields(tmp_path / "a.h5", fields)
+        S.fields_file(fields, tmp_path / "b.h5")
+        assert (tmp_path / "a.h5").read_bytes() == (tmp_path / "b.h5").read_bytes(), seed
 
 
 def test_the_reader_process_reports_a_crash_and_goes_on(monkeypatch, tmp_path):
@@ -346,3 +470,27 @@ def test_the_reader_process_reports_a_crash_and_goes_on(monkeypatch, tmp_path):
         assert reader.run("name", tmp_path / "d.h5") == {"ok": "d.h5"} and reader.pid not in (None, pid)
     finally:
         reader.close()
+
+
+def test_the_pool_counts_and_keeps_a_crash_and_goes_on(monkeypatch):
+    """Through the pool: a crash is counted, its example fails with its input kept, and the
+    examples handed over after it are read by a new reader process."""
+    import signal
+
+    monkeypatch.setitem(READERS, "crash", lambda p: os.kill(os.getpid(), signal.SIGKILL))
+    monkeypatch.setitem(READERS, "name", lambda p: p.name)
+    monkeypatch.setitem(globals(), "COUNTS", Counter())
+    pool = ReaderPool(2)  # forked after the patches
+    try:
+        for i, reader in enumerate(["name", "crash", "name", "name"]):
+            p = example_folder() / f"e{i}.h5"
+            p.write_bytes(b"input %d" % i)
+            pool.submit(Example("test", reader, reader, p))
+        failures = pool.drain()
+        assert COUNTS == Counter({("test", "name", "ok"): 3, ("test", "crash", "signal"): 1})
+        assert len(failures) == 1 and f"the reader crashed (signal {int(signal.SIGKILL)}) on e1.h5" in failures[0]
+        kept = Path(failures[0].split("kept in ")[1].rstrip(")"))
+        assert (kept / "e1.h5").read_bytes() == b"input 1"
+        shutil.rmtree(pool.kept)
+    finally:
+        pool.close()
