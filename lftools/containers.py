@@ -22,7 +22,10 @@ library, numpy or json raised underneath:
   make the reader allocate what the file does not hold;
 - coded streams (`blob`): 1-D uint8 datasets carrying the CRC-32 of their bytes;
 - invariants between datasets (`flags_agree`): two per-sample flags that must be equal (a
-  fields slab's boundary code sign and its depth MISS), the first disagreement named.
+  slab's boundary code sign and its depth MISS), the first disagreement named;
+- a slab's boundary codes (`boundary_codes`), in either container: below 2^bits, and their
+  sign the depth's hit flag where the codes are stored as they were baked (a fields slab,
+  a raw model of a compressed container).
 
 A size that only the file's numbers state (a coded stream's decoded length, a grid of
 blocks) is bounded by `check_allocation` before anything is allocated for it.
@@ -324,6 +327,17 @@ class ContainerReader:
             first = np.unravel_index(int(np.argmax(bad)), bad.shape)
             raise self.error(where, f"{n} of {bad.size} samples disagree, first at [{', '.join(map(str, first))}]: "
                                     f"{got_name} says {words[bool(got[first])]}, {want_name} says {words[bool(want[first])]}")
+
+    def boundary_codes(self, where: str, codes: np.ndarray, bits: int, hit: np.ndarray | None = None) -> np.ndarray:
+        """A slab's boundary codes (uint8, the slab's shape, read from `where`) checked for both
+        containers: every code below 2^bits and, given the slab's depth hit flags `hit`, a hit
+        code (>= 2^(bits-1)) exactly where a ray hits (`flags_agree`); returns `codes`."""
+        top = int(codes.max(initial=0))
+        if top >= 1 << bits:
+            raise self.error(where, f"boundary code {top} beyond the {(1 << bits) - 1} of {bits}-bit codes")
+        if hit is not None:
+            self.flags_agree(where, codes >= 1 << (bits - 1), hit, "the boundary code", "the depth")
+        return codes
 
     def blob(self, parent, key: str) -> tuple[bytes, object]:
         """A coded stream: (its bytes, the dataset) after checking dtype uint8, 1-D, its

@@ -509,8 +509,8 @@ def read_compressed(path) -> CompressedFields:
                 if raw:
                     arrs = read_slab_arrays(r, h, slab, meta.diffuse_kind, depth["depth_bits"])
                     sf = SlabFields(slab, arrs["ambient"], arrs["diffuse"], arrs["depth"], **depth)
-                    if sf.boundary is not None:
-                        sf.boundary = agree_with_depth(sf.boundary, sf.hit, sf.boundary_bits)
+                    if sf.boundary is not None:  # stored losslessly: a disagreement is a damaged file
+                        r.boundary_codes(r.path(h, "boundary"), sf.boundary, sf.boundary_bits, sf.hit)
                     cm.slabs[sname] = CompressedSlab(sf, boundary=bblob)
                     continue
                 grid = r.attr(h, "grid", int, shape=(4,), lo=1)
@@ -539,8 +539,9 @@ def read_compressed(path) -> CompressedFields:
 def read_boundary_stream(r, h, slab) -> dict:
     """A compressed slab's boundary codes as SlabFields keywords and its stored bytes (`blob`;
     {} when it has none): the zstd stream decoded to exactly the slab's rays, its bits and
-    clamp checked, codes below 2^bits (the hit-flag invariant is checked against the decoded
-    depth, `decode_model`)."""
+    clamp checked, codes below 2^bits (`boundary_codes`; the hit-flag invariant is checked
+    against a raw model's depth by read_compressed, and made to hold for a VQ model's decoded
+    depth by `decode_model`)."""
     if not r.has(h, "boundary"):
         return {}
     where = r.path(h, "boundary")
@@ -557,8 +558,7 @@ def read_boundary_stream(r, h, slab) -> dict:
             codes = np.frombuffer(zstd_decompress(blob, slab.rays), np.uint8).reshape(slab.shape)
         except ValueError as e:
             raise r.error(where, brief_error(e)) from None
-    if int(codes.max(initial=0)) >= 1 << bits:
-        raise r.error(where, f"boundary code {int(codes.max())} beyond the {(1 << bits) - 1} of {bits}-bit codes")
+    r.boundary_codes(where, codes, bits)
     return dict(boundary=codes, boundary_bits=bits, boundary_radius_cells=radius, blob=blob)
 
 

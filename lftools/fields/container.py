@@ -251,11 +251,7 @@ def read_slab_boundary(r, h, slab: Slab, hit: np.ndarray) -> dict:
     if factor % 2 == 0:
         raise r.error(r.path(h), f"attribute boundary_factor: {factor} must be odd")
     r.attr(h, "boundary_refine_steps", int, lo=0)
-    codes = r.dataset(h, "boundary", np.uint8, slab.shape)
-    top = int(codes.max(initial=0))
-    if top >= 1 << bits:
-        raise r.error(where, f"boundary code {top} beyond the {(1 << bits) - 1} of {bits}-bit codes")
-    r.flags_agree(where, codes >= 1 << (bits - 1), hit, "the boundary code", "the depth")
+    codes = r.boundary_codes(where, r.dataset(h, "boundary", np.uint8, slab.shape), bits, hit)
     return dict(boundary=codes, boundary_bits=bits, boundary_radius_cells=radius)
 
 

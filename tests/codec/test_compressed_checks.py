@@ -20,6 +20,7 @@ from lftools.containers import seal
 from lftools.errors import ContainerError
 from lftools.fields.bake import bake_model
 from lftools.fields.container import Fields, read_fields, write_fields
+from lftools.fields.load import load_light_fields
 from lftools.scene.meshes import load_mesh
 from lftools.scene.model import BakeSettings, Model
 
@@ -225,3 +226,66 @@ def test_a_huge_slab_whose_attributes_agree_is_refused_before_decoding(tmp_path,
         del h["boundary"]  # its own size check would refuse the file at read (below), before decoding
     msg = decode_error(crafted(tmp_path, files[0], huge), r"more than this machine can hold")
     assert msg.startswith("c.h5: models/Ball/slabs/+x: block vectors: 87960930222080 bytes"), msg
+
+
+def first_hit_made_miss(codes: np.ndarray, hit: np.ndarray, bits: int) -> tuple:
+    """(codes with the first hit ray's code made the nearest MISS code 2^(bits-1) - 1, that
+    ray's index [s, t, u, v])."""
+    at = np.unravel_index(int(np.argmax(hit)), hit.shape)
+    out = codes.copy()
+    out[at] = (1 << (bits - 1)) - 1
+    return out, at
+
+
+def boundary_edit(slab):
+    """An edit of a compressed container: `slab`'s boundary stream re-coded with
+    first_hit_made_miss (against the slab's stored depth, or its decoded depth for a vq model)."""
+    def edit(f):
+        from lftools.codec.entropy import zstd_decompress
+
+        h = f[slab]
+        shape = tuple(int(x) for x in h.attrs["st_res"]) + tuple(int(x) for x in h.attrs["uv_res"])
+        codes = np.frombuffer(zstd_decompress(blob(f, f"{slab}/boundary"), int(np.prod(shape))), np.uint8).reshape(shape)
+        hit = codes >= 128 if "depth" not in h else h["depth"][()] != int(h.attrs["depth_miss"])
+        put_blob(f, f"{slab}/boundary", zstd_compress(first_hit_made_miss(codes, hit, 8)[0].tobytes()))
+    return edit
+
+
+def test_a_raw_model_whose_boundary_disagrees_with_its_depth_is_refused(tmp_path, files):
+    """A raw model is stored losslessly, so a boundary code whose sign disagrees with the depth
+    stored beside it is a damaged file: refused with the fields reader's words for the same
+    slab (not repaired, as a vq model's decoded codes are; below)."""
+    slab = "models/Raw/slabs/+y"
+    c = crafted(tmp_path, files[0], boundary_edit(slab), "c.h5")
+
+    def fields_edit(f):
+        h = f[slab]
+        codes, _ = first_hit_made_miss(h["boundary"][()], h["depth"][()] != int(h.attrs["depth_miss"]), 8)
+        h["boundary"][...] = codes
+    ff = crafted(tmp_path, files[1], fields_edit, "f.h5")
+    mc = read_error(c, r"samples disagree")
+    for reader in (decode_compressed, load_light_fields):
+        with pytest.raises(ContainerError) as e:
+            reader(c)
+        assert str(e.value) == mc
+    with pytest.raises(ContainerError) as ef:
+        read_fields(ff)
+    assert mc.removeprefix("c.h5") == str(ef.value).removeprefix("f.h5"), (mc, str(ef.value))
+    assert mc.startswith(f"c.h5: {slab}/boundary: 1 of 64 samples disagree, first at [") and \
+        mc.endswith("]: the boundary code says MISS, the depth says hit"), mc
+
+
+def test_a_vq_model_s_decoded_boundary_takes_the_decoded_depth_s_sign(tmp_path, files):
+    """By design (formats/compressed.md): the VQ may move coverage, so a vq model's decoded
+    codes take the decoded depth's sign; a stored code of the other sign is moved to the
+    nearest code of the right one (2^(bits-1) at a hit)."""
+    slab = "models/Ball/slabs/+x"
+    stored = decode_compressed(crafted(tmp_path, files[0], lambda f: None)).models["Ball"].slabs["+x"]
+    c = crafted(tmp_path, files[0], boundary_edit(slab), "c.h5")
+    got = decode_compressed(c).models["Ball"].slabs["+x"]
+    _, at = first_hit_made_miss(stored.boundary, stored.boundary >= 128, 8)
+    np.testing.assert_array_equal(got.boundary >= 128, got.hit)
+    np.testing.assert_array_equal(got.depth, stored.depth)
+    assert got.hit[at] and got.boundary[at] == 128
+    changed = got.boundary != stored.boundary
+    assert changed.sum() == (0 if stored.boundary[at] == 128 else 1)

@@ -29,9 +29,12 @@ def baked(kind="sphere", slabs=("+x", "-z"), uv=(8, 8), st=(4, 4), color=(0.8, 0
 
 
 def all_miss(sf):
-    """The slab with every ray a MISS (the bake's convention: colour and diffuse 0)."""
+    """The slab with every ray a MISS (the bake's convention: colour and diffuse 0; boundary
+    codes, where the slab has them, 0: every ray at the clamp outside the silhouette, so that
+    their sign agrees with the depth, as the readers require of raw storage)."""
+    boundary = None if sf.boundary is None else np.zeros_like(sf.boundary)
     return replace(sf, ambient=np.zeros_like(sf.ambient), diffuse=np.zeros_like(sf.diffuse),
-                   depth=np.full_like(sf.depth, sf.depth_miss))
+                   depth=np.full_like(sf.depth, sf.depth_miss), boundary=boundary)
 
 
 def round_trip(mf, codec, tmp_path):

@@ -194,6 +194,27 @@ OK_MESHES = [
 ]
 
 
+def boundary_disagrees(f, slab: str = "models/ball/slabs/+z") -> None:
+    """Edit an open compressed container (h5py, r+): the boundary stream of `slab` with the
+    first hit ray's code made the nearest MISS code, 2^(bits-1) - 1 (its CRC made to match):
+    a code whose sign disagrees with the depth stored beside it."""
+    import zlib
+
+    from lftools.codec.entropy import zstd_compress, zstd_decompress
+
+    ds, h = f[f"{slab}/boundary"], f[slab]
+    hit = f[f"{slab}/depth"][()].reshape(-1) != int(h.attrs["depth_miss"])
+    codes = np.frombuffer(zstd_decompress(ds[()].tobytes(), hit.size), np.uint8).copy()
+    codes[int(np.argmax(hit))] = (1 << (int(ds.attrs["bits"]) - 1)) - 1
+    data = zstd_compress(codes.tobytes())
+    attrs = dict(ds.attrs)
+    del f[f"{slab}/boundary"]
+    new = f.create_dataset(f"{slab}/boundary", data=np.frombuffer(data, np.uint8))
+    for k, v in attrs.items():
+        new.attrs[k] = v
+    new.attrs["crc32"] = zlib.crc32(data)
+
+
 def write(name: str, data) -> None:
     (HERE / name).write_bytes(data.encode() if isinstance(data, str) else data)
 
@@ -351,6 +372,9 @@ def containers(manifest: list) -> None:
             "slab attributes that contradict its name", "compressed")
     variant(HERE / "ok_compressed_raw.h5", "compressed_raw_object_dtype.h5", raw_object, "dtype object",
             "a raw-stored dataset of object (string) dtype", "compressed")
+    variant(HERE / "ok_compressed_raw.h5", "compressed_raw_boundary_disagrees.h5", boundary_disagrees,
+            f"{slab}/boundary: 1 of 64 samples disagree", "a raw model's boundary code that says MISS where its "
+            "depth says hit (stored losslessly: a damaged file, not repaired as a VQ model's is)", "compressed")
 
 
 def probe(path: Path) -> str:
