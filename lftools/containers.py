@@ -196,6 +196,14 @@ class ContainerReader:
         n = math.prod(aid.shape) if aid.shape is not None else 0
         if n > max_elements or aid.get_storage_size() > self.file_bytes:
             raise self.error(where, f"attribute {key}: {n} elements stored, at most {max_elements} expected")
+        dt = aid.dtype
+        if dt.kind in "iuf" and dt.subdtype is None and aid.shape is not None:
+            # a plain number or array of numbers, read from the attribute already open as
+            # h5py's attrs[key] would read it (same dtype, a scalar for shape ()); a third of
+            # a reader's time went to opening each attribute a second time for attrs[key]
+            a = np.empty(aid.shape, dt)
+            aid.read(a)
+            return a[()] if a.ndim == 0 else a
         return obj.attrs[key]
 
     def attr(self, obj, key: str, kind: type, *, shape: tuple = (), lo=None, hi=None, choices=None,

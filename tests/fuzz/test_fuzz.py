@@ -6,21 +6,20 @@ read_fields, read_compressed / decode_compressed, load_light_fields — returns 
 object or raises only lftools.errors.USER_ERRORS, with a one-line message naming the file;
 never another exception, never a crash, never an output file.
 
-Container examples are read out of process, by a pool of READER_PROCESSES reader
-processes (`ReaderPool`: forked children that each read one example at a time, on
-request, and send back one outcome line), so that a crash (a segfault in the HDF5 library,
-say) fails that example, with its input, instead of killing the run; a reader that died
-is replaced for the next example. While the readers read, the parent builds the next
-examples (both cores busy): an example is judged (`judge`) when its outcome comes back,
-and one that breaks the contract is kept (its folder moved to a `lftools-fuzz-failed-*`
-folder in the system's temporary folder) and fails its test once the test's last example
-was read (`ReaderPool.drain`), with the kept input named. Examples whose bytes fail the
-whole-file checksum (the "checksum" outcome) reach no HDF5 code; they take the readers
-too. The readers are warmed up in the parent first (imports, the scene schema) and the
-reader processes are forked from it. Scene documents are read in process: their readers
-are Python (tomllib, json, jsonschema, numpy) and raise rather than crash; a crash there
-still fails the run. Example files live in /dev/shm where there is one (a tmpfs: the
-writers' fsync costs nothing there).
+Every example is read out of process, by a pool of READER_PROCESSES reader processes
+(`ReaderPool`: forked children that each read one example at a time, on request, and send
+back one outcome line), so that a crash (a segfault in the HDF5 library, say) fails that
+example, with its input, instead of killing the run; a reader that died is replaced for
+the next example. While the readers read, the parent builds the next examples (both cores
+busy): an example is judged (`judge`) when its outcome comes back, and one that breaks the
+contract is kept (its folder moved to a `lftools-fuzz-failed-*` folder in the system's
+temporary folder) and fails its test once the test's last example was read
+(`ReaderPool.drain`), with the kept input named. Examples whose bytes fail the whole-file
+checksum (the "checksum" outcome) reach no HDF5 code; they take the readers too. The
+readers are warmed up in the parent first (imports, the scene schema) and the reader
+processes are forked from it. A scene document given to scene_from_dict travels to its
+reader as a JSON file (`read_scene_dict`). Example files live in /dev/shm where there is
+one (a tmpfs: the writers' fsync costs nothing there).
 
 Examples: LFTOOLS_FUZZ_EXAMPLES in all (default 300, what `make test` runs; `make fuzz`
 sets 20,500), shared out by SHARE; seeded by hypothesis' derandomisation, so a run is the
@@ -30,6 +29,7 @@ and, with LFTOOLS_FUZZ_RESULTS set, written there as JSON (tests/fuzz/conftest.p
 from __future__ import annotations
 
 import atexit
+import collections
 import contextlib
 import json
 import math
@@ -38,7 +38,6 @@ import select
 import shutil
 import tempfile
 import traceback
-from collections import Counter
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -49,7 +48,7 @@ import strategies as S  # tests/fuzz/strategies.py (this folder is on sys.path: 
 
 TOTAL = int(os.environ.get("LFTOOLS_FUZZ_EXAMPLES", "300"))
 SHARE = {"scene_valid": 0.03, "scene": 0.45, "fields_valid": 0.02, "fields": 0.22, "compressed": 0.28}
-COUNTS: Counter = Counter()
+COUNTS: collections.Counter = collections.Counter()
 """(input kind, mutation, outcome) → examples run; read by tests/fuzz/conftest.py."""
 READER_PROCESSES = 2
 """Reader processes (this machine's two cores: the parent builds while they read)."""
@@ -65,12 +64,13 @@ def fuzz(share: str):
 
 
 class ReaderProcess:
-    """A forked child that runs container readers on request, one example at a time.
+    """A forked child that runs readers on request, one example at a time.
 
-    `send(reader, path)` sends one request line (a name in READERS and a file) and
-    `receive()` returns the child's outcome, {"ok": summary} | {"user": message, "type":
-    ...} | {"error": traceback}, or {"signal": n} when the child died of signal n while
-    reading that file (then the next request forks a new child); `run` does both."""
+    `send(reader, path)` sends one request line (a name in READERS and a file); the child
+    answers the requests in order, and `receive()` returns the outcome of the oldest one not
+    yet received, {"ok": summary} | {"user": message, "type": ...} | {"error": traceback},
+    or {"signal": n} when the child died of signal n while reading that file (the requests
+    sent after it are then lost, and the next request forks a new child); `run` does both."""
 
     PARENT_ENDS: set = set()
     """The parent's ends of every live child's pipes: a child closes those it inherits, so
@@ -96,7 +96,10 @@ class ReaderProcess:
                 os._exit(0)
         os.close(req_r)
         os.close(rep_w)
-        self.pid, self.requests, self.replies = pid, os.fdopen(req_w, "wb"), os.fdopen(rep_r, "rb")
+        # replies unbuffered, lines split here: a buffered reader could hold a whole reply
+        # that select() on the pipe would then never report
+        self.pid, self.requests, self.replies = pid, os.fdopen(req_w, "wb"), os.fdopen(rep_r, "rb", buffering=0)
+        self.pending = b""
         ReaderProcess.PARENT_ENDS |= {req_w, rep_r}
 
     def send(self, reader: str, path: Path) -> None:
@@ -106,15 +109,22 @@ class ReaderProcess:
             self.requests.write(json.dumps([reader, str(path)]).encode() + b"\n")
             self.requests.flush()
 
+    def has_reply(self) -> bool:
+        """A whole reply already read from the pipe (receive() returns it without waiting)."""
+        return self.pid is not None and b"\n" in self.pending
+
     def receive(self) -> dict:
-        line = self.replies.readline()
-        if line:
-            return json.loads(line)
-        self.close()
-        status = self.status
-        if os.WIFSIGNALED(status):
-            return {"signal": os.WTERMSIG(status)}
-        return {"error": f"the reader process ended with status {status} and no outcome"}
+        while b"\n" not in self.pending:
+            chunk = self.replies.read(1 << 16)
+            if not chunk:
+                self.close()
+                status = self.status
+                if os.WIFSIGNALED(status):
+                    return {"signal": os.WTERMSIG(status)}
+                return {"error": f"the reader process ended with status {status} and no outcome"}
+            self.pending += chunk
+        line, self.pending = self.pending.split(b"\n", 1)
+        return json.loads(line)
 
     def run(self, reader: str, path: Path) -> dict:
         self.send(reader, path)
@@ -134,44 +144,56 @@ class ReaderProcess:
 
 @dataclass
 class Example:
-    """One container example in its own folder: `reader` (a name in READERS) reads `path`;
-    `expect_ok`: a valid file, which must read as valid."""
+    """One example in its own folder: `reader` (a name in READERS) reads `path`;
+    `expect_ok`: a valid input, which must read as valid."""
     kind: str
     mutation: str
     reader: str
     path: Path
     expect_ok: bool = False
+    name: str = ""
+    """The name a one-line error must give (default: the file's)."""
     before: list = field(default_factory=list)
     """The folder's file names when the example was handed over (nothing may be added)."""
 
 
 class ReaderPool:
-    """Container examples read by `n` ReaderProcess children while the parent goes on.
+    """Examples read by `n` ReaderProcess children while the parent goes on.
 
-    `submit(example)` hands the example to an idle reader, first waiting for a busy one to
-    finish when none is idle; each finished example is judged (`judge`): its folder is
-    removed, or, when it breaks the contract, moved to `kept` and listed in `failures`.
-    `drain()` waits for every example handed over and returns (and clears) the failures."""
+    `submit(example)` queues the example at the reader with the fewest (at most `depth`
+    each, so that a reader never waits for the parent; first waiting for one to finish when
+    every queue is full); each finished example is judged (`judge`): its folder is removed,
+    or, when it breaks the contract, moved to `kept` and listed in `failures`. A reader that
+    died gets the rest of its queue again (a new child). `drain()` waits for every example
+    handed over and returns (and clears) the failures."""
 
-    def __init__(self, n: int):
+    def __init__(self, n: int, depth: int = 4):
         self.readers = [ReaderProcess() for _ in range(n)]
-        self.busy: dict[int, Example] = {}
+        self.queues: list[collections.deque] = [collections.deque() for _ in range(n)]
+        self.depth = depth
         self.failures: list[str] = []
         self.kept: Path | None = None
 
     def submit(self, ex: Example) -> None:
         ex.before = sorted(p.name for p in ex.path.parent.iterdir())
-        while len(self.busy) == len(self.readers):
+        while min(len(q) for q in self.queues) >= self.depth:
             self._finish_one()
-        i = next(i for i in range(len(self.readers)) if i not in self.busy)
+        i = min(range(len(self.queues)), key=lambda i: len(self.queues[i]))
         self.readers[i].send(ex.reader, ex.path)
-        self.busy[i] = ex
+        self.queues[i].append(ex)
 
     def _finish_one(self) -> None:
-        ready, _, _ = select.select([self.readers[i].replies for i in self.busy], [], [])
-        i = next(i for i in self.busy if self.readers[i].replies in ready)
-        out, ex = self.readers[i].receive(), self.busy.pop(i)
-        problem = judge(ex.kind, ex.mutation, out, ex.path.name, ex.path.parent, ex.before)
+        waiting = [i for i, q in enumerate(self.queues) if q]
+        ready = [i for i in waiting if self.readers[i].has_reply()]
+        if not ready:
+            fds, _, _ = select.select([self.readers[i].replies for i in waiting], [], [])
+            ready = [i for i in waiting if self.readers[i].replies in fds]
+        i = ready[0]
+        out, ex = self.readers[i].receive(), self.queues[i].popleft()
+        if self.readers[i].pid is None:  # it died reading `ex`: the rest of its queue again
+            for later in self.queues[i]:
+                self.readers[i].send(later.reader, later.path)
+        problem = judge(ex.kind, ex.mutation, out, ex.name or ex.path.name, ex.path.parent, ex.before)
         if problem is None and ex.expect_ok and "ok" not in out:
             problem = f"{ex.kind}/{ex.mutation}: a valid file did not read as valid: {out}"
         if problem is None:
@@ -184,7 +206,7 @@ class ReaderPool:
         self.failures.append(f"{problem}\n  (the input is kept in {kept})")
 
     def drain(self) -> list[str]:
-        while self.busy:
+        while any(self.queues):
             self._finish_one()
         failures, self.failures = self.failures, []
         return failures
@@ -246,15 +268,6 @@ def judge(kind: str, mutation: str, out: dict, name: str, folder: Path, before: 
     return None
 
 
-def check(kind: str, mutation: str, outcome, name: str, folder: Path) -> dict:
-    """The contract for one example read in process, whose readers `outcome()` runs."""
-    before = sorted(p.name for p in folder.iterdir())
-    out = outcome()
-    problem = judge(kind, mutation, out, name, folder, before)
-    assert problem is None, problem
-    return out
-
-
 # ---------------------------------------------------------------------------------------
 # What a valid object is (checked in the child)
 
@@ -298,35 +311,54 @@ def valid_fields(fields) -> str:
 # Scene documents
 
 
-@fuzz("scene_valid")
-@given(doc=S.scene_docs())
-def test_valid_scene_documents_read(doc):
+def read_scene_file(p: Path) -> str:
+    from lftools.scene.model import read_scene
+
+    return valid_scene(read_scene(p))
+
+
+def read_scene_dict(p: Path) -> str:
+    """scene_from_dict on the document that `p` holds as JSON (exactly: Python's json writes
+    and reads back NaN, ±inf, -0.0 and integers of any size), named fuzz.toml."""
     from lftools.scene.model import scene_from_dict
 
-    with tempfile.TemporaryDirectory(dir=SHM) as d:
-        out = check("scene", "none", lambda: in_process(lambda: valid_scene(scene_from_dict(doc, name="fuzz.toml"))),
-                    "fuzz.toml", Path(d))
-    assert "ok" in out, out
+    return valid_scene(scene_from_dict(json.loads(p.read_text()), name="fuzz.toml", base=p.parent))
+
+
+def scene_example(mutation: str, doc, via: str, expect_ok: bool = False) -> Example | None:
+    """The example of a document read `via` scene_from_dict ('dict') or read_scene from a
+    'json' or 'toml' file; None when the document has no form in that syntax."""
+    p = example_folder() / ("fuzz.doc.json" if via == "dict" else f"fuzz.{via}")
+    try:
+        p.write_text(json.dumps(doc) if via in ("dict", "json") else toml_dumps(doc))
+    except (TypeError, ValueError):  # not representable in that syntax
+        shutil.rmtree(p.parent)
+        return None
+    if via == "dict":
+        return Example("scene", mutation, "scene_dict", p, expect_ok, name="fuzz.toml")
+    return Example("scene", mutation, "scene_file", p, expect_ok)
+
+
+@fuzz("scene_valid")
+@given(doc=S.scene_docs())
+def build_valid_scenes(doc):
+    POOL.submit(scene_example("none", doc, "dict", expect_ok=True))
+
+
+def test_valid_scene_documents_read():
+    read_all(build_valid_scenes)
 
 
 @fuzz("scene")
 @given(mdoc=S.mutated_scene_docs(), via=st.sampled_from(["dict", "json", "toml"]))
-def test_mutated_scene_documents(mdoc, via):
-    from lftools.scene.model import read_scene, scene_from_dict
+def build_mutated_scenes(mdoc, via):
+    ex = scene_example(*mdoc, via)
+    if ex is not None:
+        POOL.submit(ex)
 
-    mutation, doc = mdoc
-    with tempfile.TemporaryDirectory(dir=SHM) as d:
-        folder = Path(d)
-        if via == "dict":
-            fn, name = (lambda: valid_scene(scene_from_dict(doc, name="fuzz.toml", base=folder))), "fuzz.toml"
-        else:
-            p = folder / f"fuzz.{via}"
-            try:
-                p.write_text(json.dumps(doc) if via == "json" else toml_dumps(doc))
-            except (TypeError, ValueError):  # not representable in that syntax
-                return
-            fn, name = (lambda: valid_scene(read_scene(p))), p.name
-        check("scene", mutation, lambda: in_process(fn), name, folder)
+
+def test_mutated_scene_documents():
+    read_all(build_mutated_scenes)
 
 
 def toml_dumps(doc) -> str:
@@ -375,7 +407,8 @@ def read_compressed_twice(p: Path) -> str:
     return s
 
 
-READERS = {"fields": read_fields_twice, "compressed": read_compressed_twice}
+READERS = {"fields": read_fields_twice, "compressed": read_compressed_twice, "scene_file": read_scene_file,
+           "scene_dict": read_scene_dict}
 """What a reader process runs on an example of each kind."""
 
 
@@ -479,7 +512,7 @@ def test_the_pool_counts_and_keeps_a_crash_and_goes_on(monkeypatch):
 
     monkeypatch.setitem(READERS, "crash", lambda p: os.kill(os.getpid(), signal.SIGKILL))
     monkeypatch.setitem(READERS, "name", lambda p: p.name)
-    monkeypatch.setitem(globals(), "COUNTS", Counter())
+    monkeypatch.setitem(globals(), "COUNTS", collections.Counter())
     pool = ReaderPool(2)  # forked after the patches
     try:
         for i, reader in enumerate(["name", "crash", "name", "name"]):
@@ -487,7 +520,7 @@ def test_the_pool_counts_and_keeps_a_crash_and_goes_on(monkeypatch):
             p.write_bytes(b"input %d" % i)
             pool.submit(Example("test", reader, reader, p))
         failures = pool.drain()
-        assert COUNTS == Counter({("test", "name", "ok"): 3, ("test", "crash", "signal"): 1})
+        assert COUNTS == collections.Counter({("test", "name", "ok"): 3, ("test", "crash", "signal"): 1})
         assert len(failures) == 1 and f"the reader crashed (signal {int(signal.SIGKILL)}) on e1.h5" in failures[0]
         kept = Path(failures[0].split("kept in ")[1].rstrip(")"))
         assert (kept / "e1.h5").read_bytes() == b"input 1"
