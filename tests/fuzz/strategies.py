@@ -47,8 +47,9 @@ BAD = Path(__file__).resolve().parents[1] / "data" / "bad"
 
 SEEDS = st.integers(0, 2 ** 64 - 1)
 """What hypothesis draws for one example; the example is built from it with a seeded
-random.Random (drawing every number through hypothesis cost 10 ms a scene document, 97% of
-the time of a scene example; a seeded generator, 0.3 ms)."""
+random.Random (drawing every number of a scene document through hypothesis took 31 ms a
+document at load 7, most of a scene example's time; a seed and the seeded generator, 1 ms
+at load 5, about hypothesis' cost of one example of one integer)."""
 SLABS = ("+x", "-x", "+y", "-y", "+z", "-z")
 
 
