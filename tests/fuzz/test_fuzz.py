@@ -247,8 +247,8 @@ SHM = "/dev/shm" if os.access("/dev/shm", os.W_OK) else None
 
 def judge(kind: str, mutation: str, out: dict, name: str, folder: Path, before: list) -> str | None:
     """Count one example's outcome `out` (its readers' in_process result) and return the
-    contract it breaks, in words (None: kept). `before`: the folder's file names before
-    the readers ran."""
+    contract it breaks, in words (None when it held). `before`: the folder's file names
+    before the readers ran."""
     outcome = next(iter(out))
     if outcome == "user" and "checksum" in out["user"]:
         outcome = "checksum"  # refused by the whole-file checksum: HDF5 parsed nothing
