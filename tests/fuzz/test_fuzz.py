@@ -6,37 +6,39 @@ read_fields, read_compressed / decode_compressed, load_light_fields — returns 
 object or raises only lftools.errors.USER_ERRORS, with a one-line message naming the file;
 never another exception, never a crash, never an output file.
 
-Each container example's readers run in a reader process (`ReaderProcess`: one forked
-child that reads one example at a time, on request, and sends back one outcome line), so
-that a crash (a segfault in the HDF5 library, say) fails that example, with its input,
-instead of killing the run; the next example gets a new reader process. A child forked per
-example (before) cost more than the readers: on the same 80 container examples, paired, 179
-ms against 24 ms through the reader process (medians, load 19-25); whole runs of 110 cases
-went from 1.7-2.1 to 3.1 cases/s (ABBA, load 16-22; tests/fuzz/conftest.py prints cases/s).
-Examples whose bytes fail the whole-file checksum (the "checksum" outcome) reach no HDF5
-code; they take the reader process too, which costs them as little as reading in process.
-The readers are warmed up in the parent first (imports, the scene schema) and the reader
-process is forked from it. Scene
-documents are read in process: their readers are Python (tomllib, json, jsonschema, numpy)
-and raise rather than crash; a crash there still fails the run. Example files live in
-/dev/shm where there is one (a tmpfs: the writers' fsync costs nothing there).
+Every example is read out of process, by a pool of READER_PROCESSES reader processes
+(`ReaderPool`: forked children that each read one example at a time, on request, and send
+back one outcome line), so that a crash (a segfault in the HDF5 library, say) fails that
+example, with its input, instead of killing the run; a reader that died is replaced for
+the next example. While the readers read, the parent builds the next examples (both cores
+busy): an example is judged (`judge`) when its outcome comes back, and one that breaks the
+contract is kept (its folder moved to a `lftools-fuzz-failed-*` folder in the system's
+temporary folder) and fails its test once the test's last example was read
+(`ReaderPool.drain`), with the kept input named. Examples whose bytes fail the whole-file
+checksum (the "checksum" outcome) reach no HDF5 code; they take the readers too. The
+readers are warmed up in the parent first (imports, the scene schema) and the reader
+processes are forked from it. A scene document given to scene_from_dict travels to its
+reader as a JSON file (`read_scene_dict`). Example files live in /dev/shm where there is
+one (a tmpfs: the writers' fsync costs nothing there).
 
 Examples: LFTOOLS_FUZZ_EXAMPLES in all (default 300, what `make test` runs; `make fuzz`
-sets 20,000), shared out by SHARE; seeded by hypothesis' derandomisation, so a run is the
+sets 20,500), shared out by SHARE; seeded by hypothesis' derandomisation, so a run is the
 same every time. The counts by input kind and mutation are printed at the end of the run
 and, with LFTOOLS_FUZZ_RESULTS set, written there as JSON (tests/fuzz/conftest.py).
 """
 from __future__ import annotations
 
 import atexit
+import collections
 import contextlib
 import json
 import math
 import os
+import select
 import shutil
 import tempfile
 import traceback
-from collections import Counter
+from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
@@ -46,8 +48,10 @@ import strategies as S  # tests/fuzz/strategies.py (this folder is on sys.path: 
 
 TOTAL = int(os.environ.get("LFTOOLS_FUZZ_EXAMPLES", "300"))
 SHARE = {"scene_valid": 0.03, "scene": 0.45, "fields_valid": 0.02, "fields": 0.22, "compressed": 0.28}
-COUNTS: Counter = Counter()
+COUNTS: collections.Counter = collections.Counter()
 """(input kind, mutation, outcome) → examples run; read by tests/fuzz/conftest.py."""
+READER_PROCESSES = 2
+"""Reader processes (this machine's two cores: the parent builds while they read)."""
 
 
 def fuzz(share: str):
@@ -60,12 +64,17 @@ def fuzz(share: str):
 
 
 class ReaderProcess:
-    """A forked child that runs container readers on request, one example at a time.
+    """A forked child that runs readers on request, one example at a time.
 
-    `run(reader, path)` sends one request line (a name in READERS and a file) and returns
-    the child's outcome, {"ok": summary} | {"user": message, "type": ...} | {"error":
-    traceback}, or {"signal": n} when the child died of signal n while reading that file
-    (then the next request forks a new child)."""
+    `send(reader, path)` sends one request line (a name in READERS and a file); the child
+    answers the requests in order, and `receive()` returns the outcome of the oldest one not
+    yet received, {"ok": summary} | {"user": message, "type": ...} | {"error": traceback},
+    or {"signal": n} when the child died of signal n while reading that file (the requests
+    sent after it are then lost, and the next request forks a new child); `run` does both."""
+
+    PARENT_ENDS: set = set()
+    """The parent's ends of every live child's pipes: a child closes those it inherits, so
+    that another child sees the end of its requests when the parent closes them."""
 
     def __init__(self):
         self.pid = None
@@ -76,8 +85,8 @@ class ReaderProcess:
         pid = os.fork()
         if pid == 0:  # child
             try:
-                os.close(req_w)
-                os.close(rep_r)
+                for fd in ReaderProcess.PARENT_ENDS | {req_w, rep_r}:
+                    os.close(fd)
                 with os.fdopen(req_r, "rb") as requests, os.fdopen(rep_w, "wb") as replies:
                     for line in requests:
                         reader, path = json.loads(line)
@@ -87,34 +96,124 @@ class ReaderProcess:
                 os._exit(0)
         os.close(req_r)
         os.close(rep_w)
-        self.pid, self.requests, self.replies = pid, os.fdopen(req_w, "wb"), os.fdopen(rep_r, "rb")
+        # replies unbuffered, lines split here: a buffered reader could hold a whole reply
+        # that select() on the pipe would then never report
+        self.pid, self.requests, self.replies = pid, os.fdopen(req_w, "wb"), os.fdopen(rep_r, "rb", buffering=0)
+        self.pending = b""
+        ReaderProcess.PARENT_ENDS |= {req_w, rep_r}
 
-    def run(self, reader: str, path: Path) -> dict:
+    def send(self, reader: str, path: Path) -> None:
         if self.pid is None:
             self._start()
-        try:
+        with contextlib.suppress(BrokenPipeError):  # a child that died: receive() says how
             self.requests.write(json.dumps([reader, str(path)]).encode() + b"\n")
             self.requests.flush()
-            line = self.replies.readline()
-        except BrokenPipeError:
-            line = b""
-        if line:
-            return json.loads(line)
-        self.close()
-        status = self.status
-        if os.WIFSIGNALED(status):
-            return {"signal": os.WTERMSIG(status)}
-        return {"error": f"the reader process ended with status {status} and no outcome"}
+
+    def has_reply(self) -> bool:
+        """A whole reply already read from the pipe (receive() returns it without waiting)."""
+        return self.pid is not None and b"\n" in self.pending
+
+    def receive(self) -> dict:
+        while b"\n" not in self.pending:
+            chunk = self.replies.read(1 << 16)
+            if not chunk:
+                self.close()
+                status = self.status
+                if os.WIFSIGNALED(status):
+                    return {"signal": os.WTERMSIG(status)}
+                return {"error": f"the reader process ended with status {status} and no outcome"}
+            self.pending += chunk
+        line, self.pending = self.pending.split(b"\n", 1)
+        return json.loads(line)
+
+    def run(self, reader: str, path: Path) -> dict:
+        self.send(reader, path)
+        return self.receive()
 
     def close(self) -> None:
         """End the child (it exits at the end of its requests) and reap it."""
         if self.pid is None:
             return
+        ReaderProcess.PARENT_ENDS -= {self.requests.fileno(), self.replies.fileno()}
         for f in (self.requests, self.replies):
             with contextlib.suppress(OSError):
                 f.close()
         _, self.status = os.waitpid(self.pid, 0)
         self.pid = None
+
+
+@dataclass
+class Example:
+    """One example in its own folder: `reader` (a name in READERS) reads `path`;
+    `expect_ok`: a valid input, which must read as valid."""
+    kind: str
+    mutation: str
+    reader: str
+    path: Path
+    expect_ok: bool = False
+    name: str = ""
+    """The name a one-line error must give (default: the file's)."""
+    before: list = field(default_factory=list)
+    """The folder's file names when the example was handed over (nothing may be added)."""
+
+
+class ReaderPool:
+    """Examples read by `n` ReaderProcess children while the parent goes on.
+
+    `submit(example)` queues the example at the reader with the fewest (at most `depth`
+    each, so that a reader never waits for the parent; first waiting for one to finish when
+    every queue is full); each finished example is judged (`judge`): its folder is removed,
+    or, when it breaks the contract, moved to `kept` and listed in `failures`. A reader that
+    died gets the rest of its queue again (a new child). `drain()` waits for every example
+    handed over and returns (and clears) the failures."""
+
+    def __init__(self, n: int, depth: int = 4):
+        self.readers = [ReaderProcess() for _ in range(n)]
+        self.queues: list[collections.deque] = [collections.deque() for _ in range(n)]
+        self.depth = depth
+        self.failures: list[str] = []
+        self.kept: Path | None = None
+
+    def submit(self, ex: Example) -> None:
+        ex.before = sorted(p.name for p in ex.path.parent.iterdir())
+        while min(len(q) for q in self.queues) >= self.depth:
+            self._finish_one()
+        i = min(range(len(self.queues)), key=lambda i: len(self.queues[i]))
+        self.readers[i].send(ex.reader, ex.path)
+        self.queues[i].append(ex)
+
+    def _finish_one(self) -> None:
+        waiting = [i for i, q in enumerate(self.queues) if q]
+        ready = [i for i in waiting if self.readers[i].has_reply()]
+        if not ready:
+            fds, _, _ = select.select([self.readers[i].replies for i in waiting], [], [])
+            ready = [i for i in waiting if self.readers[i].replies in fds]
+        i = ready[0]
+        out, ex = self.readers[i].receive(), self.queues[i].popleft()
+        if self.readers[i].pid is None:  # it died reading `ex`: the rest of its queue again
+            for later in self.queues[i]:
+                self.readers[i].send(later.reader, later.path)
+        problem = judge(ex.kind, ex.mutation, out, ex.name or ex.path.name, ex.path.parent, ex.before)
+        if problem is None and ex.expect_ok and "ok" not in out:
+            problem = f"{ex.kind}/{ex.mutation}: a valid file did not read as valid: {out}"
+        if problem is None:
+            shutil.rmtree(ex.path.parent, ignore_errors=True)
+            return
+        if self.kept is None:
+            self.kept = Path(tempfile.mkdtemp(prefix="lftools-fuzz-failed-"))
+        kept = self.kept / f"{len(self.failures):04d}"
+        shutil.move(str(ex.path.parent), kept)
+        self.failures.append(f"{problem}\n  (the input is kept in {kept})")
+
+    def drain(self) -> list[str]:
+        while any(self.queues):
+            self._finish_one()
+        failures, self.failures = self.failures, []
+        return failures
+
+    def close(self) -> None:
+        for r in self.readers:
+            r.close()
 
 
 def in_process(fn) -> dict:
@@ -140,28 +239,33 @@ def warm_up():
 
 
 warm_up()
-READER = ReaderProcess()
-atexit.register(READER.close)
+POOL = ReaderPool(READER_PROCESSES)
+atexit.register(POOL.close)
 SHM = "/dev/shm" if os.access("/dev/shm", os.W_OK) else None
 """Where example files are written (None: the system's temporary folder)."""
 
 
-def check(kind: str, mutation: str, outcome, name: str, folder: Path) -> dict:
-    """The contract for one example, whose readers `outcome()` runs; counts it."""
-    before = sorted(p.name for p in folder.iterdir())
-    out = outcome()
+def judge(kind: str, mutation: str, out: dict, name: str, folder: Path, before: list) -> str | None:
+    """Count one example's outcome `out` (its readers' in_process result) and return the
+    contract it breaks, in words (None when it held). `before`: the folder's file names
+    before the readers ran."""
     outcome = next(iter(out))
     if outcome == "user" and "checksum" in out["user"]:
         outcome = "checksum"  # refused by the whole-file checksum: HDF5 parsed nothing
     COUNTS[(kind, mutation, outcome)] += 1
-    assert "signal" not in out, f"{kind}/{mutation}: the reader crashed (signal {out.get('signal')}) on {name}"
-    assert "error" not in out, f"{kind}/{mutation}: not a user error:\n{out.get('error')}"
+    if "signal" in out:
+        return f"{kind}/{mutation}: the reader crashed (signal {out['signal']}) on {name}"
+    if "error" in out:
+        return f"{kind}/{mutation}: not a user error:\n{out['error']}"
     if "user" in out:
         msg = out["user"]
-        assert "\n" not in msg and msg.strip(), repr(msg)
-        assert name in msg, f"the message does not name {name}: {msg}"
-    assert sorted(p.name for p in folder.iterdir()) == before, "a reader wrote a file"
-    return out
+        if "\n" in msg or not msg.strip():
+            return f"{kind}/{mutation}: not a one-line message: {msg!r}"
+        if name not in msg:
+            return f"{kind}/{mutation}: the message does not name {name}: {msg}"
+    if sorted(p.name for p in folder.iterdir()) != before:
+        return f"{kind}/{mutation}: a reader wrote a file"
+    return None
 
 
 # ---------------------------------------------------------------------------------------
@@ -207,35 +311,54 @@ def valid_fields(fields) -> str:
 # Scene documents
 
 
-@fuzz("scene_valid")
-@given(doc=S.scene_docs())
-def test_valid_scene_documents_read(doc):
+def read_scene_file(p: Path) -> str:
+    from lftools.scene.model import read_scene
+
+    return valid_scene(read_scene(p))
+
+
+def read_scene_dict(p: Path) -> str:
+    """scene_from_dict on the document that `p` holds as JSON (exactly: Python's json writes
+    and reads back NaN, ±inf, -0.0 and integers of any size), named fuzz.toml."""
     from lftools.scene.model import scene_from_dict
 
-    with tempfile.TemporaryDirectory(dir=SHM) as d:
-        out = check("scene", "none", lambda: in_process(lambda: valid_scene(scene_from_dict(doc, name="fuzz.toml"))),
-                    "fuzz.toml", Path(d))
-    assert "ok" in out, out
+    return valid_scene(scene_from_dict(json.loads(p.read_text()), name="fuzz.toml", base=p.parent))
+
+
+def scene_example(mutation: str, doc, via: str, expect_ok: bool = False) -> Example | None:
+    """The example of a document read `via` scene_from_dict ('dict') or read_scene from a
+    'json' or 'toml' file; None when the document has no form in that syntax."""
+    p = example_folder() / ("fuzz.doc.json" if via == "dict" else f"fuzz.{via}")
+    try:
+        p.write_text(json.dumps(doc) if via in ("dict", "json") else toml_dumps(doc))
+    except (TypeError, ValueError):  # not representable in that syntax
+        shutil.rmtree(p.parent)
+        return None
+    if via == "dict":
+        return Example("scene", mutation, "scene_dict", p, expect_ok, name="fuzz.toml")
+    return Example("scene", mutation, "scene_file", p, expect_ok)
+
+
+@fuzz("scene_valid")
+@given(doc=S.scene_docs())
+def build_valid_scenes(doc):
+    POOL.submit(scene_example("none", doc, "dict", expect_ok=True))
+
+
+def test_valid_scene_documents_read():
+    read_all(build_valid_scenes)
 
 
 @fuzz("scene")
 @given(mdoc=S.mutated_scene_docs(), via=st.sampled_from(["dict", "json", "toml"]))
-def test_mutated_scene_documents(mdoc, via):
-    from lftools.scene.model import read_scene, scene_from_dict
+def build_mutated_scenes(mdoc, via):
+    ex = scene_example(*mdoc, via)
+    if ex is not None:
+        POOL.submit(ex)
 
-    mutation, doc = mdoc
-    with tempfile.TemporaryDirectory(dir=SHM) as d:
-        folder = Path(d)
-        if via == "dict":
-            fn, name = (lambda: valid_scene(scene_from_dict(doc, name="fuzz.toml", base=folder))), "fuzz.toml"
-        else:
-            p = folder / f"fuzz.{via}"
-            try:
-                p.write_text(json.dumps(doc) if via == "json" else toml_dumps(doc))
-            except (TypeError, ValueError):  # not representable in that syntax
-                return
-            fn, name = (lambda: valid_scene(read_scene(p))), p.name
-        check("scene", mutation, lambda: in_process(fn), name, folder)
+
+def test_mutated_scene_documents():
+    read_all(build_mutated_scenes)
 
 
 def toml_dumps(doc) -> str:
@@ -273,36 +396,57 @@ def read_fields_twice(p: Path) -> str:
     return s
 
 
-def read_compressed_all(p: Path) -> str:
-    from lftools.codec.container import decode_compressed, read_compressed
+def read_compressed_twice(p: Path) -> str:
+    """decode_compressed (whose first step is read_compressed, its errors unchanged) and
+    load_light_fields."""
+    from lftools.codec.container import decode_compressed
     from lftools.fields.load import load_light_fields
 
-    read_compressed(p)
     s = valid_fields(decode_compressed(p))
     valid_fields(load_light_fields(p))
     return s
 
 
-READERS = {"fields": read_fields_twice, "compressed": read_compressed_all}
-"""What the reader process runs on an example of each kind."""
+READERS = {"fields": read_fields_twice, "compressed": read_compressed_twice, "scene_file": read_scene_file,
+           "scene_dict": read_scene_dict}
+"""What a reader process runs on an example of each kind."""
+
+
+def read_all(build) -> None:
+    """Run the hypothesis test `build`, which hands its examples to POOL, then wait for the
+    last of them; fails with every example that broke the contract."""
+    try:
+        build()
+    finally:
+        failures = POOL.drain()
+    assert not failures, f"{len(failures)} examples broke the contract:\n" + "\n".join(failures)
+
+
+def example_folder() -> Path:
+    """A new folder for one example (POOL removes it once the example was read)."""
+    return Path(tempfile.mkdtemp(prefix="ex-", dir=SHM))
 
 
 @fuzz("fields_valid")
 @given(fields=S.synthetic_fields())
-def test_valid_fields_containers_read_back(fields):
-    with tempfile.TemporaryDirectory(dir=SHM) as d:
-        p = S.fields_file(fields, Path(d) / "fuzz.h5")
-        out = check("fields", "none", lambda: READER.run("fields", p), p.name, Path(d))
-    assert "ok" in out, out
+def build_valid_fields(fields):
+    p = S.fields_file(fields, example_folder() / "fuzz.h5")
+    POOL.submit(Example("fields", "none", "fields", p, expect_ok=True))
+
+
+def test_valid_fields_containers_read_back():
+    read_all(build_valid_fields)
 
 
 @fuzz("fields")
-@given(fields=S.synthetic_fields(), data=st.data())
-def test_mutated_fields_containers(fields, data):
-    with tempfile.TemporaryDirectory(dir=SHM) as d:
-        p = S.fields_file(fields, Path(d) / "fuzz.h5")
-        mutation = data.draw(S.container_mutation(p))
-        check("fields", mutation, lambda: READER.run("fields", p), p.name, Path(d))
+@given(fields=S.synthetic_fields(), seed=S.SEEDS)
+def build_mutated_fields(fields, seed):
+    p = S.fields_file(fields, example_folder() / "fuzz.h5")
+    POOL.submit(Example("fields", S.mutate_container(p, seed), "fields", p))
+
+
+def test_mutated_fields_containers():
+    read_all(build_mutated_fields)
 
 
 _BASES = tempfile.mkdtemp(prefix="lftools-fuzz-", dir=SHM)
@@ -310,24 +454,37 @@ atexit.register(shutil.rmtree, _BASES, ignore_errors=True)
 
 
 @fuzz("compressed")
-@given(which=st.integers(0, 100), data=st.data())
-def test_mutated_compressed_containers(which, data):
+@given(which=st.integers(0, 100), seed=S.SEEDS)
+def build_mutated_compressed(which, seed):
     bases = S.compressed_bases(_BASES)
-    with tempfile.TemporaryDirectory(dir=SHM) as d:
-        p = Path(d) / "fuzz.h5"
-        base = bases[which % len(bases)]
-        shutil.copyfile(base, p)
-        mutation = data.draw(S.container_mutation(p))
-        check("compressed", mutation, lambda: READER.run("compressed", p), p.name, Path(d))
+    p = example_folder() / "fuzz.h5"
+    shutil.copyfile(bases[which % len(bases)], p)
+    POOL.submit(Example("compressed", S.mutate_container(p, seed), "compressed", p))
+
+
+def test_mutated_compressed_containers():
+    read_all(build_mutated_compressed)
 
 
 def test_the_compressed_bases_are_valid():
-    for base in S.compressed_bases(_BASES):
-        with tempfile.TemporaryDirectory(dir=SHM) as d:
-            p = Path(d) / "fuzz.h5"
+    def build():
+        for base in S.compressed_bases(_BASES):
+            p = example_folder() / "fuzz.h5"
             shutil.copyfile(base, p)
-            out = check("compressed", "none", lambda: READER.run("compressed", p), p.name, Path(d))
-            assert "ok" in out, (base.name, out)
+            POOL.submit(Example("compressed", "none", "compressed", p, expect_ok=True))
+    read_all(build)
+
+
+def test_fields_file_writes_what_write_fields_writes(tmp_path):
+    """The fuzzer's fast writer (a file of the same layout, its arrays overwritten) gives
+    write_fields' bytes, for layouts seen before and new ones."""
+    from lftools.fields.container import write_fields
+
+    for seed in (1, 2, 3, 1, 2, 3, 4):
+        fields = S.fields_from_seed(seed)
+        write_fields(tmp_path / "a.h5", fields)
+        S.fields_file(fields, tmp_path / "b.h5")
+        assert (tmp_path / "a.h5").read_bytes() == (tmp_path / "b.h5").read_bytes(), seed
 
 
 def test_the_reader_process_reports_a_crash_and_goes_on(monkeypatch, tmp_path):
@@ -346,3 +503,27 @@ def test_the_reader_process_reports_a_crash_and_goes_on(monkeypatch, tmp_path):
         assert reader.run("name", tmp_path / "d.h5") == {"ok": "d.h5"} and reader.pid not in (None, pid)
     finally:
         reader.close()
+
+
+def test_the_pool_counts_and_keeps_a_crash_and_goes_on(monkeypatch):
+    """Through the pool: a crash is counted, its example fails with its input kept, and the
+    examples handed over after it are read by a new reader process."""
+    import signal
+
+    monkeypatch.setitem(READERS, "crash", lambda p: os.kill(os.getpid(), signal.SIGKILL))
+    monkeypatch.setitem(READERS, "name", lambda p: p.name)
+    monkeypatch.setitem(globals(), "COUNTS", collections.Counter())
+    pool = ReaderPool(2)  # forked after the patches
+    try:
+        for i, reader in enumerate(["name", "crash", "name", "name"]):
+            p = example_folder() / f"e{i}.h5"
+            p.write_bytes(b"input %d" % i)
+            pool.submit(Example("test", reader, reader, p))
+        failures = pool.drain()
+        assert COUNTS == collections.Counter({("test", "name", "ok"): 3, ("test", "crash", "signal"): 1})
+        assert len(failures) == 1 and f"the reader crashed (signal {int(signal.SIGKILL)}) on e1.h5" in failures[0]
+        kept = Path(failures[0].split("kept in ")[1].rstrip(")"))
+        assert (kept / "e1.h5").read_bytes() == b"input 1"
+        shutil.rmtree(pool.kept)
+    finally:
+        pool.close()
