@@ -24,13 +24,20 @@ on the loaded 2-core machine, against 10-30 ms of work for a 9,216-ray chunk), f
 to bound the results waiting here (a chunk is at most ~BATCH_RAYS × 9 bytes, ~19 MB)."""
 CONNECT_TIMEOUT_S = 20
 """Seconds to wait for a scheduler before giving up with a one-line error."""
+WORKER_ENV_UNSET = ("MALLOC_TRIM_THRESHOLD_",)
+"""Variables of distributed's `distributed.nanny.pre-spawn-environ` that the LocalCluster's
+workers go without. MALLOC_TRIM_THRESHOLD_=65536 (distributed's default) turns off glibc's
+dynamic mmap threshold: every array above 128 kB is then a fresh mmap, faulted in page by
+page on each use. Measured on a bake of 13.1 M rays on one worker: 5x the page faults and
+5.3 s of worker CPU against 3.6 s without it (3.6 s in process too)."""
 
 
 @contextlib.contextmanager
 def dask_client(scheduler: str | None = None, workers: int = 0):
     """A distributed.Client of the scheduler at `scheduler`, or (scheduler None or 'local')
     of a LocalCluster of `workers` (at least 1) single-threaded worker processes started
-    here and closed afterwards."""
+    here, without WORKER_ENV_UNSET, and closed afterwards."""
+    import dask
     from distributed import Client, LocalCluster
 
     if scheduler and scheduler != "local":
@@ -41,7 +48,9 @@ def dask_client(scheduler: str | None = None, workers: int = 0):
         with client:
             yield client
         return
-    with LocalCluster(n_workers=max(1, int(workers)), threads_per_worker=1, processes=True, dashboard_address=":0") as cluster, \
+    unset = {f"distributed.nanny.pre-spawn-environ.{k}": None for k in WORKER_ENV_UNSET}
+    with dask.config.set(unset), \
+            LocalCluster(n_workers=max(1, int(workers)), threads_per_worker=1, processes=True, dashboard_address=":0") as cluster, \
             Client(cluster) as client:
         yield client
 
@@ -95,12 +104,12 @@ class DaskRunner:
 
 
 def compress_model_task(fields_path: str, name: str, codec):
-    """On a worker: read model `name` from the fields container and compress it with one
-    BLAS/OpenMP thread, as the in-process path's forked workers do (the same bytes)."""
-    from lftools.codec.compress import compress_single_threaded
-    from lftools.fields.container import read_fields
+    """On a worker: compress model `name` of the fields container, read chunk by chunk
+    (lftools.codec.compress.compress_from_file), with one BLAS/OpenMP thread, as the
+    in-process path's forked workers do (the same bytes)."""
+    from lftools.codec.compress import compress_single_threaded, model_compressor
 
-    return compress_single_threaded(read_fields(fields_path, models=[name]).models[name], codec)
+    return compress_single_threaded(model_compressor(None, fields_path), name, codec)
 
 
 def compress_on_cluster(client, fields_path, names, codecs: dict, progress=None) -> dict:

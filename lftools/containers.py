@@ -294,9 +294,10 @@ class ContainerReader:
         if got != need or need > self.file_bytes:
             raise self.error(where, f"declares {need} bytes, the file stores {got} of them (damaged or cut)")
 
-    def dataset(self, parent, key: str, dtype, shape: tuple) -> np.ndarray:
+    def dataset(self, parent, key: str, dtype, shape: tuple, rows: slice | None = None) -> np.ndarray:
         """The dataset `parent/key` as an array of `dtype` and `shape`, after checking both
-        and its storage (either byte order is read; the array is native)."""
+        and its storage (either byte order is read; the array is native); rows: only that
+        range of the first axis (a piece of a dataset too large to read whole)."""
         ds = self.node(parent, key, "dataset")
         where = self.path(parent, key)
         want = np.dtype(dtype)
@@ -307,9 +308,9 @@ class ContainerReader:
             if tuple(ds.shape) != tuple(shape):
                 raise self.error(where, f"shape {tuple(ds.shape)}, expected {tuple(shape)}")
             self._check_storage(ds, where)
-            out = np.empty(shape, want)
+            out = np.empty(tuple(shape) if rows is None else (len(range(*rows.indices(shape[0]))),) + tuple(shape[1:]), want)
             if out.size:
-                ds.read_direct(out)
+                ds.read_direct(out, source_sel=None if rows is None else np.s_[rows])
             return out
 
     def flags_agree(self, where: str, got: np.ndarray, want: np.ndarray, got_name: str, want_name: str,

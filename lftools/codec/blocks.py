@@ -325,71 +325,105 @@ def enforce_coverage(vectors: np.ndarray, idx: np.ndarray, codebook: np.ndarray,
        K grows only when the data has more coverage patterns than K codewords can hold.
     2. Every vector whose codeword now has the wrong pattern is re-chosen by exhaustive
        weighted search among the codewords with its own pattern.
-    Returns (codebook, idx, CoverageRepair).
+    Returns (codebook, idx, CoverageRepair). The same in pieces, for vectors that come in
+    chunks: `CoverageStats` (step 1, fed chunk by chunk) and `rechoose` (step 2, per chunk).
     """
-    idx = np.asarray(idx, np.int64).copy()
-    cb = np.asarray(codebook, np.uint8).copy()
-    rep = CoverageRepair()
-    if len(vectors) == 0:
-        return cb, idx, rep
-    pv = np.packbits(coverage_of(vectors, samples, channels), axis=1)
-    keys, inv = np.unique(pv, axis=0, return_inverse=True)
-    inv = inv.reshape(-1)
+    stats = CoverageStats(codebook, samples, channels)
+    stats.add(vectors, idx)
+    cb, rep = stats.repaired()
+    idx, rep.rechosen = rechoose(vectors, idx, cb, samples, channels, weights)
+    return cb, idx, rep
 
-    def cb_keys(c):
-        pc = np.packbits(coverage_of(c, samples, channels), axis=1)
-        # Map each codeword's pattern to its row in `keys` (-1: a pattern the data lacks).
-        allk, cinv = np.unique(np.concatenate([keys, pc]), axis=0, return_inverse=True)
-        cinv = cinv.reshape(-1)
-        pos = np.full(len(allk), -1, np.int64)
-        pos[cinv[: len(keys)]] = np.arange(len(keys))
-        return pos[cinv[len(keys):]]
 
-    ck = cb_keys(cb)
-    missing = np.setdiff1d(np.arange(len(keys)), ck[ck >= 0])
-    if len(missing):
+def _patterns(vectors: np.ndarray, samples: int, channels: int) -> np.ndarray:
+    """(N, ceil(samples / 8)) uint8: each vector's coverage pattern, packed."""
+    return np.packbits(coverage_of(vectors, samples, channels), axis=1)
+
+
+class CoverageStats:
+    """Step 1 of `enforce_coverage` over vectors given chunk by chunk (`add`): the data's
+    coverage patterns, the vectors' sums for those no codeword has, the codewords' usage."""
+
+    def __init__(self, codebook: np.ndarray, samples: int, channels: int):
+        self.cb = np.asarray(codebook, np.uint8).copy()
+        self.samples, self.channels = samples, channels
+        self.cb_keys = [k.tobytes() for k in _patterns(self.cb, samples, channels)]
+        self.have = set(self.cb_keys)
+        self.count: dict = {}  # pattern (bytes) → vectors with it
+        self.sums: dict = {}  # pattern no codeword has → (dim,) float64 sum of its vectors (exact: integers)
+        self.usage = np.zeros(len(self.cb), np.int64)
+
+    def add(self, vectors: np.ndarray, idx: np.ndarray) -> None:
+        """Count a chunk: vectors (n, dim) uint8 and their indices (n,) into the codebook."""
+        self.usage += np.bincount(np.asarray(idx, np.int64), minlength=len(self.cb))
+        if not len(vectors):
+            return
+        keys, inv, n = np.unique(_patterns(vectors, self.samples, self.channels), axis=0, return_inverse=True,
+                                 return_counts=True)
+        inv = inv.reshape(-1)
+        for i, k in enumerate(keys):
+            kb = k.tobytes()
+            self.count[kb] = self.count.get(kb, 0) + int(n[i])
+            if kb not in self.have:
+                self.sums[kb] = self.sums.get(kb, 0.0) + vectors[inv == i].astype(np.float64).sum(axis=0)
+
+    def repaired(self) -> tuple[np.ndarray, CoverageRepair]:
+        """(the codebook with a codeword for every pattern of the data, CoverageRepair with
+        everything but `rechosen`)."""
+        rep = CoverageRepair()
+        cb = self.cb.copy()
+        keys = sorted(self.count)  # np.unique's order (bytes compare as the packed rows)
+        missing = [k for k in keys if k not in self.have]
+        if not missing:
+            return cb, rep
         rep.patterns_added = len(missing)
-        usage = np.bincount(idx, minlength=len(cb))
-        per_pattern = np.bincount(ck[ck >= 0], minlength=len(keys))
+        left = {k: 0 for k in keys}
+        for k in self.cb_keys:
+            if k in left:
+                left[k] += 1
         # A codeword may go if the data lacks its pattern or another codeword keeps that
         # pattern; take them least-used first.
-        left = per_pattern.copy()
         slots = []
-        for j in np.lexsort((np.arange(len(cb)), usage)):
+        for j in np.lexsort((np.arange(len(cb)), self.usage)):
             if len(slots) == len(missing):
                 break
-            if ck[j] >= 0:
-                if left[ck[j]] <= 1:
+            k = self.cb_keys[j]
+            if k in left:
+                if left[k] <= 1:
                     continue
-                left[ck[j]] -= 1
+                left[k] -= 1
             slots.append(int(j))
-        new = []
-        for p in missing:
-            members = vectors[inv == p].astype(np.float64)
-            new.append(np.clip(np.rint(members.mean(axis=0)), 0, 255).astype(np.uint8))
-        new = np.array(new, np.uint8)
+        new = np.array([np.clip(np.rint(self.sums[k] / self.count[k]), 0, 255).astype(np.uint8) for k in missing], np.uint8)
         rep.replaced = len(slots)
         cb[slots] = new[: len(slots)]
         if len(new) > len(slots):
             rep.appended = len(new) - len(slots)
             cb = np.concatenate([cb, new[len(slots):]])
-        ck = cb_keys(cb)
-    wrong = np.flatnonzero(ck[idx] != inv)
-    rep.rechosen = int(len(wrong))
+        return cb, rep
+
+
+def rechoose(vectors: np.ndarray, idx: np.ndarray, codebook: np.ndarray, samples: int, channels: int,
+             weights: np.ndarray) -> tuple[np.ndarray, int]:
+    """Step 2 of `enforce_coverage`: (idx (N,) int64 with every vector whose codeword has
+    another coverage pattern re-chosen by exhaustive weighted search among the codewords of
+    its own pattern, how many were). Each vector on its own: chunks give the whole's answer."""
+    idx = np.asarray(idx, np.int64).copy()
+    if not len(vectors):
+        return idx, 0
+    pv, pc = _patterns(vectors, samples, channels), _patterns(codebook, samples, channels)
+    wrong = np.flatnonzero((pc[idx] != pv).any(axis=1))
     if len(wrong):
         w = np.asarray(weights, np.float64)
-        order = np.argsort(inv[wrong], kind="stable")
-        wrong = wrong[order]
-        pats = inv[wrong]
-        starts = np.flatnonzero(np.r_[True, pats[1:] != pats[:-1]])
-        for a, b in zip(starts, np.r_[starts[1:], len(wrong)]):
-            rows = wrong[a:b]
-            cand = np.flatnonzero(ck == pats[a])
+        c_all = codebook.astype(np.float64)
+        keys, inv = np.unique(pv[wrong], axis=0, return_inverse=True)
+        for i, k in enumerate(keys):
+            rows = wrong[inv.reshape(-1) == i]
+            cand = np.flatnonzero((pc == k).all(axis=1))
             x = vectors[rows].astype(np.float64)
-            c = cb[cand].astype(np.float64)
+            c = c_all[cand]
             d = (c * c * w).sum(axis=1)[None, :] - 2 * (x * w) @ c.T
             idx[rows] = cand[np.argmin(d, axis=1)]
-    return cb, idx, rep
+    return idx, int(len(wrong))
 
 
 def slab_to_blocks(sf, spec=BLOCK_PRESETS["80"], **kw) -> Blocks:

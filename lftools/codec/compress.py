@@ -6,7 +6,8 @@ Per model the codec comes from the scene file's ``[models.NAME.codec]`` settings
 model) and the shared quantizer options (`resolve_codecs`); `compress_models` then runs the
 models in forked worker processes with one BLAS/OpenMP thread each, largest first. File
 reading and writing stay with the caller (`read_fields`, `write_compressed`), except the
-scene file the settings come from.
+scene file the settings come from and, given the fields container's path, each model's
+fields, which are read chunk by chunk as they are compressed (lftools.codec.stream).
 """
 from __future__ import annotations
 
@@ -115,31 +116,43 @@ def resolve_codecs(fields: Fields, settings: dict, *, block=(), codewords=(), qu
 _JOB = {}
 
 
-def compress_single_threaded(mf, codec):
-    """compress_model with one BLAS/OpenMP thread (two workers on two cores, not four
-    threads fighting), without the fitted quantizer (in-memory training state, not worth
-    sending back): what every worker, forked or on a cluster, runs for a model."""
+def compress_single_threaded(compress, name: str, codec):
+    """compress(name, codec) (a `model_compressor`) with one BLAS/OpenMP thread (two
+    workers on two cores, not four threads fighting), without the fitted quantizer
+    (in-memory training state, not worth sending back): what every worker, forked or on a
+    cluster, runs for a model."""
     from threadpoolctl import threadpool_limits
 
     with threadpool_limits(limits=1):
-        cm = compress_model(mf, codec)
+        cm = compress(name, codec)
     cm.quantizer = None
     return cm
 
 
-def model_source(fields: Fields, path=None):
-    """name → ModelFields: from `fields` when its arrays are in memory, else each model read
-    from the fields container `path` when it is needed (one model in memory at a time)."""
+def model_compressor(fields: Fields, path=None):
+    """(name, codec, progress=None) → the CompressedModel of model `name`: compress_model of
+    `fields`' model when its arrays are in memory (path None), else `compress_from_file`
+    of the fields container `path` (one model's chunk in memory at a time)."""
     if path is None:
-        return lambda name: fields.models[name]
+        return lambda name, codec, progress=None: compress_model(fields.models[name], codec, progress=progress)
+    return lambda name, codec, progress=None: compress_from_file(path, name, codec, progress=progress)
+
+
+def compress_from_file(path, name: str, codec, *, progress=None):
+    """Model `name` of the fields container `path` compressed with `codec`: streamed chunk by
+    chunk (lftools.codec.stream) where the codec allows, else read whole (raw storage, or a
+    quantizer that cannot train on a sample it is handed); the same bytes either way."""
+    from lftools.codec.stream import compress_streamed, streamable
     from lftools.fields.container import read_fields
 
-    return lambda name: read_fields(path, models=[name]).models[name]
+    if streamable(codec):
+        return compress_streamed(path, name, codec, progress=progress)
+    return compress_model(read_fields(path, models=[name]).models[name], codec, progress=progress)
 
 
 def _compress_one(name, codec=None):
     """Worker: compress model `name` of the job's source with `codec` (default: its codec in the job)."""
-    return name, compress_single_threaded(_JOB["load"](name), codec if codec is not None else _JOB["codecs"][name])
+    return name, compress_single_threaded(_JOB["compress"], name, codec if codec is not None else _JOB["codecs"][name])
 
 
 def _ready():
@@ -147,15 +160,15 @@ def _ready():
 
 
 @contextmanager
-def worker_pool(load, workers: int, codecs: dict | None = None):
-    """A pool of `workers` forked processes for `_compress_one` jobs over the models of `load`
-    (name → ModelFields, `model_source`; in-memory fields are shared by fork, not pickled).
+def worker_pool(compress, workers: int, codecs: dict | None = None):
+    """A pool of `workers` forked processes for `_compress_one` jobs over the models of
+    `compress` (a `model_compressor`; in-memory fields are shared by fork, not pickled).
     Every worker is forked before the pool is yielded, so that what the caller starts
     afterwards (threads of a renderer, open3d) is not forked with it."""
     import multiprocessing as mp
     from concurrent.futures import ProcessPoolExecutor
 
-    _JOB.update(load=load, codecs=codecs or {})
+    _JOB.update(compress=compress, codecs=codecs or {})
     try:
         with ProcessPoolExecutor(max_workers=workers, mp_context=mp.get_context("fork")) as pool:
             for fut in [pool.submit(_ready) for _ in range(workers)]:
@@ -165,13 +178,13 @@ def worker_pool(load, workers: int, codecs: dict | None = None):
         _JOB.clear()
 
 
-def _compress_parallel(load, order: list, codecs: dict, workers: int, progress) -> dict:
+def _compress_parallel(compress, order: list, codecs: dict, workers: int, progress) -> dict:
     """Models `order` in a pool of `workers` forked processes. Each model is seeded on its
     own, so the result does not depend on the order in which they finish."""
     from concurrent.futures import as_completed
 
     out = {}
-    with worker_pool(load, workers, codecs) as pool:
+    with worker_pool(compress, workers, codecs) as pool:
         for fut in as_completed([pool.submit(_compress_one, n) for n in order]):
             name, res = fut.result()
             out[name] = res
@@ -188,18 +201,18 @@ def compress_models(fields: Fields, codecs: dict, *, workers: int = DEFAULT_WORK
     in this process (the BLAS threads on every core). progress(name, status): a step of a
     model in process (status a short text), or a model done (status None). source: the
     fields container `fields` was read from without its arrays (read_fields(arrays=False)):
-    each model is read from it when its turn comes, so that one model's fields (per worker)
-    are in memory, not the container's. The container keeps the fields' model order and
-    root attributes (less format, version and tool)."""
-    load = model_source(fields, source)
+    each model is read from it chunk by chunk when its turn comes (`compress_from_file`),
+    so that a chunk of one model (per worker) is in memory, not the container. The container
+    keeps the fields' model order and root attributes (less format, version and tool)."""
+    compress = model_compressor(fields, source)
     out = {}
     if workers <= 1 or len(fields.models) == 1:
         for name in fields.models:
-            out[name] = compress_model(load(name), codecs[name], progress=(lambda s, n=name: progress(n, s)) if progress else None)
+            out[name] = compress(name, codecs[name], progress=(lambda s, n=name: progress(n, s)) if progress else None)
             if progress:
                 progress(name, None)
     else:
-        out = _compress_parallel(load, largest_first(fields), codecs, workers, progress)
+        out = _compress_parallel(compress, largest_first(fields), codecs, workers, progress)
     return compressed_fields(fields, out)
 
 

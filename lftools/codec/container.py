@@ -213,12 +213,7 @@ def compress_model(mf: ModelFields, codec: Codec = Codec(), *, progress=None, fi
     slabs, pos = {}, 0
     for n, b in blocks.items():
         m = int((~b.empty).sum())
-        cs = CompressedSlab(_shell(mf.slabs[n]), tuple(b.grid), len(b.empty), int(b.empty.sum()),
-                            skip=zstd_compress(np.packbits(b.empty).tobytes()),
-                            index=coder.encode(idx[pos:pos + m], counts), boundary=boundary_blob(mf.slabs[n]))
-        if spec.depth == "side":
-            cs.side_depth = zstd_compress(np.ascontiguousarray(b.side_depth).tobytes())
-        slabs[n] = cs
+        slabs[n] = coded_slab(mf.slabs[n], b.grid, b.empty, idx[pos:pos + m], counts, coder, b.side_depth)
         pos += m
     cm = CompressedModel(_meta(mf), codec, slabs, codebook, pack_array(codebook, codec.codebook_coder, groups=spec.channels(kind)),
                          zstd_compress(vq.tree_shape_.astype("<u4").tobytes()), pack_counts(counts))
@@ -234,6 +229,17 @@ def compress_model(mf: ModelFields, codec: Codec = Codec(), *, progress=None, fi
                 **field_psnr(mf, dec)}
     cm.quantizer = vq  # in memory only (not stored): lets a sweep reuse the training
     return cm
+
+
+def coded_slab(sf: SlabFields, grid, empty: np.ndarray, idx: np.ndarray, counts: np.ndarray, coder, side_depth=None) -> CompressedSlab:
+    """A VQ slab as stored: block grid, skip map of the `empty` (blocks,) bool, the index
+    stream of its non-empty blocks' `idx` coded with the model's `counts`, the boundary
+    codes of `sf` and, with depth beside the vector, `side_depth` (the slab's depth codes)."""
+    cs = CompressedSlab(_shell(sf), tuple(grid), len(empty), int(empty.sum()), skip=zstd_compress(np.packbits(empty).tobytes()),
+                        index=coder.encode(idx, counts), boundary=boundary_blob(sf))
+    if side_depth is not None:
+        cs.side_depth = zstd_compress(np.ascontiguousarray(side_depth).tobytes())
+    return cs
 
 
 def boundary_blob(sf: SlabFields) -> bytes:
@@ -366,16 +372,30 @@ def field_psnr(ref: ModelFields, dec: ModelFields) -> dict:
     stored codes: psnr_rgb (ambient), psnr_diffuse, psnr_depth (peak 2**bits − 1: 8-bit
     codes at 8 bits), psnr_field (all channels of a ray pooled, depth on the same 8-bit-peak
     scale)."""
-    sums = {"rgb": [0.0, 0], "diffuse": [0.0, 0], "depth": [0.0, 0]}
-    peak = 255.0
+    sums, peak = field_error_sums(None, None), 255.0
     for n, a in ref.slabs.items():
-        b = dec.slabs[n]
-        hit = a.hit
+        sums = field_error_sums(a, dec.slabs[n], sums)
         peak = float(a.depth_miss)
+    return psnr_of_sums(sums, peak)
+
+
+def field_error_sums(a: SlabFields | None, b: SlabFields | None, sums: dict | None = None) -> dict:
+    """`sums` (default: zeros) plus, over the hit rays of the reference slab (or piece of a
+    slab) `a`, the squared errors of its decoded `b`: {"rgb" | "diffuse" | "depth": [sum of
+    squares, count]} on the stored codes. The sums are of integers, exact in float64, so
+    pieces add up to the whole slab's figure."""
+    sums = sums or {"rgb": [0.0, 0], "diffuse": [0.0, 0], "depth": [0.0, 0]}
+    if a is not None:
+        hit = a.hit
         for key, x, y in (("rgb", a.ambient, b.ambient), ("diffuse", a.diffuse, b.diffuse), ("depth", a.depth, b.depth)):
             e = (x[hit].astype(np.float64) - y[hit].astype(np.float64)) ** 2
             sums[key][0] += float(e.sum())
             sums[key][1] += e.size
+    return sums
+
+
+def psnr_of_sums(sums: dict, peak: float) -> dict:
+    """`field_psnr`'s figures from `field_error_sums`; peak: the depth codes' miss code."""
     out = {f"psnr_{k}": _psnr(s / max(c, 1), 255.0 if k != "depth" else peak) for k, (s, c) in sums.items()}
     scale = (255.0 / peak) ** 2
     tot = sums["rgb"][0] + sums["diffuse"][0] + sums["depth"][0] * scale

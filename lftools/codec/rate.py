@@ -311,12 +311,12 @@ def rate_control(fields, codecs: dict, scene, meshes, *, options: RateOptions = 
     the frames are rendered from (default `fields`; needed when `fields` holds only some)."""
     from concurrent.futures import FIRST_COMPLETED, wait
 
-    from lftools.codec.compress import _compress_one, model_source, worker_pool
+    from lftools.codec.compress import _compress_one, model_compressor, worker_pool
 
     say = progress or (lambda n, s: None)
     plans = {n: _plan(mf, codecs[n], n in fixed, options) for n, mf in fields.models.items()}
     order = sorted(fields.models, key=lambda n: -fields.models[n].rays)
-    ctx = worker_pool(model_source(fields), workers) if workers > 1 and len(order) > 1 else None
+    ctx = worker_pool(model_compressor(fields), workers) if workers > 1 and len(order) > 1 else None
     pool = ctx.__enter__() if ctx else _Inline()
     running = {}
 

@@ -115,8 +115,19 @@ class TreeVQ:
 
     # -- fit -----------------------------------------------------------------------------
 
-    def fit(self, X, y=None):
-        """Learn the codebook and the tree from (N, dim) vectors with values in [0, 255]."""
+    def training_rows(self, n: int, rng=None) -> np.ndarray | None:
+        """The sorted rows of n vectors that `fit` trains on (a seeded sample of train_size
+        of them), None when it trains on all n; rng: the fit's generator (default: a new one
+        seeded with random_state, as fit starts)."""
+        rng = np.random.default_rng(self.random_state) if rng is None else rng
+        return np.sort(rng.choice(n, size=int(self.train_size), replace=False)) if n > self.train_size else None
+
+    def fit(self, X, y=None, *, sampled_from: int | None = None):
+        """Learn the codebook and the tree from (N, dim) vectors with values in [0, 255].
+
+        sampled_from: X is already the training sample of that many vectors (their rows
+        `training_rows(sampled_from)`, or all of them), gathered by a caller that never holds
+        them all (lftools.codec.stream); the fit is the one of the whole set."""
         X = np.asarray(X)
         if X.ndim != 2:
             raise ValueError(f"X must be (N, dim), got shape {X.shape}")
@@ -133,10 +144,8 @@ class TreeVQ:
         self.weights_ = w
         self.n_features_in_ = dim
         rng = np.random.default_rng(self.random_state)
-        if n > self.train_size:
-            sample = X[np.sort(rng.choice(n, size=int(self.train_size), replace=False))]
-        else:
-            sample = X
+        rows = self.training_rows(n if sampled_from is None else int(sampled_from), rng)
+        sample = X if rows is None or sampled_from is not None else X[rows]
         # Identical vectors (flat regions, padding) are common: fit on distinct ones with counts.
         uniq, counts = (np.unique(sample, axis=0, return_counts=True) if len(sample)
                         else (sample.reshape(0, dim), np.zeros(0, np.int64)))

@@ -27,10 +27,14 @@ def wire_bytes(obj) -> int:
 
     return int(sizeof(obj))
 
-def _rounds(modes: dict, repeat: int) -> dict:
+def _rounds(modes: dict, repeat: int, warm: dict | None = None) -> dict:
     """Run every mode (name → fn() returning the output's bytes) `repeat` times, interleaved,
     the order rotating; returns {name: {"seconds": median, "all_s": [...]}} and checks
-    that every run of every mode gave the first mode's bytes ("identical")."""
+    that every run of every mode gave the first mode's bytes ("identical"). warm: name → fn()
+    run once each before, untimed (a small job that loads each worker's imports and numba
+    kernels, so that the rounds time the steady state)."""
+    for fn in (warm or {}).values():
+        fn()
     names = list(modes)
     times = {n: [] for n in names}
     ref, same = None, True
@@ -67,16 +71,17 @@ def bake_scaling(scene, models, meshes, work: Path, clients: dict, *, repeat: in
     from lftools.fields.bake import model_layout, st_chunks
     from lftools.fields.stream import SerialRunner, bake_to_file
 
-    def mode(name, runner_fn):
+    def mode(name, runner_fn, which=models):
         def run():
             path = work / f"scaling_bake_{name}.h5"
-            bake_to_file(path, scene.name, {"ambient": scene.ambient}, models, meshes, runner=runner_fn())
+            bake_to_file(path, scene.name, {"ambient": scene.ambient}, which, meshes, runner=runner_fn())
             return path.read_bytes()
         return run
 
-    modes = {"in_process": mode("in_process", SerialRunner)}
-    modes.update({f"dask_{n}": mode(f"dask_{n}", lambda c=c: DaskRunner(c)) for n, c in clients.items()})
-    res = _rounds(modes, repeat)
+    runners = {"in_process": SerialRunner, **{f"dask_{n}": (lambda c=c: DaskRunner(c)) for n, c in clients.items()}}
+    smallest = [min(models, key=lambda m: sum(s.rays for s in model_layout(m, meshes[m.name])[1].values()))]
+    res = _rounds({n: mode(n, r) for n, r in runners.items()}, repeat,
+                  warm={n: mode(n, r, smallest) for n, r in runners.items()})
     rays = chunks = out_bytes = in_bytes = 0
     for m in models:
         _, slabs = model_layout(m, meshes[m.name])
@@ -99,30 +104,33 @@ def compress_scaling(fields_path: Path, fields, codecs: dict, work: Path, client
     (1 and 2 forked workers) and on each client; rays/s per mode, ratios, and per task
     (one model) the bytes it reads from the fields file and sends back (pickled)."""
     from lftools.cluster import compress_on_cluster
-    from lftools.codec.compress import compress_models, compressed_fields, largest_first
+    from lftools.codec.compress import compress_models, compressed_fields, largest_first, only_models
     from lftools.codec.container import write_compressed
 
     sizes = {}
 
-    def in_process(workers):
+    def in_process(workers, which=fields):
         def run():
             path = work / f"scaling_compress_w{workers}.h5"
-            write_compressed(path, compress_models(fields, codecs, workers=workers, source=fields_path))
+            write_compressed(path, compress_models(which, codecs, workers=workers, source=fields_path))
             return path.read_bytes()
         return run
 
-    def on(n, client):
+    def on(n, client, which=fields):
         def run():
             path = work / f"scaling_compress_dask_{n}.h5"
-            done = compress_on_cluster(client, fields_path, largest_first(fields), codecs)
-            sizes.update({k: wire_bytes(v) for k, v in done.items()})
-            write_compressed(path, compressed_fields(fields, done))
+            done = compress_on_cluster(client, fields_path, largest_first(which), codecs)
+            if which is fields:
+                sizes.update({k: wire_bytes(v) for k, v in done.items()})
+            write_compressed(path, compressed_fields(which, done))
             return path.read_bytes()
         return run
 
+    smallest = only_models(fields, largest_first(fields)[-max(clients, default=1):])  # a model per worker
     modes = {"in_process": in_process(1), "in_process_forked_2": in_process(2)}
     modes.update({f"dask_{n}": on(n, c) for n, c in clients.items()})
-    res = _rounds(modes, repeat)
+    warm = {f"dask_{n}": on(n, c, smallest) for n, c in clients.items()}
+    res = _rounds(modes, repeat, warm={"in_process": in_process(1, smallest), **warm})
     rays = sum(mf.rays for mf in fields.models.values())
     _rates(res, rays, "rays")
     res.update(rays=rays, tasks=len(fields.models),

@@ -142,3 +142,19 @@ def test_bake_and_compress_on_a_cluster_survive_a_killed_worker(cluster, tmp_pat
     assert held, "w1 never compressed a model"
     write_compressed(tmp_path / "c_dask.h5", compressed_fields(fields, done))
     assert (tmp_path / "c_dask.h5").read_bytes() == (tmp_path / "c_serial.h5").read_bytes()
+
+
+def _env(keys):
+    return {k: os.environ.get(k) for k in keys}
+
+
+def test_local_cluster_workers_start_without_the_malloc_trim_setting():
+    """distributed sets MALLOC_TRIM_THRESHOLD_ in its workers' environment, which turns off
+    glibc's dynamic mmap threshold (every large array page-faulted afresh: the bake's worker
+    CPU +50%); the LocalCluster of `--workers N` starts its workers without it."""
+    from lftools.cluster import WORKER_ENV_UNSET, dask_client
+
+    assert all(os.environ.get(k) is None for k in WORKER_ENV_UNSET)  # else the workers inherit it from here
+    with dask_client(None, 1) as client:
+        got = client.run(_env, WORKER_ENV_UNSET)
+    assert len(got) == 1 and all(v is None for v in next(iter(got.values())).values())
