@@ -81,7 +81,7 @@ class Config:
     indices: str = "context"
     """Index streams: 'context' (conditioned on neighbouring blocks' indices) or 'static' (memoryless; version 3's)."""
     boundary_bits: int = 6
-    """Bits of the stored boundary codes (1-8; 0 = as baked); fewer bits requantize the distance, never the hit flags (6: README)."""
+    """Bits of the stored boundary codes of VQ models (1-8; 0 = as baked; raw models keep them exact); fewer bits requantize the distance, never the hit flags (6: README)."""
 
 
 def main(cfg: Config) -> int:

@@ -90,9 +90,9 @@ class Codec:
     """Index streams: 'static' (one memoryless model of the symbol counts) or 'context'
     (conditioned on neighbouring blocks' indices, lftools.codec.context; ANS only)."""
     boundary_bits: int = 0
-    """Bits of the boundary codes stored (1 … 8; 0 = as the fields have them). Fewer bits
-    requantize the distance (lftools.fields.boundary.requantize_boundary); the hit flags,
-    the codes' top bit, stay exact."""
+    """Bits of a `vq` model's boundary codes stored (1 … 8; 0 = as the fields have them; a
+    raw model stores them exactly). Fewer bits requantize the distance
+    (lftools.fields.boundary.requantize_boundary); the hit flags, the codes' top bit, stay exact."""
 
     def __post_init__(self):
         object.__setattr__(self, "block", block_spec(self.block))
@@ -213,7 +213,6 @@ def compress_model(mf: ModelFields, codec: Codec = Codec(), *, progress=None, fi
     from lftools.registry import make_quantizer
 
     say = progress or (lambda s: None)
-    mf = with_boundary_bits(mf, codec.boundary_bits)
     if codec.codewords == 0:
         slabs = {n: CompressedSlab(_shell(sf, (sf.ambient, sf.diffuse, sf.depth)), boundary=boundary_blob(sf))
                  for n, sf in mf.slabs.items()}
@@ -222,6 +221,7 @@ def compress_model(mf: ModelFields, codec: Codec = Codec(), *, progress=None, fi
                     "psnr_rgb": float("inf"), "psnr_diffuse": float("inf"), "psnr_depth": float("inf"), "psnr_field": float("inf")}
         return cm
     codec = clamp_block(codec, mf)
+    mf = with_boundary_bits(mf, codec.boundary_bits)  # a raw model (above) keeps them exact, as everything else
     spec, kind = codec.block, mf.diffuse_kind
     lossless = codec.coverage == "stream"
     say("blocks")
