@@ -47,6 +47,8 @@ HELP = "benchmarks: rate-distortion, render time vs PSNR, cost vs scene complexi
 SECTIONS = ("rd", "render", "complexity", "throughput", "scaling")
 DEFAULT_SECTIONS = SECTIONS[:4]
 """Sections run when --sections is not given (scaling starts Dask clusters: only when named)."""
+RESULTS_FORMAT, RESULTS_VERSION = "lftools-bench", 1
+"""results.json's `format` and `version` (formats/reports.md)."""
 
 
 @dataclass
@@ -791,12 +793,12 @@ def main(cfg: Config) -> int:
         path = cfg.output / "results.json"
         if not path.is_file():
             raise ConfigError(f"--charts-only: {path} does not exist (run the bench first)")
-        written = charts(json.loads(path.read_text()), cfg.output)
+        written = charts(_read_results(path), cfg.output)
         print(json.dumps({"output": str(cfg.output), "charts": written}))
         return 0
     t0 = time.perf_counter()
     cfg.output.mkdir(parents=True, exist_ok=True)
-    results = {"format": "lftools-bench", "version": 1, "machine": B.machine_info(), "sections": {},
+    results = {"format": RESULTS_FORMAT, "version": RESULTS_VERSION, "machine": B.machine_info(), "sections": {},
                "parallel_probe_start": B.parallel_probe()}
     ctx = _Context(cfg)
     results["fields_load_s"] = ctx.fields_load_s
@@ -823,6 +825,22 @@ def main(cfg: Config) -> int:
     for k, v in results["headline"].items():
         print(f"{k}: {json.dumps(v, default=_json_default)}")
     return 0
+
+
+def _read_results(path: Path) -> dict:
+    """A bench results.json (formats/reports.md), refused in one line when it is not one
+    this version writes."""
+    from lftools.errors import ConfigError
+
+    try:
+        doc = json.loads(path.read_text())
+    except (UnicodeDecodeError, json.JSONDecodeError) as e:
+        raise ConfigError(f"{path}: not JSON ({e})") from None
+    if not isinstance(doc, dict) or doc.get("format") != RESULTS_FORMAT or not isinstance(doc.get("version"), int) \
+            or not 1 <= doc["version"] <= RESULTS_VERSION:
+        got = (doc.get("format"), doc.get("version")) if isinstance(doc, dict) else type(doc).__name__
+        raise ConfigError(f"{path}: not an {RESULTS_FORMAT} results file of version 1..{RESULTS_VERSION} (got {got})")
+    return doc
 
 
 def _finite(o):

@@ -19,6 +19,8 @@ from __future__ import annotations
 from lftools.eval.compare import EDGE_BAND_PX, compare_frame, pool_frames
 from lftools.eval.metrics import ERROR_PARTS, PSNR_CAP_DB
 
+REPORT_FORMAT, REPORT_VERSION = "lftools-verify", 1
+"""report.json's `format` and `version` (formats/reports.md)."""
 PSNR_NOTE = f"8-bit sRGB, peak 255, all pixels (capped at {PSNR_CAP_DB:g} dB)"
 """What the report's PSNR figures are (report["psnr"])."""
 SHADOW_NOTE = ("pixels inside the light's cone that it does not reach (facing away or occluded); IoU pooled "
@@ -65,7 +67,7 @@ def verification_report(comparisons: dict, *, scene_label: str, interp: str) -> 
     summary, frames and per_model_psnr_db at the top level, every other label's under its
     name. Keys and their meaning: formats of `frame_row`, `summary`."""
     labels = list(comparisons)
-    report = {"scene": scene_label, "interp": interp, "psnr": PSNR_NOTE, "shadow_mask": SHADOW_NOTE}
+    report = {"format": REPORT_FORMAT, "version": REPORT_VERSION, "scene": scene_label, "interp": interp, "psnr": PSNR_NOTE, "shadow_mask": SHADOW_NOTE}
     for n, label in enumerate(labels):
         pooled = pool_frames(comparisons[label])
         block = {"summary": summary(pooled), "frames": [frame_row(c) for c in comparisons[label]],

@@ -48,7 +48,7 @@ def test_report_figures_are_those_of_the_renders(baked):
     report = verify_scene(scene, meshes, {"fields": fields, "again": fields}, interp="quadrilinear", engine="numpy",
                           scene_label="tiny.toml", on_frame=lambda i, truth, renders: seen.append((i, sorted(renders))))
     assert seen == [(0, ["again", "fields"]), (1, ["again", "fields"])]
-    assert list(report) == ["scene", "interp", "psnr", "shadow_mask", "summary", "frames", "per_model_psnr_db",
+    assert list(report) == ["format", "version", "scene", "interp", "psnr", "shadow_mask", "summary", "frames", "per_model_psnr_db",
                             "per_model_error_share", "again"]
     json.dumps(report, allow_nan=False)  # strict JSON
 

@@ -113,6 +113,21 @@ def test_bench_stage_on_a_tiny_scene(tiny):
     assert (out / "complexity.png").stat().st_size > 1000
 
 
+@pytest.mark.parametrize("doc, why", [({"format": "lftools-stability", "version": 1}, "lftools-stability"),
+                                       ({"format": "lftools-bench", "version": 2}, "2"), ([1, 2], "list")])
+def test_charts_only_refuses_a_results_file_it_does_not_know(tmp_path, doc, why):
+    """--charts-only reads results.json's format and version first (formats/reports.md)."""
+    from lftools.errors import ConfigError
+    from pipelines import bench
+
+    (tmp_path / "results.json").write_text(json.dumps(doc))
+    with pytest.raises(ConfigError, match=why):
+        bench.main(bench.Config(output=tmp_path, charts_only=True))
+    (tmp_path / "results.json").write_text("{not json")
+    with pytest.raises(ConfigError, match="not JSON"):
+        bench.main(bench.Config(output=tmp_path, charts_only=True))
+
+
 def test_swapped_renderer_renders_what_a_fresh_one_does(tiny):
     """swap_model writes a model into a built numba renderer: same image as building anew."""
     _, scene, _, fields = tiny

@@ -2,13 +2,15 @@
 outcome (ok: a valid object; user: a one-line user error; checksum: a one-line user error
 from the whole-file checksum, before HDF5 parsed anything) and cases/s, printed at the end of the run
 and written as JSON to $LFTOOLS_FUZZ_RESULTS when it is set (`make fuzz`:
-out/fuzz/results.json)."""
+out/fuzz/results.json; formats/reports.md)."""
 import json
 import os
 import sys
 import time
 from collections import Counter
 from pathlib import Path
+
+from lftools.atomic import atomic_write_text
 
 _T0 = time.perf_counter()
 
@@ -23,7 +25,7 @@ def summary() -> dict | None:
         by_mutation[f"{kind}/{mutation}"] += n
         by_outcome[f"{kind}/{outcome}"] += n
     seconds, cases = time.perf_counter() - _T0, sum(by_kind.values())
-    return {"cases": cases, "seconds": round(seconds, 1), "cases_per_second": round(cases / seconds, 2),
+    return {"format": "lftools-fuzz", "version": 1, "cases": cases, "seconds": round(seconds, 1), "cases_per_second": round(cases / seconds, 2),
             "load_average": [round(x, 2) for x in os.getloadavg()],
             "examples_setting": mod.TOTAL, "by_kind": dict(sorted(by_kind.items())),
             "by_outcome": dict(sorted(by_outcome.items())), "by_mutation": dict(sorted(by_mutation.items()))}
@@ -43,5 +45,5 @@ def pytest_terminal_summary(terminalreporter, exitstatus, config):
     if out:
         s["exit_status"] = int(exitstatus)
         Path(out).parent.mkdir(parents=True, exist_ok=True)
-        Path(out).write_text(json.dumps(s, indent=2) + "\n")
+        atomic_write_text(Path(out), json.dumps(s, indent=2, allow_nan=False) + "\n")
         tr.write_line(f"written to {out}")
