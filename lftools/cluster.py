@@ -112,16 +112,38 @@ def compress_model_task(fields_path: str, name: str, codec):
     return compress_single_threaded(model_compressor(None, fields_path), name, codec)
 
 
+def worker_slots(client) -> int:
+    """The threads of the client's workers now (at least 1): how many tasks can run at once."""
+    return max(1, sum(int(w.get("nthreads", 1)) for w in client.scheduler_info().get("workers", {}).values()))
+
+
 def compress_on_cluster(client, fields_path, names, codecs: dict, progress=None) -> dict:
-    """Model name → CompressedModel, one task per model, largest first is the caller's order
-    (`names`); progress(name, None) as each arrives."""
+    """Model name → CompressedModel, one task per model, handed out in the caller's order
+    (`names`, largest first) as worker threads come free: at most `worker_slots` tasks are
+    on the cluster at once, as in the in-process pool. (Submitted all at once, four tasks
+    of 1.6, 1.2, 0.8 and 0.4 s on two single-threaded workers were all assigned up front, two
+    a worker, and one worker ran 1.6 + 0.8 s while the other idled after 1.6: 2.1-2.5 s against
+    2.2 handed out this way.) progress(name, None) as each arrives."""
     from distributed import as_completed
 
-    futs = {client.submit(compress_model_task, str(fields_path), n, codecs[n], key=f"compress-{n}-{codecs[n].seed}"): n
-            for n in names}
+    todo, names_of, done = iter(names), {}, as_completed()
+
+    def submit(n):
+        fut = client.submit(compress_model_task, str(fields_path), n, codecs[n], key=f"compress-{n}-{codecs[n].seed}")
+        names_of[fut] = n
+        done.add(fut)
+
+    for _ in range(worker_slots(client)):
+        n = next(todo, None)
+        if n is not None:
+            submit(n)
     out = {}
-    for fut in as_completed(futs):
-        out[futs[fut]] = fut.result()
+    for fut in done:
+        out[names_of[fut]] = fut.result()
+        fut.release()
+        n = next(todo, None)
+        if n is not None:
+            submit(n)
         if progress:
-            progress(futs[fut], None)
+            progress(names_of[fut], None)
     return out
