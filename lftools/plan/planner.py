@@ -599,19 +599,11 @@ def plan_model(name: str, bmin, bmax, cam: dict, lights: dict, options: PlanOpti
                          f"{raw_half[SLAB_AXES[worst][0]]:.3f} m); {st[0]}x{st[1]} keeps half an st cell's parallax "
                          f"within {P:g} px on the slabs that set the resolution ({', '.join(res_slabs)})")
 
-    # -- diffuse channel -------------------------------------------------------------------
-    # 'ratio' is read along the light ray in the light's slab: between st samples it is the
-    # ratio of a neighbouring direction (error about w² / 8 for cells w wide in tan) at a
-    # surface point displaced by z × w / 2, whose normal differs by about that over the
-    # model's smallest radius r. Stored normals come with the view lookup instead.
+    # -- diffuse channel (`ratio_cos_errors`) ----------------------------------------------
     moving = any(len(p) > 1 and np.ptp(p, axis=0).max() > 1e-6 * max(1.0, float(half.max())) for p in lights["positions"].values())
-    radius = float(min(x for x in raw_half if x > MIN_HALF_FRACTION * raw_half.max())) if raw_half.max() > 0 else 1.0
+    radius = model_radius(raw_half)
     light_slabs = [s for s in slabs if light_margin[s]] or slabs
-    ratio_err = {}
-    if st != [1, 1]:
-        for s in light_slabs:
-            w = 2 * float(slab_geo[s].st_half.max()) / (min(st) * D)
-            ratio_err[s] = round(w * w / 8 + float(raw_half[SLAB_AXES[s][0]]) * w / 2 / radius, 4)
+    ratio_err = ratio_cos_errors(raw_half, {s: slab_geo[s] for s in light_slabs}, st) if st != [1, 1] else {}
     measures.update(lights_move=moving, ratio_cos_error=ratio_err or None, radius_m=radius)
     if not lit:
         diffuse = "ratio"
@@ -641,6 +633,60 @@ def plan_model(name: str, bmin, bmax, cam: dict, lights: dict, options: PlanOpti
     reasons.update(codec_reasons)
     return {"instances": list(instances), "bake": bake, "codec": codec, "reasons": reasons,
             "measures": _jsonable(measures), "estimate": est}
+
+
+def model_radius(raw_half) -> float:
+    """A model's smallest radius, metres: its smallest half extent (3,) that is not flat (1 for
+    an empty box)."""
+    raw_half = np.asarray(raw_half, float)
+    return float(min(x for x in raw_half if x > MIN_HALF_FRACTION * raw_half.max())) if raw_half.max() > 0 else 1.0
+
+
+def ratio_cos_errors(raw_half, slabs: dict, st) -> dict:
+    """Per slab (name → Slab; only its st plane's geometry counts), the error of cos θ that
+    the 'ratio' channel read along a light ray may have with st (Ns, Nt) samples: between st
+    samples it is the ratio of a neighbouring direction, w² / 8 for st cells w wide in tan (w =
+    2 st_half / (min(st) D)), at a surface point displaced by the parallax z × w / 2 (z the
+    model's half extent along the slab axis), whose normal differs by that over the model's
+    smallest radius (`model_radius`). raw_half (3,): the mesh's half extents, metres. Stored
+    normals come with the view lookup instead (docs/design.md §3.3)."""
+    raw_half = np.asarray(raw_half, float)
+    radius = model_radius(raw_half)
+    out = {}
+    for name, g in slabs.items():
+        w = 2 * float(g.st_half.max()) / (min(st) * g.distance)
+        out[name] = round(w * w / 8 + float(raw_half[SLAB_AXES[name][0]]) * w / 2 / radius, 4)
+    return out
+
+
+GIVEN_RATIO_COS_ERROR = 0.2
+"""`given_diffuse`: the largest `ratio_cos_errors` at which a scene's own resolutions keep the
+paper's ratio. Not `PlanOptions.ratio_cos_error` (0.05): that one bounds the planner's own
+plans, whose st plane at 16 × the half extent gives small errors everywhere; at a scene's own
+st plane (2 ×, the paper's) every curved model of the benchmark is above 0.05. Measured there
+(docs/edges-study.md §7, 24 frames, numpy reference): the limbs (0.28–0.91) gain 1.2–4.2 dB
+each with stored normals and the spot's shadow IoU 0.869 → 0.939, for +14.8 MB raw; head and
+bodies (0.09–0.14) 0.0–0.3 dB for +58.7 MB, the upper column (0.15) −0.1 dB."""
+
+
+def given_diffuse(bmin, bmax, bake: dict) -> tuple[str, str]:
+    """The diffuse channel that a model's own bake settings call for ("model no more than a
+    scene needs"), and why: bake (slabs, st, st_distance: a scene file's, as `_given` reads
+    them), bmin, bmax (3,) the mesh's bounds, model frame, metres. 'normal' with st 1×1 (one st
+    sample records the ratio for one light direction) or where the largest `ratio_cos_errors`
+    over its slabs exceeds GIVEN_RATIO_COS_ERROR; 'ratio' (the paper's, 1 byte less) otherwise.
+    Every slab counts (no survey: any may be read along a light ray)."""
+    bmin, bmax = np.asarray(bmin, float), np.asarray(bmax, float)
+    st = [int(x) for x in bake["st"]]
+    if st == [1, 1]:
+        return "normal", "st 1x1 records the ratio for one light direction only (docs/design.md §3.3): stored normals"
+    center, half = model_box(bmin, bmax)
+    err = ratio_cos_errors((bmax - bmin) / 2, make_slabs(center, half, bake["slabs"], (1, 1), st, bake.get("st_distance", 2.0)), st)
+    worst = max(err, key=err.get)
+    if err[worst] > GIVEN_RATIO_COS_ERROR:
+        return "normal", (f"cos θ read along the light rays errs up to {err[worst]:.2f} ({worst}) > {GIVEN_RATIO_COS_ERROR:g} "
+                          "at these st: stored normals (2 bytes)")
+    return "ratio", f"cos θ read along the light rays errs at most {err[worst]:.2f} <= {GIVEN_RATIO_COS_ERROR:g}: the ratio (1 byte)"
 
 
 def estimate_cost(bmin, bmax, bake: dict, options: PlanOptions, *, textured: bool = False) -> dict:

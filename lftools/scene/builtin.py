@@ -26,6 +26,14 @@ The room (6 m × 6 m × 3 m, floor at y = 0, centred on x = z = 0)
     Flat models are one slab facing into the room with st 1×1 and ``diffuse = "normal"``
     (docs/design.md §3: a 1×1 st grid records the ratio for one light direction only).
 
+Stored normals for the limbs
+    Upper arm, forearm, thigh, crus and foot store the shading normal instead of the ratio
+    (``diffuse = "normal"``, 6 B per ray): at the paper's st their ratio read along a light
+    ray errs by 0.28–0.91 in cos θ, above `lftools.plan.planner.GIVEN_RATIO_COS_ERROR`
+    (`given_diffuse`, the rule these settings follow); head, bodies and upper column keep
+    the paper's ratio (0.09–0.15). Measured on this scene (docs/edges-study.md §7): the spot's
+    shadow IoU 0.869 → 0.939 and the limbs +1.2 to +4.2 dB for +14.8 MB raw.
+
 Mapping to the paper's Table 1 rows (bake settings default to the table)
     Head, Upper body, Lower body, Upper arm, Forearm & hand, Thigh, Crus, Foot: one model
     each, shared by left and right instances, as the paper's 17.98 MB total implies.
@@ -92,11 +100,11 @@ BAKE = {
     "head": {"slabs": ["+x", "-x", "+y", "+z", "-z"], "uv": [64, 64], "st": [32, 32]},
     "upper_body": {"slabs": ["+x", "-x", "+y", "+z", "-z"], "uv": [64, 64], "st": [32, 32]},
     "lower_body": {"slabs": ["-x", "+y", "+z", "-z"], "uv": [64, 64], "st": [32, 32]},
-    "upper_arm": {"slabs": _LIMB, "uv": [64, 32], "st": [16, 8]},
-    "forearm": {"slabs": _LIMB, "uv": [64, 32], "st": [32, 16]},
-    "thigh": {"slabs": _LIMB, "uv": [64, 32], "st": [32, 16]},
-    "crus": {"slabs": _LIMB, "uv": [64, 32], "st": [16, 8]},
-    "foot": {"slabs": _ALL, "uv": [16, 16], "st": [16, 16]},
+    "upper_arm": {"slabs": _LIMB, "uv": [64, 32], "st": [16, 8], "diffuse": "normal"},
+    "forearm": {"slabs": _LIMB, "uv": [64, 32], "st": [32, 16], "diffuse": "normal"},
+    "thigh": {"slabs": _LIMB, "uv": [64, 32], "st": [32, 16], "diffuse": "normal"},
+    "crus": {"slabs": _LIMB, "uv": [64, 32], "st": [16, 8], "diffuse": "normal"},
+    "foot": {"slabs": _ALL, "uv": [16, 16], "st": [16, 16], "diffuse": "normal"},
     "wall": {"slabs": ["+z"], "uv": [1024, 512], "st": [1, 1], "diffuse": "normal"},
     "lower_column": {"slabs": ["+y", "-y", "+z", "-z"], "uv": [512, 64], "st": [1, 1], "diffuse": "normal"},
     "upper_column": {"slabs": ["+x", "-x", "-y", "+z", "-z"], "uv": [32, 32], "st": [16, 16]},

@@ -215,3 +215,25 @@ def test_the_version_2_example_plan_reads_with_its_steps():
         b = entry["bake"]
         assert chosen["settings"][m].startswith(f"{','.join(b['slabs'])} uv {b['uv'][0]}x{b['uv'][1]} st {b['st'][0]}x{b['st'][1]}")
     assert p["totals"]["bake_peak_mb"] > 0 and all("offset_db" in m for m in p["models"].values())
+
+
+def test_given_diffuse_stores_normals_where_the_ratio_errs():
+    """The rule for a scene's own resolutions (`given_diffuse`): the ratio's error
+    (`ratio_cos_errors`) grows with the st cell's angle and the depth over the smallest radius,
+    so a thin rod at the paper's coarse st gets stored normals, a ball of the same st does not,
+    doubling st halves the parallax term, and a 1x1 st grid always stores normals."""
+    from lftools.fields.slabs import make_slabs, model_box
+    from lftools.plan.planner import GIVEN_RATIO_COS_ERROR, given_diffuse, ratio_cos_errors
+
+    six = ["+x", "-x", "+y", "-y", "+z", "-z"]
+    rod = (np.array([0.0, -0.04, -0.04]), np.array([0.4, 0.04, 0.04]))  # 40 cm along x, radius 4 cm
+    sphere = (np.full(3, -0.2), np.full(3, 0.2))
+    assert given_diffuse(*rod, {"slabs": six, "st": [16, 8]})[0] == "normal"
+    assert given_diffuse(*sphere, {"slabs": six, "st": [32, 32]})[0] == "ratio"
+    kind, why = given_diffuse(*sphere, {"slabs": ["+z"], "st": [1, 1]})
+    assert kind == "normal" and "docs/design.md §3.3" in why
+    center, half = model_box(*rod)
+    e16, e32 = (ratio_cos_errors((rod[1] - rod[0]) / 2, make_slabs(center, half, ["-x"], (1, 1), (n, n), 2.0), (n, n))["-x"]
+                for n in (16, 32))
+    # the -x slab looks along the rod: z = 0.2 m over radius 0.04 m dominates, halved by twice the st
+    assert e32 == pytest.approx(e16 / 2, rel=0.05) and e16 > GIVEN_RATIO_COS_ERROR

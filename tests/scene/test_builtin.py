@@ -172,6 +172,21 @@ def test_bake_settings_follow_table_1(generated):
         assert round(raw[name], 2) == paper, name
 
 
+def test_diffuse_channels_follow_the_planner_rule(generated):
+    """Stored normals exactly where `given_diffuse` asks for them at the scene's own
+    resolutions: the limbs and foot, and the st 1x1 models; head, bodies and the upper column
+    keep the paper's ratio."""
+    from lftools.plan.planner import given_diffuse
+
+    _, scene, meshes = generated
+    for name, m in scene.models.items():
+        b = m.bake
+        want, why = given_diffuse(*meshes[name].bounds, {"slabs": list(b.slabs), "st": list(b.st), "st_distance": b.st_distance})
+        assert b.diffuse == want, (name, why)
+    assert {n for n, m in scene.models.items() if m.bake.diffuse == "ratio"} == {"head", "upper_body", "lower_body",
+                                                                                 "upper_column"}
+
+
 def test_limbs_are_modelled_along_x_with_the_joint_at_the_origin(generated):
     _, scene, meshes = generated
     for name in LIMB_MODELS:

@@ -1,0 +1,90 @@
+"""Some models baked otherwise, against the baseline: the stored-normal and resolution studies
+of issue [edges] (docs/edges-study.md §7).
+
+A variant is the baseline fields container with the models of another container (a bake of
+the same scene with those models' settings changed: ``diffuse = "normal"``, more uv or st;
+a compressed container is decoded) put in their place; every other model's prepared arrays are shared with the baseline's
+renderer. Every variant renders the same frames with the numpy reference at the default
+RenderOptions, the order rotating per frame (`lftools.experiments.edges.evaluate`), against
+the ground truth cached in --work.
+
+    PYTHONPATH=. .venv/bin/python -m lftools.experiments.swap \\
+        --variant normals=out/limbsn.h5 --fields out/fields3.h5 --work /tmp/swap
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import time
+from copy import copy
+from dataclasses import replace
+from pathlib import Path
+
+import numpy as np
+
+from lftools.experiments.edges import FIELDS, SCENE, evaluate, markdown_table, truth_frames
+from lftools.fields.container import Fields
+from lftools.render.reference import LightFieldRenderer, RenderOptions, prepare_model
+
+
+def swapped(base: Fields, other: Fields) -> Fields:
+    """`base` with every model of `other` in place of base's model of that name."""
+    return replace(base, models={**base.models, **other.models})
+
+
+def raw_mb(fields: Fields, object_models: dict) -> float:
+    """Raw MB of the models the scene's objects use (`ModelFields.raw_bytes`: 5 or 6 B per ray
+    by diffuse kind, boundary codes bits / 8)."""
+    return sum(fields.models[m].raw_bytes for m in set(object_models.values())) / 1e6
+
+
+def swapped_renderer(base: LightFieldRenderer, other: Fields) -> LightFieldRenderer:
+    """A copy of `base` whose models named in `other` are prepared from `other` (the others'
+    arrays shared, not copied)."""
+    r = copy(base)
+    r.models = {**base.models, **{n: prepare_model(mf, base.options) for n, mf in other.models.items()
+                                  if n in base.models}}
+    return r
+
+
+def main(argv=None) -> int:
+    from lftools.fields.load import load_light_fields
+    from lftools.scene.model import read_scene
+
+    p = argparse.ArgumentParser(prog="python -m lftools.experiments.swap", description=__doc__.splitlines()[0])
+    p.add_argument("--frames", type=int, nargs="+", default=list(range(24)))
+    p.add_argument("--variant", action="append", default=[], metavar="NAME=FILE[:M1,M2]",
+                   help="a fields or compressed container whose models (or only M1, M2, ...) replace the "
+                        "baseline's (repeatable)")
+    p.add_argument("--scene", type=Path, default=SCENE)
+    p.add_argument("--fields", type=Path, default=FIELDS, help="the baseline fields (or compressed) container")
+    p.add_argument("--work", type=Path, default=Path("/tmp/swap"), help="cache of ground truth, results.json")
+    ns = p.parse_args(argv)
+    np.random.seed(0)  # nothing here draws random numbers; seeded so that it stays so
+    t0 = time.perf_counter()
+    ns.work.mkdir(parents=True, exist_ok=True)
+    scene = read_scene(ns.scene)
+    base = load_light_fields(ns.fields)
+    truths = truth_frames(scene, ns.frames, ns.work)
+    renderers = {"baseline": LightFieldRenderer(base, scene.object_models, scene.ambient, RenderOptions())}
+    mb = {"baseline": raw_mb(base, scene.object_models)}
+    for spec in ns.variant:
+        name, path = spec.split("=", 1)
+        path, _, only = path.partition(":")
+        other = load_light_fields(Path(path))
+        if only:
+            other = replace(other, models={m: other.models[m] for m in only.split(",")})
+        renderers[name] = swapped_renderer(renderers["baseline"], other)
+        mb[name] = raw_mb(swapped(base, other), scene.object_models)
+    for r in renderers.values():  # untimed warm-up
+        r.render(scene.frames[ns.frames[0]])
+    results = evaluate(renderers, scene, truths, ns.frames)
+    (ns.work / "results.json").write_text(json.dumps({"frames": ns.frames, "raw_mb": mb, "fields": results},
+                                                     indent=1, default=float) + "\n")
+    print(f"frames {ns.frames} ({time.perf_counter() - t0:.0f} s)\n")
+    print(markdown_table(results, mb))
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
