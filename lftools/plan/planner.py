@@ -662,11 +662,14 @@ def ratio_cos_errors(raw_half, slabs: dict, st) -> dict:
 GIVEN_RATIO_COS_ERROR = 0.2
 """`given_diffuse`: the largest `ratio_cos_errors` at which a scene's own resolutions keep the
 paper's ratio. Not `PlanOptions.ratio_cos_error` (0.05): that one bounds the planner's own
-plans, whose st plane at 16 × the half extent gives small errors everywhere; at a scene's own
-st plane (2 ×, the paper's) every curved model of the benchmark is above 0.05. Measured there
+plans, whose st plane lies at 16 × the half extent (narrower st cells); at a scene's own st
+plane (2 ×, the paper's) every curved model of the benchmark is above 0.05. Measured there
 (docs/edges-study.md §7, 24 frames, numpy reference): the limbs (0.28–0.91) gain 1.2–4.2 dB
-each with stored normals and the spot's shadow IoU 0.869 → 0.939, for +14.8 MB raw; head and
-bodies (0.09–0.14) 0.0–0.3 dB for +58.7 MB, the upper column (0.15) −0.1 dB."""
+each with stored normals and the spot's shadow IoU 0.869 → 0.939, for +13.5 MB raw; head and
+bodies (0.09–0.14) 0.0–0.3 dB for +58.7 MB, the upper column (0.15) −0.1 dB. Fitted to that
+scene: on the corpus (README) the models it keeps on the ratio lose with normals, but of those
+it gives normals only light_between's pillar gains (+6.0 dB); room's torus and tilted's three
+lose 0.2–0.6 dB."""
 
 
 def given_diffuse(bmin, bmax, bake: dict) -> tuple[str, str]:

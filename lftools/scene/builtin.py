@@ -32,7 +32,7 @@ Stored normals for the limbs
     ray errs by 0.28–0.91 in cos θ, above `lftools.plan.planner.GIVEN_RATIO_COS_ERROR`
     (`given_diffuse`, the rule these settings follow); head, bodies and upper column keep
     the paper's ratio (0.09–0.15). Measured on this scene (docs/edges-study.md §7): the spot's
-    shadow IoU 0.869 → 0.939 and the limbs +1.2 to +4.2 dB for +14.8 MB raw.
+    shadow IoU 0.869 → 0.939 and the limbs +1.2 to +4.2 dB for +13.5 MB raw.
 
 Mapping to the paper's Table 1 rows (bake settings default to the table)
     Head, Upper body, Lower body, Upper arm, Forearm & hand, Thigh, Crus, Foot: one model
