@@ -18,9 +18,11 @@ from lftools.scene.tiny import bake_doc
 def rod_doc(diffuse: str) -> dict:
     rod = {"procedural": {"kind": "cylinder", "radius": 0.06, "length": 0.8, "resolution": 32}, "color": [0.8, 0.6, 0.5],
            "bake": {"uv": [64, 32], "st": [8, 4], "diffuse": diffuse}}
-    doc = tiny._edge_doc("rod", rod, (0, 0.3, 0), (0, 0, 90))
-    doc["lights"]["spot"] = tiny.spot_light([-1.2, 1.6, 0.8], [1.2, -1.3, -0.8], inner_deg=25, outer_deg=35)
-    return doc
+    objects = {"floor": {"model": "floor", **tiny.FLOOR_POSE},
+               "rod": {"model": "rod", "translation": [0, 0.3, 0], "rotation": [0, 0, 90]}}
+    lights = {"lamp": tiny.point_light([1.0, 3.0, 1.5]),
+              "spot": tiny.spot_light([-1.2, 1.6, 0.8], [1.2, -1.3, -0.8], inner_deg=25, outer_deg=35)}
+    return tiny.scene_doc({"floor": tiny.EDGE_FLOOR, "rod": rod}, objects, lights, tiny.EDGE_CAMERA)
 
 
 @pytest.fixture(scope="module")
