@@ -25,6 +25,7 @@ import numpy as np
 from lftools.experiments.edges import FIELDS, SCENE, evaluate, markdown_table, truth_frames
 from lftools.fields.container import Fields
 from lftools.render.reference import LightFieldRenderer, RenderOptions, prepare_model
+from lftools.shading import lambert_array
 
 
 def swapped(base: Fields, other: Fields) -> Fields:
@@ -47,6 +48,27 @@ def swapped_renderer(base: LightFieldRenderer, other: Fields) -> LightFieldRende
     return r
 
 
+class FacingRenderer(LightFieldRenderer):
+    """The normal beside the ratio (docs/edges-study.md §7): `base`'s renderer, whose models
+    named in `ratio` store normals, reading for those models cos θ and the self-shadow from
+    their ratio bakes in `ratio` along the light's line (the paper's), and the stored normal
+    from the view lookup for the facing test alone: cos θ = 0 where n·ω <= 0."""
+
+    def __init__(self, base: LightFieldRenderer, ratio: Fields):
+        self.__dict__.update(base.__dict__)
+        self.ratio_models = {n: prepare_model(mf, base.options) for n, mf in ratio.models.items()
+                             if n in base.models and base.models[n].kind == "normal" and mf.diffuse_kind == "ratio"}
+
+    def _light_lookup(self, m, lm, pm, normals):
+        rm = self.ratio_models.get(m.name)
+        if rm is None:
+            return super()._light_lookup(m, lm, pm, normals)
+        cos, vis = super()._light_lookup(rm, lm, pm, None)
+        wd = pm - lm[None]
+        wd = wd / np.maximum(np.linalg.norm(wd, axis=1), 1e-12)[:, None]
+        return np.where(lambert_array(normals, wd) > 0, cos, 0.0), vis
+
+
 def main(argv=None) -> int:
     from lftools.fields.load import load_light_fields
     from lftools.scene.model import read_scene
@@ -56,6 +78,9 @@ def main(argv=None) -> int:
     p.add_argument("--variant", action="append", default=[], metavar="NAME=FILE[:M1,M2]",
                    help="a fields or compressed container whose models (or only M1, M2, ...) replace the "
                         "baseline's (repeatable)")
+    p.add_argument("--facing", action="append", default=[], metavar="NAME=FILE[:M1,M2]",
+                   help="ratio bakes of models that store normals in the baseline: cos θ from their ratio, "
+                        "the facing test from the normal (`FacingRenderer`; repeatable)")
     p.add_argument("--scene", type=Path, default=SCENE)
     p.add_argument("--fields", type=Path, default=FIELDS, help="the baseline fields (or compressed) container")
     p.add_argument("--work", type=Path, default=Path("/tmp/swap"), help="cache of ground truth, results.json")
@@ -68,14 +93,18 @@ def main(argv=None) -> int:
     truths = truth_frames(scene, ns.frames, ns.work)
     renderers = {"baseline": LightFieldRenderer(base, scene.object_models, scene.ambient, RenderOptions())}
     mb = {"baseline": raw_mb(base, scene.object_models)}
-    for spec in ns.variant:
+    for kind, spec in [("variant", v) for v in ns.variant] + [("facing", v) for v in ns.facing]:
         name, path = spec.split("=", 1)
         path, _, only = path.partition(":")
         other = load_light_fields(Path(path))
         if only:
             other = replace(other, models={m: other.models[m] for m in only.split(",")})
-        renderers[name] = swapped_renderer(renderers["baseline"], other)
-        mb[name] = raw_mb(swapped(base, other), scene.object_models)
+        if kind == "variant":
+            renderers[name] = swapped_renderer(renderers["baseline"], other)
+            mb[name] = raw_mb(swapped(base, other), scene.object_models)
+        else:
+            renderers[name] = FacingRenderer(renderers["baseline"], other)
+            mb[name] = mb["baseline"] + sum(other.models[m].rays for m in renderers[name].ratio_models) / 1e6  # +1 B a ray
     for r in renderers.values():  # untimed warm-up
         r.render(scene.frames[ns.frames[0]])
     results = evaluate(renderers, scene, truths, ns.frames)
