@@ -1,0 +1,119 @@
+"""Some models baked otherwise, against the baseline: the stored-normal and resolution studies
+of issue [edges] (docs/edges-study.md §7).
+
+A variant is the baseline fields container with the models of another container (a bake of
+the same scene with those models' settings changed: ``diffuse = "normal"``, more uv or st;
+a compressed container is decoded) put in their place; every other model's prepared arrays are shared with the baseline's
+renderer. Every variant renders the same frames with the numpy reference at the default
+RenderOptions, the order rotating per frame (`lftools.experiments.edges.evaluate`), against
+the ground truth cached in --work.
+
+    PYTHONPATH=. .venv/bin/python -m lftools.experiments.swap \\
+        --variant normals=out/limbsn.h5 --fields out/fields3.h5 --work /tmp/swap
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import time
+from copy import copy
+from dataclasses import replace
+from pathlib import Path
+
+import numpy as np
+
+from lftools.experiments.edges import FIELDS, SCENE, evaluate, markdown_table, truth_frames
+from lftools.fields.container import Fields
+from lftools.render.reference import LightFieldRenderer, RenderOptions, prepare_model
+from lftools.shading import lambert_array
+
+
+def swapped(base: Fields, other: Fields) -> Fields:
+    """`base` with every model of `other` in place of base's model of that name."""
+    return replace(base, models={**base.models, **other.models})
+
+
+def raw_mb(fields: Fields, object_models: dict) -> float:
+    """Raw MB of the models the scene's objects use (`ModelFields.raw_bytes`: 5 or 6 B per ray
+    by diffuse kind, boundary codes bits / 8)."""
+    return sum(fields.models[m].raw_bytes for m in set(object_models.values())) / 1e6
+
+
+def swapped_renderer(base: LightFieldRenderer, other: Fields) -> LightFieldRenderer:
+    """A copy of `base` whose models named in `other` are prepared from `other` (the others'
+    arrays shared, not copied)."""
+    r = copy(base)
+    r.models = {**base.models, **{n: prepare_model(mf, base.options) for n, mf in other.models.items()
+                                  if n in base.models}}
+    return r
+
+
+class FacingRenderer(LightFieldRenderer):
+    """The normal beside the ratio (docs/edges-study.md §7): `base`'s renderer, whose models
+    named in `ratio` store normals, reading for those models cos θ and the self-shadow from
+    their ratio bakes in `ratio` along the light's line (the paper's), and the stored normal
+    from the view lookup for the facing test alone: cos θ = 0 where n·ω <= 0."""
+
+    def __init__(self, base: LightFieldRenderer, ratio: Fields):
+        self.__dict__.update(base.__dict__)
+        self.ratio_models = {n: prepare_model(mf, base.options) for n, mf in ratio.models.items()
+                             if n in base.models and base.models[n].kind == "normal" and mf.diffuse_kind == "ratio"}
+
+    def _light_lookup(self, m, lm, pm, normals):
+        rm = self.ratio_models.get(m.name)
+        if rm is None:
+            return super()._light_lookup(m, lm, pm, normals)
+        cos, vis = super()._light_lookup(rm, lm, pm, None)
+        wd = pm - lm[None]
+        wd = wd / np.maximum(np.linalg.norm(wd, axis=1), 1e-12)[:, None]
+        return np.where(lambert_array(normals, wd) > 0, cos, 0.0), vis
+
+
+def main(argv=None) -> int:
+    from lftools.fields.load import load_light_fields
+    from lftools.scene.model import read_scene
+
+    p = argparse.ArgumentParser(prog="python -m lftools.experiments.swap", description=__doc__.splitlines()[0])
+    p.add_argument("--frames", type=int, nargs="+", default=list(range(24)))
+    p.add_argument("--variant", action="append", default=[], metavar="NAME=FILE[:M1,M2]",
+                   help="a fields or compressed container whose models (or only M1, M2, ...) replace the "
+                        "baseline's (repeatable)")
+    p.add_argument("--facing", action="append", default=[], metavar="NAME=FILE[:M1,M2]",
+                   help="ratio bakes of models that store normals in the baseline: cos θ from their ratio, "
+                        "the facing test from the normal (`FacingRenderer`; repeatable)")
+    p.add_argument("--scene", type=Path, default=SCENE)
+    p.add_argument("--fields", type=Path, default=FIELDS, help="the baseline fields (or compressed) container")
+    p.add_argument("--work", type=Path, default=Path("/tmp/swap"), help="cache of ground truth, results.json")
+    ns = p.parse_args(argv)
+    np.random.seed(0)  # nothing here draws random numbers; seeded so that it stays so
+    t0 = time.perf_counter()
+    ns.work.mkdir(parents=True, exist_ok=True)
+    scene = read_scene(ns.scene)
+    base = load_light_fields(ns.fields)
+    truths = truth_frames(scene, ns.frames, ns.work)
+    renderers = {"baseline": LightFieldRenderer(base, scene.object_models, scene.ambient, RenderOptions())}
+    mb = {"baseline": raw_mb(base, scene.object_models)}
+    for kind, spec in [("variant", v) for v in ns.variant] + [("facing", v) for v in ns.facing]:
+        name, path = spec.split("=", 1)
+        path, _, only = path.partition(":")
+        other = load_light_fields(Path(path))
+        if only:
+            other = replace(other, models={m: other.models[m] for m in only.split(",")})
+        if kind == "variant":
+            renderers[name] = swapped_renderer(renderers["baseline"], other)
+            mb[name] = raw_mb(swapped(base, other), scene.object_models)
+        else:
+            renderers[name] = FacingRenderer(renderers["baseline"], other)
+            mb[name] = mb["baseline"] + sum(other.models[m].rays for m in renderers[name].ratio_models) / 1e6  # +1 B a ray
+    for r in renderers.values():  # untimed warm-up
+        r.render(scene.frames[ns.frames[0]])
+    results = evaluate(renderers, scene, truths, ns.frames)
+    (ns.work / "results.json").write_text(json.dumps({"frames": ns.frames, "raw_mb": mb, "fields": results},
+                                                     indent=1, default=float) + "\n")
+    print(f"frames {ns.frames} ({time.perf_counter() - t0:.0f} s)\n")
+    print(markdown_table(results, mb))
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
