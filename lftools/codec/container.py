@@ -25,17 +25,27 @@ from lftools import __version__
 from lftools.containers import brief as brief_error
 from lftools.codec.blocks import (DEPTH_TOP, MISS_THRESHOLD, BlockSpec, block_spec, channel_weights, empty_vector,
                      enforce_coverage, from_blocks, slab_to_blocks)
-from lftools.codec.entropy import (BYTE_CODERS, CODERS, entropy_bits, get_coder, pack_array, pack_counts, symbol_counts,
-                                   unpack_array, unpack_counts, zstd_compress, zstd_decompress)
+from lftools.codec.entropy import (BYTE_CODERS, CODERS, array_header, entropy_bits, get_coder, pack_array, pack_counts,
+                                   symbol_counts, unpack_array, unpack_counts, zstd_compress, zstd_decompress)
 from lftools.containers import READ_ERRORS, check_allocation, open_container, read_container, writing  # noqa: F401 - open_container: public name
 from lftools.errors import ContainerError
 from lftools.fields.container import (FIELDS_FORMAT, FIELDS_VERSION, Fields, ModelFields, SlabFields, read_model_meta,
                                       read_slab_arrays, read_slab_meta, write_model_meta, write_slab_meta)
 
 COMPRESSED_FORMAT = "lftools-compressed"
-COMPRESSED_VERSION = 2
-"""The newest version written (2: no wall-clock seconds in the file, and the whole-file
-checksum header of lftools.containers); read_compressed reads every version from 1 to it."""
+COMPRESSED_VERSION = 3
+"""The newest version written (3: every slab's index stream in independently decodable
+chunks of s blocks, with a chunk table; 2: no wall-clock seconds in the file, and the
+whole-file checksum header of lftools.containers); read_compressed reads every version from
+1 to it."""
+
+CHUNKED_SINCE = 3
+"""The first version whose slabs carry a chunk table (``index_chunks``); an older slab's
+index stream is read as one chunk of all its s blocks."""
+
+CHUNK_BLOCKS = 1
+"""s blocks per index chunk: the unit of random access (docs/design.md §11: one s block
+row decoded on demand; larger chunks decode more rays than a frame reads)."""
 
 SEALED_SINCE = 2
 """The first version whose files carry the checksum header; one of this version or later
@@ -95,12 +105,36 @@ class CompressedSlab:
     blocks: int = 0
     empty: int = 0
     skip: bytes = b""
-    index: bytes = b""
+    index: bytes = b""  # the chunks' index streams, one after the other
     side_depth: bytes = b""
+    chunk_blocks: int = 0
+    """s blocks per chunk (the last chunk may have fewer)."""
+    chunks: np.ndarray | None = None
+    """(chunks, 3) int64: symbols, bytes, CRC-32 of each chunk's index stream."""
+    hit_codes: tuple | None = None
+    """(lowest, highest) depth code of the decoded hit rays, () when none hits, None when
+    not known (versions 1 and 2): what a renderer needs of a slab's depth before any chunk
+    of it is decoded (lftools.render.reference.is_flat)."""
 
     @property
     def coded(self) -> int:
         return self.blocks - self.empty
+
+    def chunk_spans(self, bs: int) -> list[tuple[int, int, int, int]]:
+        """Per chunk: first and end s sample, first and end block (block order), for s
+        blocks of `bs` samples."""
+        gs, ns = int(self.grid[0]), int(self.fields.slab.shape[0])
+        row = self.blocks // gs  # blocks per s block row
+        out = []
+        for b0 in range(0, gs, self.chunk_blocks):
+            b1 = min(gs, b0 + self.chunk_blocks)
+            out.append((b0 * bs, min(ns, b1 * bs), b0 * row, b1 * row))
+        return out
+
+    def chunk_stream(self, c: int) -> bytes:
+        """The index stream of chunk c."""
+        ends = np.cumsum(self.chunks[:, 1])
+        return self.index[int(ends[c] - self.chunks[c, 1]):int(ends[c])]
 
 
 @dataclass
@@ -117,7 +151,7 @@ class CompressedModel:
 
     @property
     def raw(self) -> bool:
-        return self.codebook is None
+        return self.codebook is None and not self.codebook_blob
 
     @property
     def dim(self) -> int:
@@ -125,7 +159,16 @@ class CompressedModel:
 
     @property
     def codewords(self) -> int:
-        return 0 if self.codebook is None else len(self.codebook)
+        if self.codebook is None:
+            return array_header(self.codebook_blob)[0] if self.codebook_blob else 0
+        return len(self.codebook)
+
+    def vectors(self) -> np.ndarray:
+        """The (K, dim) uint8 codebook, decoded from its blob on first use (a container read
+        with ``codebooks=False`` defers it to the first chunk decoded)."""
+        if self.codebook is None:
+            self.codebook = unpack_array(self.codebook_blob, self.codec.codebook_coder, shape=(self.codewords, self.dim))
+        return self.codebook
 
     def stored_bytes(self) -> dict:
         """Bytes stored per part (what the table reports as coded sizes)."""
@@ -133,7 +176,8 @@ class CompressedModel:
             raw = sum(sf.fields.ambient.nbytes + sf.fields.diffuse.nbytes + sf.fields.depth.nbytes for sf in self.slabs.values())
             return {"raw": raw, "codebook": 0, "tree": 0, "counts": 0, "skip": 0, "index": 0, "side": 0}
         return {"raw": 0, "codebook": len(self.codebook_blob), "tree": len(self.tree_blob), "counts": len(self.counts_blob),
-                "skip": sum(len(s.skip) for s in self.slabs.values()), "index": sum(len(s.index) for s in self.slabs.values()),
+                "skip": sum(len(s.skip) for s in self.slabs.values()),
+                "index": sum(len(s.index) + 12 * len(s.chunks) for s in self.slabs.values()),
                 "side": sum(len(s.side_depth) for s in self.slabs.values())}
 
 
@@ -156,12 +200,14 @@ def _meta(mf: ModelFields) -> ModelFields:
     return replace(mf, slabs={})
 
 
-def compress_model(mf: ModelFields, codec: Codec = Codec(), *, progress=None, fitted=None) -> CompressedModel:
+def compress_model(mf: ModelFields, codec: Codec = Codec(), *, progress=None, fitted=None,
+                   chunk_blocks: int = CHUNK_BLOCKS) -> CompressedModel:
     """Quantise and entropy-code one model's fields; `progress(str)` is told each step.
 
     `fitted`: a quantizer already fitted on this model's vectors with this codec (e.g. the
     ``.quantizer`` of an earlier result), reused instead of training; sweeps over
-    `codec.search` or `codec.coder` then train once.
+    `codec.search` or `codec.coder` then train once. `chunk_blocks`: s blocks per index
+    chunk (the unit of random access).
     Returns a CompressedModel whose ``stats`` holds timings (train_s, encode_s, decode_s;
     in memory only, see RUN_STATS), counts (vectors, empty_blocks, coverage repair) and
     per-channel PSNR over hit rays.
@@ -203,8 +249,8 @@ def compress_model(mf: ModelFields, codec: Codec = Codec(), *, progress=None, fi
     for n, b in blocks.items():
         m = int((~b.empty).sum())
         cs = CompressedSlab(_shell(mf.slabs[n]), tuple(b.grid), len(b.empty), int(b.empty.sum()),
-                            skip=zstd_compress(np.packbits(b.empty).tobytes()),
-                            index=coder.encode(idx[pos:pos + m], counts))
+                            skip=zstd_compress(np.packbits(b.empty).tobytes()), chunk_blocks=min(int(chunk_blocks), int(b.grid[0])))
+        cs.index, cs.chunks = encode_chunks(coder, idx[pos:pos + m], b.empty, cs.chunk_spans(spec.shape[2]), counts)
         if spec.depth == "side":
             cs.side_depth = zstd_compress(np.ascontiguousarray(b.side_depth).tobytes())
         slabs[n] = cs
@@ -216,6 +262,8 @@ def compress_model(mf: ModelFields, codec: Codec = Codec(), *, progress=None, fi
     t0 = time.perf_counter()
     dec = decode_model(cm)
     decode_s = time.perf_counter() - t0
+    for n, sf in dec.slabs.items():
+        slabs[n].hit_codes = hit_code_range(sf.depth, sf.depth_miss)
     cm.stats = {"train_s": train_s, "encode_s": encode_s, "decode_s": decode_s, "vectors": int(sum(len(b.empty) for b in blocks.values())),
                 "empty_blocks": int(sum(b.empty.sum() for b in blocks.values())), "coded_vectors": int(len(X)),
                 "codewords_trained": int(vq.n_codewords_), "entropy_bits": entropy_bits(counts),
@@ -269,59 +317,151 @@ def _stream(where: str, decode, *args):
         raise DecodeError(f"{where}: {e}") from None
 
 
+def hit_code_range(depth: np.ndarray, miss: int) -> tuple:
+    """(lowest, highest) code of the hit rays of a depth code array, () when none hits."""
+    hits = depth[depth != miss]
+    return (int(hits.min()), int(hits.max())) if hits.size else ()
+
+
+def encode_chunk(coder, symbols: np.ndarray, counts: np.ndarray) -> bytes:
+    """One chunk's index stream: the one place the index coder encodes."""
+    return coder.encode(symbols, counts)
+
+
+def decode_chunk_indices(coder, data: bytes, n: int, counts: np.ndarray) -> np.ndarray:
+    """The `n` indices of one chunk's stream (inverse of `encode_chunk`), consumed exactly."""
+    return coder.decode(data, n, counts)
+
+
+def encode_chunks(coder, idx: np.ndarray, empty: np.ndarray, spans: list, counts: np.ndarray) -> tuple[bytes, np.ndarray]:
+    """A slab's indices `idx` (its non-empty blocks in block order; `empty` (blocks,) bool)
+    as one independent stream per chunk of `spans` (CompressedSlab.chunk_spans). Returns
+    the streams one after the other and the chunk table (chunks, 3): symbols, bytes, CRC-32."""
+    parts, table, pos = [], [], 0
+    for _, _, b0, b1 in spans:
+        m = int((~empty[b0:b1]).sum())
+        data = encode_chunk(coder, idx[pos:pos + m], counts)
+        parts.append(data)
+        table.append((m, len(data), zlib.crc32(data)))
+        pos += m
+    return b"".join(parts), np.asarray(table, np.int64).reshape(-1, 3)
+
+
+def check_slab(cm: CompressedModel, n: str) -> None:
+    """A vq slab's counts against its shape and block, and its chunk table against its
+    streams (DecodeError naming the slab)."""
+    cs, where = cm.slabs[n], f"slabs/{n}"
+    grid = block_grid(cs.fields.slab.shape, cm.codec.block)
+    if tuple(cs.grid) != grid or cs.blocks != int(np.prod(grid)) or not 0 <= cs.empty <= cs.blocks:
+        raise DecodeError(f"{where}: grid {tuple(cs.grid)}, {cs.blocks} blocks, {cs.empty} empty; the slab's "
+                          f"shape and the block make grid {grid}, {int(np.prod(grid))} blocks")
+    want = -(-grid[0] // max(cs.chunk_blocks, 1))
+    t = cs.chunks
+    if not 1 <= cs.chunk_blocks <= grid[0] or t is None or t.shape != (want, 3):
+        raise DecodeError(f"{where}/index_chunks: {0 if t is None else len(t)} chunks of {cs.chunk_blocks} s blocks, "
+                          f"the grid's {grid[0]} s blocks make {want}")
+    if int(t[:, 0].sum()) != cs.coded or int(t[:, 1].sum()) != len(cs.index):
+        raise DecodeError(f"{where}/index_chunks: {int(t[:, 0].sum())} symbols in {int(t[:, 1].sum())} bytes, the slab "
+                          f"codes {cs.coded} blocks in {len(cs.index)} bytes")
+
+
+def slab_skip(cm: CompressedModel, n: str) -> np.ndarray:
+    """The slab's skip map, packed (numpy.packbits, one bit a block), checked against its
+    block and empty-block counts."""
+    cs, where = cm.slabs[n], f"slabs/{n}/skip"
+    packed = np.frombuffer(_stream(where, zstd_decompress, cs.skip, (cs.blocks + 7) // 8), np.uint8)
+    bits = np.unpackbits(packed)
+    if bits[cs.blocks:].any():
+        raise DecodeError(f"{where}: bits set past its {cs.blocks} blocks")
+    if int(bits.sum()) != cs.empty:
+        raise DecodeError(f"{where}: {int(bits.sum())} empty blocks, the slab says {cs.empty}")
+    return packed
+
+
+def slab_side_depth(cm: CompressedModel, n: str) -> np.ndarray | None:
+    """The slab's lossless depth codes (Ns, Nt, Nu, Nv) with block depth 'side', else None."""
+    if cm.codec.block.depth != "side":
+        return None
+    cs = cm.slabs[n]
+    sf, where = cs.fields, f"slabs/{n}/side_depth"
+    item = 1 if sf.depth_bits <= 8 else 2
+    raw = _stream(where, zstd_decompress, cs.side_depth, sf.slab.rays * item)
+    side = np.frombuffer(raw, "<u1" if item == 1 else "<u2").reshape(sf.slab.shape).astype(np.uint8 if item == 1 else np.uint16)
+    if int(side.max(initial=0)) > sf.depth_miss:
+        raise DecodeError(f"{where}: depth code {int(side.max())} beyond the miss code {sf.depth_miss}")
+    return side
+
+
+def decode_chunk(cm: CompressedModel, n: str, c: int, counts: np.ndarray, skip: np.ndarray, side=None):
+    """Chunk c of slab n: (ambient, diffuse, depth) of its s samples (the slab's arrays
+    ``[s0:s1]``, CompressedSlab.chunk_spans) and its decoded indices. counts: the model's
+    frequency table; skip: `slab_skip`; side: `slab_side_depth`. Checks the chunk's
+    CRC-32, its symbols against the skip map, every index below K, the stream consumed
+    exactly, and its hit depth codes within the slab's ``hit_codes``."""
+    cs, spec, kind = cm.slabs[n], cm.codec.block, cm.meta.diffuse_kind
+    sf, where = cs.fields, f"slabs/{n}/index"
+    s0, s1, b0, b1 = cs.chunk_spans(spec.shape[2])[c]
+    sym = int(cs.chunks[c, 0])
+    data = cs.chunk_stream(c)
+    if zlib.crc32(data) != int(cs.chunks[c, 2]):
+        raise DecodeError(f"{where}: chunk {c}: checksum mismatch (damaged file)")
+    empty = np.unpackbits(skip[b0 // 8:(b1 + 7) // 8])[b0 % 8:b0 % 8 + b1 - b0].astype(bool)
+    if int((~empty).sum()) != sym:
+        raise DecodeError(f"{where}: chunk {c}: {sym} symbols, the skip map has {int((~empty).sum())} coded blocks")
+    idx = _stream(f"{where}: chunk {c}", decode_chunk_indices, get_coder(cm.codec.coder), data, sym, counts)
+    codebook = cm.vectors()
+    K, dim = codebook.shape
+    if len(idx) and (idx.min() < 0 or idx.max() >= K):
+        raise DecodeError(f"{where}: chunk {c}: index {idx.max()} outside the codebook ({K})")
+    _stream(where, check_allocation, (b1 - b0) * dim, "block vectors")
+    vec = np.empty((b1 - b0, dim), np.uint8)
+    vec[empty] = empty_vector(spec, kind)
+    vec[~empty] = codebook[idx]
+    row = cs.blocks // int(cs.grid[0])
+    grid = ((b1 - b0) // row, *cs.grid[1:])
+    a, d, z = from_blocks(vec, grid, (s1 - s0, *sf.slab.shape[1:]), spec, kind, sf.depth_miss,
+                          side_depth=None if side is None else side[s0:s1])
+    got = hit_code_range(z, sf.depth_miss)
+    if cs.hit_codes is not None and got and (not cs.hit_codes or got[0] < cs.hit_codes[0] or got[1] > cs.hit_codes[1]):
+        raise DecodeError(f"slabs/{n}: chunk {c}: hit depth codes {got[0]}..{got[1]} outside the slab's hit_codes {cs.hit_codes}")
+    return a, d, z, idx
+
+
 def decode_model(cm: CompressedModel) -> ModelFields:
     """The model's (quantised) fields, as lftools.fields.container.ModelFields.
 
     Every size is checked before it is used: a slab's grid, block and empty-block counts
-    against its shape and its skip map, the symbols of every index stream against the
-    frequency table (which must be the streams' own symbol counts), every decoded length
-    against what it must be, every stream consumed exactly (lftools.codec.entropy). A
-    mismatch raises DecodeError naming the stream (``slabs/+z/index: ...``)."""
+    against its shape and its skip map, its chunk table against its index stream, the
+    symbols of every chunk against the skip map and the frequency table (which must be the
+    streams' own symbol counts), every decoded length against what it must be, every stream
+    consumed exactly (lftools.codec.entropy). A mismatch raises DecodeError naming the
+    stream (``slabs/+z/index: ...``)."""
     mf = replace(cm.meta, slabs={})
     if cm.raw:
         for n, cs in cm.slabs.items():
             mf.slabs[n] = cs.fields
         return mf
     spec, kind = cm.codec.block, cm.meta.diffuse_kind
-    K, dim = cm.codebook.shape
+    K, dim = cm.vectors().shape
     if dim != spec.dim(kind):
         raise DecodeError(f"codebook: vectors of {dim} bytes, the codec's block makes {spec.dim(kind)}")
     coded = sum(cs.coded for cs in cm.slabs.values())
     counts = _stream("index_model", unpack_counts, cm.counts_blob, K)
     if int(counts.sum()) != coded:
         raise DecodeError(f"index_model: counts {int(counts.sum())} symbols, the slabs code {coded} blocks")
-    coder = get_coder(cm.codec.coder)
     seen = np.zeros(K, np.int64)
     for n, cs in cm.slabs.items():
-        sf, where = cs.fields, f"slabs/{n}"
-        grid = block_grid(sf.slab.shape, spec)
-        if tuple(cs.grid) != grid or cs.blocks != int(np.prod(grid)) or not 0 <= cs.empty <= cs.blocks:
-            raise DecodeError(f"{where}: grid {tuple(cs.grid)}, {cs.blocks} blocks, {cs.empty} empty; the slab's "
-                             f"shape and the block make grid {grid}, {int(np.prod(grid))} blocks")
-        item = 1 if sf.depth_bits <= 8 else 2
-        _stream(where, check_allocation, cs.blocks * dim, "block vectors")
-        _stream(where, check_allocation, sf.slab.rays * 3, "decoded ambient")
-        bits = np.unpackbits(np.frombuffer(_stream(f"{where}/skip", zstd_decompress, cs.skip, (cs.blocks + 7) // 8), np.uint8))
-        if bits[cs.blocks:].any():
-            raise DecodeError(f"{where}/skip: bits set past its {cs.blocks} blocks")
-        empty = bits[:cs.blocks].astype(bool)
-        if int(empty.sum()) != cs.empty:
-            raise DecodeError(f"{where}/skip: {int(empty.sum())} empty blocks, the slab says {cs.empty}")
-        idx = _stream(f"{where}/index", coder.decode, cs.index, cs.coded, counts)
-        if len(idx) and (idx.min() < 0 or idx.max() >= K):
-            raise DecodeError(f"{where}/index: index {idx.max()} outside the codebook ({K})")
-        seen += np.bincount(idx, minlength=K)
-        vec = np.empty((cs.blocks, dim), np.uint8)
-        vec[empty] = empty_vector(spec, kind)
-        vec[~empty] = cm.codebook[idx]
-        side = None
-        if spec.depth == "side":
-            raw = _stream(f"{where}/side_depth", zstd_decompress, cs.side_depth, sf.slab.rays * item)
-            side = np.frombuffer(raw, "<u1" if item == 1 else "<u2").reshape(sf.slab.shape).astype(
-                np.uint8 if item == 1 else np.uint16)
-            if int(side.max(initial=0)) > sf.depth_miss:
-                raise DecodeError(f"{where}/side_depth: depth code {int(side.max())} beyond the miss code {sf.depth_miss}")
-        a, d, z = from_blocks(vec, cs.grid, sf.slab.shape, spec, kind, sf.depth_miss, side_depth=side)
+        check_slab(cm, n)
+        sf = cs.fields
+        _stream(f"slabs/{n}", check_allocation, cs.blocks * dim, "block vectors")
+        _stream(f"slabs/{n}", check_allocation, sf.slab.rays * 3, "decoded ambient")
+        skip, side = slab_skip(cm, n), slab_side_depth(cm, n)
+        parts = [decode_chunk(cm, n, c, counts, skip, side) for c in range(len(cs.chunks))]
+        for p in parts:
+            seen += np.bincount(p[3], minlength=K)
+        a, d, z = parts[0][:3] if len(parts) == 1 else (np.concatenate([p[k] for p in parts]) for k in range(3))
+        if cs.hit_codes is not None and hit_code_range(z, sf.depth_miss) != tuple(cs.hit_codes):
+            raise DecodeError(f"slabs/{n}: hit depth codes {hit_code_range(z, sf.depth_miss)}, the slab says {tuple(cs.hit_codes)}")
         mf.slabs[n] = _shell(sf, (a, d, z))
     if (seen != counts).any():
         raise DecodeError("index_model: the frequency table is not the symbol counts of the index streams")
@@ -421,7 +561,11 @@ def write_compressed(path, cf: CompressedFields) -> None:
                 h.attrs["empty_blocks"] = cs.empty
                 _blob(h, "skip", cs.skip, "zstd(packbits)", count=cs.blocks, axes="block (C order over grid s,t,u,v)")
                 _blob(h, "index", cs.index, cm.codec.coder, symbols=cs.coded, word="<u4",
-                      axes="non-empty block (C order over grid)")
+                      axes="non-empty block (C order over grid), one stream per chunk")
+                h.attrs["chunk_blocks"] = cs.chunk_blocks
+                h.attrs["hit_codes"] = np.asarray(cs.hit_codes or (-1, -1), np.int64)
+                _blob(h, "index_chunks", np.asarray(cs.chunks, "<u4").tobytes(), "u32le", rows=len(cs.chunks),
+                      columns="symbols, bytes, crc32 of each chunk's index stream")
                 if cm.codec.block.depth == "side":
                     _blob(h, "side_depth", cs.side_depth, "zstd", dtype="<u1" if cs.fields.depth_bits <= 8 else "<u2",
                           axes="s,t,u,v")
@@ -444,10 +588,13 @@ def read_codec(r, g) -> Codec:
     return codec
 
 
-def read_compressed(path) -> CompressedFields:
+def read_compressed(path, *, codebooks: bool = True) -> CompressedFields:
     """Read a compressed container (versions 1 … COMPRESSED_VERSION; no decoding, but every
     stream's CRC and every size checked); raises ContainerError with a one-line message
-    ``FILE: WHERE: WHAT`` (lftools.containers), the same checks and words as read_fields."""
+    ``FILE: WHERE: WHAT`` (lftools.containers), the same checks and words as read_fields.
+    codebooks=False leaves each codebook coded (its header checked) until
+    CompressedModel.vectors() is first called. A slab of version 1 or 2 gets a chunk table
+    of one chunk: its whole index stream."""
     with read_container(path, COMPRESSED_FORMAT, COMPRESSED_VERSION, sealed_since=SEALED_SINCE) as r:
         models = {}
         for mname, g in r.groups(r.f, "models"):
@@ -465,7 +612,11 @@ def read_compressed(path) -> CompressedFields:
                 with r.at(r.path(g, "codebook")):
                     check_allocation(k * dim, "codebook")
                     try:
-                        cm.codebook = unpack_array(cm.codebook_blob, codec.codebook_coder, shape=(k, dim))
+                        if array_header(cm.codebook_blob)[:2] != (k, dim):
+                            raise ValueError(f"coded array is {' x '.join(map(str, array_header(cm.codebook_blob)[:2]))}, "
+                                             f"expected {k} x {dim}")
+                        if codebooks:
+                            cm.vectors()
                     except ValueError as e:
                         raise r.error(r.path(g, "codebook"), f"{e} (disagrees with the model attributes or damaged)") from None
             for sname, h in r.groups(g, "slabs"):
@@ -488,12 +639,36 @@ def read_compressed(path) -> CompressedFields:
                     if got != want_n:
                         raise r.error(r.path(ds), f"attribute {key}: {got}, the slab's blocks make {want_n}")
                 cs = CompressedSlab(SlabFields(slab, None, None, None, **depth), grid, blocks, empty, skip, index)
+                read_chunk_table(r, h, cs, (1 << depth["depth_bits"]) - 1)
                 if codec.block.depth == "side":
                     cs.side_depth, _ = r.blob(h, "side_depth")
                 cm.slabs[sname] = cs
             models[mname] = cm
         scene = r.attr(r.f, "scene", str, optional=True, default="")
         return CompressedFields(models, scene, r.plain_attrs(r.f, skip=("scene",)))
+
+
+def read_chunk_table(r, h, cs: CompressedSlab, miss: int) -> None:
+    """The chunk table and hit depth codes of a vq slab group `h` into `cs` (version 3), or
+    one chunk of the whole index stream (versions 1 and 2); checked against the slab's
+    grid and streams."""
+    if r.version < CHUNKED_SINCE:
+        cs.chunk_blocks, cs.chunks = int(cs.grid[0]), np.array([[cs.coded, len(cs.index), zlib.crc32(cs.index)]], np.int64)
+        return
+    where = r.path(h, "index_chunks")
+    cs.chunk_blocks = r.attr(h, "chunk_blocks", int, lo=1, hi=int(cs.grid[0]))
+    lo, hi = r.attr(h, "hit_codes", int, shape=(2,), lo=-1, hi=miss - 1)
+    if (lo < 0 or hi < 0) and (lo, hi) != (-1, -1) or lo > hi:
+        raise r.error(r.path(h), f"attribute hit_codes: ({lo}, {hi}), expected codes lo <= hi below {miss}, or (-1, -1)")
+    cs.hit_codes = () if lo < 0 else (lo, hi)
+    blob, _ = r.blob(h, "index_chunks")
+    n = -(-int(cs.grid[0]) // cs.chunk_blocks)
+    if len(blob) != 12 * n:
+        raise r.error(where, f"{len(blob)} bytes, {n} chunks of {cs.chunk_blocks} s blocks take {12 * n}")
+    cs.chunks = np.frombuffer(blob, "<u4").reshape(n, 3).astype(np.int64)
+    if int(cs.chunks[:, 0].sum()) != cs.coded or int(cs.chunks[:, 1].sum()) != len(cs.index):
+        raise r.error(where, f"{int(cs.chunks[:, 0].sum())} symbols in {int(cs.chunks[:, 1].sum())} bytes, the slab codes "
+                             f"{cs.coded} blocks in {len(cs.index)} bytes")
 
 
 def decode_fields(cf: CompressedFields) -> Fields:

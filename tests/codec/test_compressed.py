@@ -90,12 +90,13 @@ def test_coverage_survives_quantisation(container, scene_fields):
 
 def test_decoded_blocks_are_the_chosen_codewords(scene_fields):
     from lftools.codec.blocks import slab_to_blocks
-    from lftools.codec.entropy import get_coder, unpack_counts
+    from lftools.codec.container import decode_chunk, slab_skip
+    from lftools.codec.entropy import unpack_counts
 
     cm = compress_model(scene_fields.models["Ball"], Codec("80", 32))
     counts = unpack_counts(cm.counts_blob, cm.codewords)
     for s, cs in cm.slabs.items():
-        idx = get_coder("ans").decode(cs.index, cs.coded, counts)
+        idx = np.concatenate([decode_chunk(cm, s, c, counts, slab_skip(cm, s))[3] for c in range(len(cs.chunks))])
         b = slab_to_blocks(decode_model(cm).slabs[s], "80", fill=False)
         # Re-blocking the decoded slab gives back the stored codewords (MISS colour is 0 in both).
         np.testing.assert_array_equal(b.vectors[~b.empty], cm.codebook[idx])

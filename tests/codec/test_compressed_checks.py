@@ -71,6 +71,23 @@ def blob(f, path) -> bytes:
     return f[path][()].tobytes()
 
 
+def chunk_streams(f, slab) -> tuple[list, np.ndarray]:
+    """A slab's index chunk streams and its chunk table (symbols, bytes, crc32)."""
+    table = np.frombuffer(blob(f, f"{slab}/index_chunks"), "<u4").reshape(-1, 3).astype(np.int64)
+    data, ends = blob(f, f"{slab}/index"), np.cumsum(table[:, 1])
+    return [data[e - n:e] for e, n in zip(ends, table[:, 1])], table
+
+
+def put_chunks(f, slab, streams: list, table: np.ndarray):
+    """Replace a slab's index by these chunk streams, with a chunk table that agrees (bytes,
+    CRC-32s; symbols as given): a consistent file as a writer could have made it."""
+    table = table.copy()
+    table[:, 1] = [len(x) for x in streams]
+    table[:, 2] = [zlib.crc32(x) for x in streams]
+    put_blob(f, f"{slab}/index", b"".join(streams))
+    put_blob(f, f"{slab}/index_chunks", table.astype("<u4").tobytes())
+
+
 def decode_error(path, match) -> str:
     read_compressed(path)  # the container itself reads: the defect is in what a stream decodes to
     with pytest.raises(ContainerError, match=match) as e:
@@ -94,14 +111,39 @@ def test_the_valid_file_decodes(tmp_path, files):
 
 
 def test_an_index_stream_that_ends_early_but_passes_its_crc_is_an_error(tmp_path, files):
-    def cut(f):
-        put_blob(f, f"{SLAB}/index", blob(f, f"{SLAB}/index")[:-4])
-    msg = decode_error(crafted(tmp_path, files[0], cut), r"does not end with its \d+ symbols")
-    assert msg.startswith("c.h5: models/Ball/slabs/+x/index: ans stream:"), msg
+    def edited(change):
+        def edit(f):
+            streams, table = chunk_streams(f, SLAB)
+            c = int(np.flatnonzero(table[:, 0] > 0)[0])
+            streams[c] = change(streams[c])
+            put_chunks(f, SLAB, streams, table)
+        return edit
+    msg = decode_error(crafted(tmp_path, files[0], edited(lambda x: x[:-4])), r"does not end with its \d+ symbols")
+    assert msg.startswith("c.h5: models/Ball/slabs/+x/index: chunk 0: ans stream:"), msg
+    decode_error(crafted(tmp_path, files[0], edited(lambda x: x + b"\x01\x00\x00\x00")),
+                 r"\+x/index: chunk 0: ans stream: does not end with its")
 
-    def padded(f):
-        put_blob(f, f"{SLAB}/index", blob(f, f"{SLAB}/index") + b"\x01\x00\x00\x00")
-    decode_error(crafted(tmp_path, files[0], padded), r"\+x/index: ans stream: does not end with its")
+
+def test_a_chunk_table_that_disagrees_with_its_streams_is_an_error(tmp_path, files):
+    def longer(f):
+        streams, table = chunk_streams(f, SLAB)
+        table[0, 1] += 4
+        put_blob(f, f"{SLAB}/index_chunks", table.astype("<u4").tobytes())
+    read_error(crafted(tmp_path, files[0], longer), r"\+x/index_chunks: \d+ symbols in \d+ bytes, the slab codes")
+
+    def moved(f):
+        """A symbol moved from chunk 0 to chunk 1: the sums agree, the skip map does not."""
+        streams, table = chunk_streams(f, SLAB)
+        table[0, 0] -= 1
+        table[1, 0] += 1
+        put_blob(f, f"{SLAB}/index_chunks", table.astype("<u4").tobytes())
+    decode_error(crafted(tmp_path, files[0], moved), r"\+x/index: chunk 0: \d+ symbols, the skip map has \d+ coded blocks")
+
+    def damaged(f):
+        streams, table = chunk_streams(f, SLAB)
+        table[0, 2] ^= 1
+        put_blob(f, f"{SLAB}/index_chunks", table.astype("<u4").tobytes())
+    decode_error(crafted(tmp_path, files[0], damaged), r"\+x/index: chunk 0: checksum mismatch")
 
 
 def test_a_skip_map_of_the_wrong_length_or_count_is_an_error(tmp_path, files):
@@ -151,9 +193,12 @@ def test_the_frequency_table_must_be_the_streams_own_counts(tmp_path, files):
         k = int(f[BALL].attrs["codewords"])
         counts = unpack_counts(blob(f, f"{BALL}/index_model"), k)
         ans = get_coder("ans")
-        idx = ans.decode(blob(f, f"{SLAB}/index"), int(f[f"{SLAB}/index"].attrs["symbols"]), counts)
+        streams, table = chunk_streams(f, SLAB)
+        c = int(np.flatnonzero(table[:, 0] > 0)[0])
+        idx = ans.decode(streams[c], int(table[c, 0]), counts)
         idx[0] = (idx[0] + 1) % k
-        put_blob(f, f"{SLAB}/index", ans.encode(idx, counts))
+        streams[c] = ans.encode(idx, counts)
+        put_chunks(f, SLAB, streams, table)
     decode_error(crafted(tmp_path, files[0], other_symbol), r"Ball/index_model: the frequency table is not the symbol counts")
 
     def more(f):
