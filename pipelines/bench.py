@@ -37,7 +37,9 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 HELP = "benchmarks: rate-distortion, render time vs PSNR, cost vs scene complexity, throughput -> results.json + charts"
-SECTIONS = ("rd", "render", "complexity", "throughput")
+SECTIONS = ("rd", "render", "complexity", "throughput", "container")
+CHUNK_SIZES = (1, 2, 4, 64)
+"""s blocks per index chunk measured by the container section (64: every slab one chunk)."""
 
 
 @dataclass
@@ -53,7 +55,7 @@ class Config:
     work: Path = Path("out/bench")
     """Folder for what the bench builds and reuses (the quick compressed container)."""
     sections: list[str] = field(default_factory=lambda: list(SECTIONS))
-    """Sections to run: rd, render, complexity, throughput."""
+    """Sections to run: rd, render, complexity, throughput, container."""
     frames: list[int] = field(default_factory=lambda: [0, 11, 22])
     """Frames rendered by the rd and render sections (and timed)."""
     repeat: int = 3
@@ -284,12 +286,6 @@ def _quick_compressed(ctx: _Context):
     return quick, f"quick (built now; train_size {cfg.quick_train_size})"
 
 
-def _strip(t: dict) -> dict:
-    """paired_ms output without the rendered images (JSON-ready)."""
-    return {k: ({kk: vv for kk, vv in v.items() if kk != "last"} if isinstance(v, dict) and "last" in v else v)
-            for k, v in t.items()}
-
-
 def section_render(ctx: _Context) -> dict:
     import gc
 
@@ -314,7 +310,7 @@ def section_render(ctx: _Context) -> dict:
     pair = B.paired_ms({"lf": ref, "gt": gt}, scene, cfg.frames, repeat=cfg.repeat)
     big = B.scaled_scene(scene, uv_scale=2, st_scale=2)
     out = {"frames": list(cfg.frames), "reference": "fields as baked, quadrilinear, numba engine",
-           "lf_vs_gt": _strip(pair), "gt_over_lf": pair["ratio"]["gt"], "variants": [],
+           "lf_vs_gt": B.strip_last(pair), "gt_over_lf": pair["ratio"]["gt"], "variants": [],
            "not_measured": [{"uv_scale": 2.0, "st_scale": 2.0, "rays": B.scene_rays(big),
                              "why": f"{B.scene_rays(big) / 1e9:.2f} G rays: {5 * B.scene_rays(big) / 1e9:.1f} GB of fields plus "
                                     f"{7 * B.scene_rays(big) / 1e9:.1f} GB of numba renderer arrays, more than this shared "
@@ -373,6 +369,36 @@ def section_render(ctx: _Context) -> dict:
                                          baseline=old)}
     if old is not None:
         out["profile"]["baseline_engine"] = "lftools/experiments/numba_engine_v0.py (the numba engine before issue 13)"
+    return out
+
+
+def section_container(ctx: _Context) -> dict:
+    """Random access to the compressed container (docs/design.md §6.6): per chunk size
+    (CHUNK_SIZES, the container re-coded by lftools.experiments.bench.rechunk), the file's
+    bytes, its load seconds (open_chunked against read_fields and a whole decode), the
+    resident memory of a fresh process rendering the frames (fields against chunked), and the
+    numba frame times from the fields and from the chunked container, paired."""
+    from lftools.codec.access import open_chunked
+    from lftools.codec.container import decode_compressed, read_compressed, write_compressed
+    from lftools.experiments import bench as B
+    from lftools.fields.container import read_fields
+
+    cfg = ctx.cfg
+    path, how = _quick_compressed(ctx)
+    cf = read_compressed(path)
+    out = {"source": str(path), "how": how, "frames": list(cfg.frames), "points": []}
+    out["fields_load_s"], out["fields_load_all_s"], _ = B.median_seconds(lambda: read_fields(cfg.fields), repeat=cfg.repeat)
+    out["fields_memory"] = B.memory_point(cfg.fields, cfg.scene, cfg.frames)
+    for cb in CHUNK_SIZES:
+        _say(f"container: chunks of {cb} s blocks")
+        p = Path(cfg.work) / f"compressed_chunks{cb}.h5"
+        write_compressed(p, B.rechunk(cf, cb))
+        row = {"chunk_blocks": cb, "path": str(p), "bytes": p.stat().st_size}
+        row["load_s"], row["load_all_s"], chunked = B.median_seconds(lambda: open_chunked(p), repeat=cfg.repeat)
+        row["decode_s"], row["decode_all_s"], _ = B.median_seconds(lambda: decode_compressed(p), repeat=1)
+        row["memory"] = B.memory_point(p, cfg.scene, cfg.frames)
+        row.update(B.access_timing(ctx.fields, chunked, ctx.scene, cfg.frames, repeat=cfg.repeat))
+        out["points"].append(row)
     return out
 
 
@@ -714,7 +740,8 @@ def main(cfg: Config) -> int:
     ctx = _Context(cfg)
     results["fields_load_s"] = ctx.fields_load_s
     order = [s for s in SECTIONS if s in cfg.sections]
-    funcs = {"rd": section_rd, "render": section_render, "complexity": section_complexity, "throughput": section_throughput}
+    funcs = {"rd": section_rd, "render": section_render, "complexity": section_complexity, "throughput": section_throughput,
+             "container": section_container}
     for name in order:
         load0, ts = os.getloadavg(), time.perf_counter()
         res = funcs[name](ctx)

@@ -35,6 +35,10 @@ class Config:
     """Frames per second of the animation."""
     animation_width: int | None = None
     """Scale the animation's frames to this width in pixels, aspect kept (default: the frames' own)."""
+    cache_mb: float | None = None
+    """Compressed container (version 3), numba engine: MB of decoded chunks kept between frames
+    (least recently used dropped first; a frame's own chunks are always decoded); default
+    lftools.codec.access.CACHE_MB."""
 
 
 def main(cfg: Config) -> int:
@@ -51,7 +55,7 @@ def main(cfg: Config) -> int:
         check_animation_options(fps=cfg.animation_fps, width=cfg.animation_width)
     scene = read_scene(cfg.scene, check_meshes=False)  # poses, lights, camera: no mesh is read
     t = time.perf_counter()
-    fields = load_light_fields(cfg.container)
+    fields = load_light_fields(cfg.container, chunked=cfg.engine == "numba", cache_mb=cfg.cache_mb)
     load_s = time.perf_counter() - t
     t = time.perf_counter()
     renderer = make_renderer(fields, scene.object_models, scene.ambient, RenderOptions(interp=cfg.interp), engine=cfg.engine)
@@ -81,6 +85,8 @@ def main(cfg: Config) -> int:
     compiled = getattr(renderer, "kernels_compiled", None)
     if compiled is not None:
         stats["kernels_compiled"] = compiled()
+    if getattr(renderer, "cache", None) is not None:  # chunks decoded on demand (lftools.render.access)
+        stats["chunks"] = {**renderer.cache.stats, "total": len(renderer.cache.chunks)}
     save_config(cfg, cfg.output / "render.config.json", stats=stats)
     print(json.dumps({"output": str(cfg.output), **{k: round(v, 2) if isinstance(v, float) else v for k, v in stats.items()}}))
     return 0

@@ -61,7 +61,8 @@ def main(cfg: Config) -> int:
     meshes = {name: load_mesh(m) for name, m in scene.models.items()}
     variants = {"fields": load_light_fields(cfg.fields)}
     if cfg.compressed is not None and Path(cfg.compressed).exists():
-        variants["compressed"] = load_light_fields(cfg.compressed)
+        # version 3 with the numba engine: chunks decoded as frames read them (lftools.codec.access)
+        variants["compressed"] = load_light_fields(cfg.compressed, chunked=cfg.engine == "numba")
 
     page_images = []  # per frame: panel → PNG bytes (a few hundred kB a frame at 320×240)
 
@@ -95,17 +96,15 @@ def write_rendered_table(compressed: Path, stem: Path, rendered: dict) -> None:
     """Table 1 again, with each model's rendered PSNR (its pixels, compressed render against
     the ground truth, over the animation) in the rendered_psnr column."""
     from lftools.atomic import atomic_write_text
-    from lftools.codec.container import read_compressed
+    from lftools.codec.container import read_compressed, stage_seconds
     from lftools.codec.table import COLUMNS, TABLE_NOTES, container_table, format_csv, format_markdown
 
     cf = read_compressed(compressed)
     # The container stores no wall-clock seconds (formats/compressed.md v2); the compress
     # stage wrote them into its config sidecar beside it.
-    side = Path(compressed).with_suffix(".config.json")
-    if side.is_file():
-        for n, t in json.loads(side.read_text()).get("stats", {}).get("models", {}).items():
-            if n in cf.models and isinstance(t, dict):
-                cf.models[n].stats.update(t)
+    for n, t in stage_seconds(compressed).items():
+        if n in cf.models:
+            cf.models[n].stats.update(t)
     rows = container_table(cf, rendered_psnr=rendered)
     stem = Path(stem)
     atomic_write_text(stem.with_suffix(".csv"), format_csv(rows, COLUMNS))

@@ -29,8 +29,8 @@ from lftools.codec.entropy import (BYTE_CODERS, CODERS, array_header, entropy_bi
                                    symbol_counts, unpack_array, unpack_counts, zstd_compress, zstd_decompress)
 from lftools.containers import READ_ERRORS, check_allocation, open_container, read_container, writing  # noqa: F401 - open_container: public name
 from lftools.errors import ContainerError
-from lftools.fields.container import (FIELDS_FORMAT, FIELDS_VERSION, Fields, ModelFields, SlabFields, read_model_meta,
-                                      read_slab_arrays, read_slab_meta, write_model_meta, write_slab_meta)
+from lftools.fields.container import (FIELDS_FORMAT, FIELDS_VERSION, Fields, ModelFields, SlabFields, hit_code_range,
+                                      read_model_meta, read_slab_arrays, read_slab_meta, write_model_meta, write_slab_meta)
 
 COMPRESSED_FORMAT = "lftools-compressed"
 COMPRESSED_VERSION = 3
@@ -44,8 +44,20 @@ CHUNKED_SINCE = 3
 index stream is read as one chunk of all its s blocks."""
 
 CHUNK_BLOCKS = 1
-"""s blocks per index chunk: the unit of random access (docs/design.md §11: one s block
-row decoded on demand; larger chunks decode more rays than a frame reads)."""
+"""st blocks per index chunk, the unit of random access (docs/design.md §6.6): consecutive
+(s block, t block) pairs in C order, all their uv blocks; a slab uses the largest count up to
+this that divides its t blocks or is a multiple of them (`fit_chunk`)."""
+
+
+def fit_chunk(chunk_blocks: int, grid: tuple) -> int:
+    """The st blocks per chunk a slab of block `grid` (s, t, u, v) uses for a requested
+    `chunk_blocks`: a divisor of its t blocks (a chunk inside one s block row) or a multiple
+    of them (whole rows), at most all its st blocks."""
+    gs, gt = int(grid[0]), int(grid[1])
+    cb = max(1, min(int(chunk_blocks), gs * gt))
+    if cb >= gt:
+        return cb // gt * gt
+    return max(d for d in range(1, cb + 1) if gt % d == 0)
 
 SEALED_SINCE = 2
 """The first version whose files carry the checksum header; one of this version or later
@@ -108,7 +120,7 @@ class CompressedSlab:
     index: bytes = b""  # the chunks' index streams, one after the other
     side_depth: bytes = b""
     chunk_blocks: int = 0
-    """s blocks per chunk (the last chunk may have fewer)."""
+    """st blocks per chunk (`fit_chunk`; the last chunk may have fewer)."""
     chunks: np.ndarray | None = None
     """(chunks, 3) int64: symbols, bytes, CRC-32 of each chunk's index stream."""
     hit_codes: tuple | None = None
@@ -120,15 +132,20 @@ class CompressedSlab:
     def coded(self) -> int:
         return self.blocks - self.empty
 
-    def chunk_spans(self, bs: int) -> list[tuple[int, int, int, int]]:
-        """Per chunk: first and end s sample, first and end block (block order), for s
-        blocks of `bs` samples."""
-        gs, ns = int(self.grid[0]), int(self.fields.slab.shape[0])
-        row = self.blocks // gs  # blocks per s block row
+    def chunk_spans(self, bs: int, bt: int) -> list[tuple[int, int, int, int, int, int]]:
+        """Per chunk: its rectangle of st samples, first and end s, first and end t, then its
+        first and end block (block order), for st blocks of bs × bt samples."""
+        gs, gt = int(self.grid[0]), int(self.grid[1])
+        ns, nt = (int(x) for x in self.fields.slab.shape[:2])
+        uv = self.blocks // (gs * gt)  # blocks per st block
         out = []
-        for b0 in range(0, gs, self.chunk_blocks):
-            b1 = min(gs, b0 + self.chunk_blocks)
-            out.append((b0 * bs, min(ns, b1 * bs), b0 * row, b1 * row))
+        for k0 in range(0, gs * gt, self.chunk_blocks):
+            k1 = min(gs * gt, k0 + self.chunk_blocks)
+            sb0, tb0 = divmod(k0, gt)
+            sb1, tb1 = (k1 - 1) // gt + 1, (k1 - 1) % gt + 1
+            if sb1 > sb0 + 1:  # whole rows
+                tb0, tb1 = 0, gt
+            out.append((sb0 * bs, min(ns, sb1 * bs), tb0 * bt, min(nt, tb1 * bt), k0 * uv, k1 * uv))
         return out
 
     def chunk_stream(self, c: int) -> bytes:
@@ -206,8 +223,8 @@ def compress_model(mf: ModelFields, codec: Codec = Codec(), *, progress=None, fi
 
     `fitted`: a quantizer already fitted on this model's vectors with this codec (e.g. the
     ``.quantizer`` of an earlier result), reused instead of training; sweeps over
-    `codec.search` or `codec.coder` then train once. `chunk_blocks`: s blocks per index
-    chunk (the unit of random access).
+    `codec.search` or `codec.coder` then train once. `chunk_blocks`: st blocks per index
+    chunk (the unit of random access, `fit_chunk`).
     Returns a CompressedModel whose ``stats`` holds timings (train_s, encode_s, decode_s;
     in memory only, see RUN_STATS), counts (vectors, empty_blocks, coverage repair) and
     per-channel PSNR over hit rays.
@@ -249,8 +266,8 @@ def compress_model(mf: ModelFields, codec: Codec = Codec(), *, progress=None, fi
     for n, b in blocks.items():
         m = int((~b.empty).sum())
         cs = CompressedSlab(_shell(mf.slabs[n]), tuple(b.grid), len(b.empty), int(b.empty.sum()),
-                            skip=zstd_compress(np.packbits(b.empty).tobytes()), chunk_blocks=min(int(chunk_blocks), int(b.grid[0])))
-        cs.index, cs.chunks = encode_chunks(coder, idx[pos:pos + m], b.empty, cs.chunk_spans(spec.shape[2]), counts)
+                            skip=zstd_compress(np.packbits(b.empty).tobytes()), chunk_blocks=fit_chunk(chunk_blocks, b.grid))
+        cs.index, cs.chunks = encode_chunks(coder, idx[pos:pos + m], b.empty, cs.chunk_spans(*spec.shape[2:]), counts)
         if spec.depth == "side":
             cs.side_depth = zstd_compress(np.ascontiguousarray(b.side_depth).tobytes())
         slabs[n] = cs
@@ -263,7 +280,7 @@ def compress_model(mf: ModelFields, codec: Codec = Codec(), *, progress=None, fi
     dec = decode_model(cm)
     decode_s = time.perf_counter() - t0
     for n, sf in dec.slabs.items():
-        slabs[n].hit_codes = hit_code_range(sf.depth, sf.depth_miss)
+        slabs[n].hit_codes = sf.hit_codes()
     cm.stats = {"train_s": train_s, "encode_s": encode_s, "decode_s": decode_s, "vectors": int(sum(len(b.empty) for b in blocks.values())),
                 "empty_blocks": int(sum(b.empty.sum() for b in blocks.values())), "coded_vectors": int(len(X)),
                 "codewords_trained": int(vq.n_codewords_), "entropy_bits": entropy_bits(counts),
@@ -317,12 +334,6 @@ def _stream(where: str, decode, *args):
         raise DecodeError(f"{where}: {e}") from None
 
 
-def hit_code_range(depth: np.ndarray, miss: int) -> tuple:
-    """(lowest, highest) code of the hit rays of a depth code array, () when none hits."""
-    hits = depth[depth != miss]
-    return (int(hits.min()), int(hits.max())) if hits.size else ()
-
-
 def encode_chunk(coder, symbols: np.ndarray, counts: np.ndarray) -> bytes:
     """One chunk's index stream: the one place the index coder encodes."""
     return coder.encode(symbols, counts)
@@ -338,7 +349,7 @@ def encode_chunks(coder, idx: np.ndarray, empty: np.ndarray, spans: list, counts
     as one independent stream per chunk of `spans` (CompressedSlab.chunk_spans). Returns
     the streams one after the other and the chunk table (chunks, 3): symbols, bytes, CRC-32."""
     parts, table, pos = [], [], 0
-    for _, _, b0, b1 in spans:
+    for *_, b0, b1 in spans:
         m = int((~empty[b0:b1]).sum())
         data = encode_chunk(coder, idx[pos:pos + m], counts)
         parts.append(data)
@@ -355,11 +366,11 @@ def check_slab(cm: CompressedModel, n: str) -> None:
     if tuple(cs.grid) != grid or cs.blocks != int(np.prod(grid)) or not 0 <= cs.empty <= cs.blocks:
         raise DecodeError(f"{where}: grid {tuple(cs.grid)}, {cs.blocks} blocks, {cs.empty} empty; the slab's "
                           f"shape and the block make grid {grid}, {int(np.prod(grid))} blocks")
-    want = -(-grid[0] // max(cs.chunk_blocks, 1))
+    want = -(-grid[0] * grid[1] // max(cs.chunk_blocks, 1))
     t = cs.chunks
-    if not 1 <= cs.chunk_blocks <= grid[0] or t is None or t.shape != (want, 3):
-        raise DecodeError(f"{where}/index_chunks: {0 if t is None else len(t)} chunks of {cs.chunk_blocks} s blocks, "
-                          f"the grid's {grid[0]} s blocks make {want}")
+    if cs.chunk_blocks != fit_chunk(cs.chunk_blocks, grid) or t is None or t.shape != (want, 3):
+        raise DecodeError(f"{where}/index_chunks: {0 if t is None else len(t)} chunks of {cs.chunk_blocks} st blocks, "
+                          f"the grid's {grid[0] * grid[1]} st blocks make {want}")
     if int(t[:, 0].sum()) != cs.coded or int(t[:, 1].sum()) != len(cs.index):
         raise DecodeError(f"{where}/index_chunks: {int(t[:, 0].sum())} symbols in {int(t[:, 1].sum())} bytes, the slab "
                           f"codes {cs.coded} blocks in {len(cs.index)} bytes")
@@ -393,14 +404,14 @@ def slab_side_depth(cm: CompressedModel, n: str) -> np.ndarray | None:
 
 
 def decode_chunk(cm: CompressedModel, n: str, c: int, counts: np.ndarray, skip: np.ndarray, side=None):
-    """Chunk c of slab n: (ambient, diffuse, depth) of its s samples (the slab's arrays
-    ``[s0:s1]``, CompressedSlab.chunk_spans) and its decoded indices. counts: the model's
+    """Chunk c of slab n: (ambient, diffuse, depth) of its st samples (the slab's arrays
+    ``[s0:s1, t0:t1]``, CompressedSlab.chunk_spans) and its decoded indices. counts: the model's
     frequency table; skip: `slab_skip`; side: `slab_side_depth`. Checks the chunk's
     CRC-32, its symbols against the skip map, every index below K, the stream consumed
     exactly, and its hit depth codes within the slab's ``hit_codes``."""
     cs, spec, kind = cm.slabs[n], cm.codec.block, cm.meta.diffuse_kind
     sf, where = cs.fields, f"slabs/{n}/index"
-    s0, s1, b0, b1 = cs.chunk_spans(spec.shape[2])[c]
+    s0, s1, t0, t1, b0, b1 = cs.chunk_spans(*spec.shape[2:])[c]
     sym = int(cs.chunks[c, 0])
     data = cs.chunk_stream(c)
     if zlib.crc32(data) != int(cs.chunks[c, 2]):
@@ -417,10 +428,10 @@ def decode_chunk(cm: CompressedModel, n: str, c: int, counts: np.ndarray, skip: 
     vec = np.empty((b1 - b0, dim), np.uint8)
     vec[empty] = empty_vector(spec, kind)
     vec[~empty] = codebook[idx]
-    row = cs.blocks // int(cs.grid[0])
-    grid = ((b1 - b0) // row, *cs.grid[1:])
-    a, d, z = from_blocks(vec, grid, (s1 - s0, *sf.slab.shape[1:]), spec, kind, sf.depth_miss,
-                          side_depth=None if side is None else side[s0:s1])
+    bs, bt = spec.shape[2:]
+    grid = (-(-(s1 - s0) // bs), -(-(t1 - t0) // bt), *cs.grid[2:])
+    a, d, z = from_blocks(vec, grid, (s1 - s0, t1 - t0, *sf.slab.shape[2:]), spec, kind, sf.depth_miss,
+                          side_depth=None if side is None else side[s0:s1, t0:t1])
     got = hit_code_range(z, sf.depth_miss)
     if cs.hit_codes is not None and got and (not cs.hit_codes or got[0] < cs.hit_codes[0] or got[1] > cs.hit_codes[1]):
         raise DecodeError(f"slabs/{n}: chunk {c}: hit depth codes {got[0]}..{got[1]} outside the slab's hit_codes {cs.hit_codes}")
@@ -456,10 +467,16 @@ def decode_model(cm: CompressedModel) -> ModelFields:
         _stream(f"slabs/{n}", check_allocation, cs.blocks * dim, "block vectors")
         _stream(f"slabs/{n}", check_allocation, sf.slab.rays * 3, "decoded ambient")
         skip, side = slab_skip(cm, n), slab_side_depth(cm, n)
-        parts = [decode_chunk(cm, n, c, counts, skip, side) for c in range(len(cs.chunks))]
-        for p in parts:
-            seen += np.bincount(p[3], minlength=K)
-        a, d, z = parts[0][:3] if len(parts) == 1 else (np.concatenate([p[k] for p in parts]) for k in range(3))
+        spans = cs.chunk_spans(*spec.shape[2:])
+        for c, (s0, s1, t0, t1, _, _) in enumerate(spans):
+            part = decode_chunk(cm, n, c, counts, skip, side)
+            seen += np.bincount(part[3], minlength=K)
+            if len(spans) == 1:
+                a, d, z = part[:3]
+                continue
+            if c == 0:
+                a, d, z = (np.empty(sf.slab.shape + x.shape[4:], x.dtype) for x in part[:3])
+            a[s0:s1, t0:t1], d[s0:s1, t0:t1], z[s0:s1, t0:t1] = part[:3]
         if cs.hit_codes is not None and hit_code_range(z, sf.depth_miss) != tuple(cs.hit_codes):
             raise DecodeError(f"slabs/{n}: hit depth codes {hit_code_range(z, sf.depth_miss)}, the slab says {tuple(cs.hit_codes)}")
         mf.slabs[n] = _shell(sf, (a, d, z))
@@ -653,22 +670,38 @@ def read_chunk_table(r, h, cs: CompressedSlab, miss: int) -> None:
     one chunk of the whole index stream (versions 1 and 2); checked against the slab's
     grid and streams."""
     if r.version < CHUNKED_SINCE:
-        cs.chunk_blocks, cs.chunks = int(cs.grid[0]), np.array([[cs.coded, len(cs.index), zlib.crc32(cs.index)]], np.int64)
+        cs.chunk_blocks = int(cs.grid[0]) * int(cs.grid[1])
+        cs.chunks = np.array([[cs.coded, len(cs.index), zlib.crc32(cs.index)]], np.int64)
         return
     where = r.path(h, "index_chunks")
-    cs.chunk_blocks = r.attr(h, "chunk_blocks", int, lo=1, hi=int(cs.grid[0]))
+    cs.chunk_blocks = r.attr(h, "chunk_blocks", int, lo=1, hi=int(cs.grid[0]) * int(cs.grid[1]))
+    if cs.chunk_blocks != fit_chunk(cs.chunk_blocks, cs.grid):
+        raise r.error(r.path(h), f"attribute chunk_blocks: {cs.chunk_blocks} neither divides nor is a multiple of the "
+                                 f"grid's {cs.grid[1]} t blocks")
     lo, hi = r.attr(h, "hit_codes", int, shape=(2,), lo=-1, hi=miss - 1)
     if (lo < 0 or hi < 0) and (lo, hi) != (-1, -1) or lo > hi:
         raise r.error(r.path(h), f"attribute hit_codes: ({lo}, {hi}), expected codes lo <= hi below {miss}, or (-1, -1)")
     cs.hit_codes = () if lo < 0 else (lo, hi)
     blob, _ = r.blob(h, "index_chunks")
-    n = -(-int(cs.grid[0]) // cs.chunk_blocks)
+    n = -(-int(cs.grid[0]) * int(cs.grid[1]) // cs.chunk_blocks)
     if len(blob) != 12 * n:
-        raise r.error(where, f"{len(blob)} bytes, {n} chunks of {cs.chunk_blocks} s blocks take {12 * n}")
+        raise r.error(where, f"{len(blob)} bytes, {n} chunks of {cs.chunk_blocks} st blocks take {12 * n}")
     cs.chunks = np.frombuffer(blob, "<u4").reshape(n, 3).astype(np.int64)
     if int(cs.chunks[:, 0].sum()) != cs.coded or int(cs.chunks[:, 1].sum()) != len(cs.index):
         raise r.error(where, f"{int(cs.chunks[:, 0].sum())} symbols in {int(cs.chunks[:, 1].sum())} bytes, the slab codes "
                              f"{cs.coded} blocks in {len(cs.index)} bytes")
+
+
+def stage_seconds(path) -> dict:
+    """Model → the compress stage's wall-clock seconds (train_s, encode_s, decode_s) of the
+    container at `path`, from the ``*.config.json`` the stage wrote beside it (``stats.models``;
+    version 2 and later keep no seconds in the file); {} without a readable sidecar."""
+    side = Path(path).with_suffix(".config.json")
+    try:
+        models = json.loads(side.read_text()).get("stats", {}).get("models", {})
+    except (OSError, ValueError, AttributeError):
+        return {}
+    return {n: t for n, t in models.items() if isinstance(t, dict)} if isinstance(models, dict) else {}
 
 
 def decode_fields(cf: CompressedFields) -> Fields:

@@ -161,7 +161,25 @@ def entropy_bits(counts: np.ndarray) -> float:
 # Coders
 
 
+_MODELS: dict = {}
+"""Frequency table bytes → its model, for the last few tables: the chunks of one model's
+index streams (lftools.codec.container, one stream per chunk) build the model once (2 ms for
+16384 symbols) instead of once per chunk; the key is the table itself, so a table changed in
+place is a new key."""
+
+
 def _model(counts: np.ndarray):
+    key = np.ascontiguousarray(counts, np.int64).tobytes()
+    model = _MODELS.get(key)
+    if model is None:
+        model = _build_model(counts)
+        if len(_MODELS) >= 16:
+            _MODELS.pop(next(iter(_MODELS)))
+        _MODELS[key] = model
+    return model
+
+
+def _build_model(counts: np.ndarray):
     import constriction
 
     c = np.asarray(counts, np.float64)

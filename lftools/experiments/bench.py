@@ -910,18 +910,22 @@ def profile_render(renderer, frame, *, repeat: int = 5, groups: dict | None = No
 def container_point(path, name: str, fields_model: ModelFields):
     """The row of one model of a compressed container written by the compress stage (its own
     training set and codec), accounted like `vq_point`. Returns (row, decoded ModelFields) or
-    None when the container has no such model or stores it raw."""
-    from lftools.codec.container import decode_model, read_compressed
+    None when the container has no such model or stores it raw. The train and encode seconds
+    are the stage's (its ``*.config.json`` beside the container, or version 1's stats; None
+    without either); the decode seconds are timed here."""
+    from lftools.codec.container import decode_model, read_compressed, stage_seconds
     from lftools.codec.table import MB, model_row
 
     cf = read_compressed(path)
     cm = cf.models.get(name)
     if cm is None or cm.raw:
         return None
+    t = time.perf_counter()
     dec = decode_model(cm)
+    decode_s = time.perf_counter() - t
     r = model_row(cm)
     rays = _rays(fields_model)
-    st = cm.stats
+    st = {**cm.stats, **stage_seconds(path).get(name, {})}
     row = {"codec": "vq", "source": "compress stage", "container": str(path), "model": name,
            "block": next((k for k, v in _presets().items() if v == cm.codec.block), "x".join(map(str, cm.codec.block.shape))),
            "block_shape": list(cm.codec.block.shape), "block_depth": cm.codec.block.depth, "dim": int(cm.dim),
@@ -931,8 +935,8 @@ def container_point(path, name: str, fields_model: ModelFields):
            "bits_per_index": r["bits_per_index"], "entropy_bits": r["entropy_bits"],
            "coded_vectors": int(st.get("coded_vectors", 0)), "vectors": int(st.get("vectors", 0)),
            **{k: _finite(st.get(k)) for k in ("psnr_field", "psnr_rgb", "psnr_diffuse", "psnr_depth")},
-           "train_s": float(st.get("train_s", 0.0)), "encode_s": float(st.get("encode_s", 0.0)),
-           "decode_s": float(st.get("decode_s", 0.0))}
+           "train_s": _finite(st.get("train_s")), "encode_s": _finite(st.get("encode_s")), "decode_s": decode_s,
+           "stage_decode_s": _finite(st.get("decode_s"))}
     return row, dec
 
 
@@ -940,3 +944,107 @@ def _presets():
     from lftools.codec.blocks import BLOCK_PRESETS
 
     return BLOCK_PRESETS
+
+
+# ---------------------------------------------------------------------------------------
+# Random access to the compressed container (docs/design.md §6.6)
+
+
+def rechunk(cf, chunk_blocks: int):
+    """The CompressedFields `cf` with every vq slab's indices re-coded in chunks of
+    `chunk_blocks` st blocks (lftools.codec.container.fit_chunk) (same codebooks, frequency tables and indices; the hit depth
+    codes filled in): what the compress stage writes with that chunk size, without training
+    again. A container of any version in, a version-3 layout out."""
+    from lftools.codec.container import (check_slab, decode_chunk, encode_chunks, fit_chunk, get_coder, hit_code_range,
+                                         slab_side_depth, slab_skip, unpack_counts)
+
+    out = replace(cf, models={})
+    for name, cm in cf.models.items():
+        cm2 = replace(cm, slabs={})
+        out.models[name] = cm2
+        if cm.raw:
+            cm2.slabs = dict(cm.slabs)
+            continue
+        counts = unpack_counts(cm.counts_blob, cm.codewords)
+        for n, cs in cm.slabs.items():
+            check_slab(cm, n)
+            skip, side = slab_skip(cm, n), slab_side_depth(cm, n)
+            parts = [decode_chunk(cm, n, c, counts, skip, side) for c in range(len(cs.chunks))]
+            idx = np.concatenate([p[3] for p in parts])
+            depth = np.concatenate([p[2].reshape(-1) for p in parts])
+            cs2 = replace(cs, chunk_blocks=fit_chunk(chunk_blocks, cs.grid), hit_codes=hit_code_range(depth, cs.fields.depth_miss))
+            empty = np.unpackbits(skip)[:cs.blocks].astype(bool)
+            cs2.index, cs2.chunks = encode_chunks(get_coder(cm.codec.coder), idx, empty,
+                                                  cs2.chunk_spans(*cm.codec.block.shape[2:]), counts)
+            cm2.slabs[n] = cs2
+    return out
+
+
+def memory_probe(container, scene_path, frames, cache_mb=None) -> dict:
+    """In this process, as `lftools render` does it: load `container` (a compressed one of
+    version 3 chunked, lftools.codec.access), build the numba renderer and render `frames`.
+    Returns the resident memory (MB = 1e6 B, psutil) before loading (every module imported),
+    after building the renderer and after the frames, the growth over the first, and the load
+    and build seconds."""
+    import psutil
+
+    import lftools.codec.access  # noqa: F401 - imported before the baseline, like the engine
+    from lftools.fields.load import load_light_fields
+    from lftools.render.reference import RenderOptions, make_renderer
+    from lftools.scene.model import read_scene
+
+    scene = read_scene(scene_path, check_meshes=False)
+    proc = psutil.Process()
+    rss0 = proc.memory_info().rss
+    t = time.perf_counter()
+    fields = load_light_fields(container, chunked=True, cache_mb=cache_mb)
+    load_s = time.perf_counter() - t
+    t = time.perf_counter()
+    r = make_renderer(fields, scene.object_models, scene.ambient, RenderOptions(), engine="numba")
+    build_s = time.perf_counter() - t
+    rss1 = proc.memory_info().rss
+    for i in frames:
+        r.render(scene.frames[i])
+    rss2 = proc.memory_info().rss
+    cache = getattr(r, "cache", None)
+    return {"container": str(container), "load_s": load_s, "build_s": build_s, "rss_base_mb": rss0 / 1e6,
+            "rss_built_mb": rss1 / 1e6, "rss_frames_mb": rss2 / 1e6, "growth_mb": (rss2 - rss0) / 1e6,
+            "cache_resident_mb": cache.stats["resident_bytes"] / 1e6 if cache is not None else None,
+            "cache_bound_mb": cache.budget / 1e6 if cache is not None else None, "frames": len(list(frames))}
+
+
+def memory_point(container, scene_path, frames, cache_mb=None) -> dict:
+    """`memory_probe` in a fresh Python process (nothing else allocated before it)."""
+    import json
+    import subprocess
+    import sys
+
+    code = ("import json; from lftools.experiments.bench import memory_probe; "
+            f"print(json.dumps(memory_probe({str(container)!r}, {str(scene_path)!r}, {list(frames)!r}, {cache_mb!r})))")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
+    return json.loads(out.stdout.strip().splitlines()[-1])
+
+
+def access_timing(fields: Fields, chunked, scene, frame_ids, *, repeat: int = 3) -> dict:
+    """Frame times of the numba engine from the fields and from a chunked compressed container
+    (lftools.codec.access), paired (`paired_ms`): "animation" renders each frame once, in
+    order, with the chunk cache starting from frame 0's chunks (what `lftools render` does:
+    the chunks that come into view are decoded inside the frame that reads them);
+    "resident" then renders them `repeat` times each (the chunks already decoded). Plus the
+    cache's counts (chunks decoded, dropped, resident bytes) after each."""
+    from lftools.render.numba_engine import FastRenderer
+
+    rf = FastRenderer(fields, scene.object_models, scene.ambient)
+    rc = FastRenderer(chunked, scene.object_models, scene.ambient)
+    pair = {"fields": rf, "compressed": rc}
+    anim = strip_last(paired_ms(pair, scene, frame_ids, repeat=1))
+    anim["cache"] = dict(rc.cache.stats, total=len(rc.cache.chunks))
+    res = strip_last(paired_ms(pair, scene, frame_ids, repeat=repeat, warmup=False))
+    res["cache"] = dict(rc.cache.stats, total=len(rc.cache.chunks))
+    return {"animation": anim, "resident": res}
+
+
+def strip_last(t: dict) -> dict:
+    """`paired_ms` output without the rendered images (JSON-ready)."""
+    return {k: ({kk: vv for kk, vv in v.items() if kk != "last"} if isinstance(v, dict) and "last" in v else v)
+            for k, v in t.items()}

@@ -35,6 +35,12 @@ this version or later without one is refused."""
 
 DIFFUSE_KINDS = ("ratio", "normal")
 
+def hit_code_range(depth: np.ndarray, miss: int) -> tuple:
+    """(lowest, highest) code of the hit rays of a depth code array, () when none hits."""
+    hits = depth[depth != miss]
+    return (int(hits.min()), int(hits.max())) if hits.size else ()
+
+
 @dataclass
 class SlabFields:
     slab: Slab
@@ -53,6 +59,10 @@ class SlabFields:
     def hit(self) -> np.ndarray:
         """(Ns, Nt, Nu, Nv) bool: the ray hits the model."""
         return self.depth != self.depth_miss
+
+    def hit_codes(self) -> tuple:
+        """(lowest, highest) depth code of the hit rays, () when none hits."""
+        return hit_code_range(self.depth, self.depth_miss)
 
     def depth_m(self) -> np.ndarray:
         """Depth in metres, NaN at MISS."""

@@ -1,5 +1,7 @@
 """Light fields from either container: a fields container (formats/fields.md) as stored, or
-a compressed container (formats/compressed.md) decoded at load.
+a compressed container (formats/compressed.md) decoded at load, or (``chunked=True``, version
+3) opened for random access: its chunks are decoded when a renderer reads them
+(lftools.codec.access, lftools.render.access).
 
 The codec is imported only when the file is not a fields container, so loading a fields
 container does not pay for it.
@@ -12,10 +14,13 @@ from lftools.errors import ContainerError
 from lftools.fields.container import FIELDS_FORMAT, Fields, read_fields
 
 
-def load_light_fields(path) -> Fields:
+def load_light_fields(path, *, chunked: bool = False, cache_mb: float | None = None) -> Fields:
     """`Fields` from a fields container, or decoded from a compressed container (the same
     models, slabs, shapes and dtypes; quantised values); a ContainerError with a one-line
-    message for anything else."""
+    message for anything else. chunked: a compressed container of version 3 comes back as
+    lftools.codec.access.ChunkedFields (no arrays; the numba engine decodes what each frame
+    reads, keeping at most `cache_mb` MB decoded, default access.CACHE_MB); an older one
+    is decoded whole."""
     from lftools.containers import container_format
 
     path = Path(path)
@@ -30,6 +35,12 @@ def load_light_fields(path) -> Fields:
 
     if fmt != COMPRESSED_FORMAT:
         raise ContainerError(f"{path.name}: neither a fields nor a compressed container (format {fmt!r})")
+    if chunked:
+        from lftools.codec.access import CACHE_MB, open_chunked
+
+        lazy = open_chunked(path, cache_mb=CACHE_MB if cache_mb is None else cache_mb)
+        if lazy is not None:
+            return lazy
     return decode_compressed(path)
 
 

@@ -97,9 +97,18 @@ class FastRenderer:
         boxes = np.zeros((len(names), 6))
         total = sum(sf.slab.rays for name in names for sf in fields.models[name].slabs.values())
         # One pass over the fields into the arrays the kernel reads (filled by `_pack`, which
-        # writes every byte: no zeroing, no per-slab temporaries, no concatenation).
-        self.chan = np.empty((total, 5), np.uint8)
-        self.depth = np.empty(total, np.uint16)
+        # writes every byte: no zeroing, no per-slab temporaries, no concatenation); from a
+        # chunked compressed container (lftools.codec.access), chunk by chunk as frames read
+        # them (lftools.render.access).
+        self.cache = None
+        if hasattr(fields, "spans"):
+            from lftools.render.access import ChunkCache
+
+            self.cache = ChunkCache(fields, total, poison=fields.poison)
+            self.chan, self.depth = self.cache.chan, self.cache.depth
+        else:
+            self.chan = np.empty((total, 5), np.uint8)
+            self.depth = np.empty(total, np.uint16)
         off = 0
         for mi, name in enumerate(names):
             mf = fields.models[name]
@@ -113,9 +122,14 @@ class FastRenderer:
                 params.append([*s.center, s.axis, s.sign, s.distance, *s.uv_half, *s.st_half, ns, nt, nu, nv, off,
                                sf.depth_offset, sf.depth_scale, sf.depth_miss, cell, float(is_pinhole(sf, cell, self.options)),
                                float(is_flat(sf, cell, self.options)), *s.half])
-                _pack(np.ascontiguousarray(sf.ambient).reshape(-1, 3), np.ascontiguousarray(sf.diffuse).reshape(s.rays, -1),
-                      np.ascontiguousarray(sf.depth).reshape(-1), self.chan[off:off + s.rays], self.depth[off:off + s.rays])
+                if self.cache is not None:
+                    self.cache.add_slab(name, sname, len(params) - 1, off, s.shape)
+                else:
+                    _pack(np.ascontiguousarray(sf.ambient).reshape(-1, 3), np.ascontiguousarray(sf.diffuse).reshape(s.rays, -1),
+                          np.ascontiguousarray(sf.depth).reshape(-1), self.chan[off:off + s.rays], self.depth[off:off + s.rays])
                 off += s.rays
+        if self.cache is not None:
+            self.cache.finish()
         self.params = np.asarray(params, np.float64)
         self.slab_of = slab_of
         self.kinds = kinds
@@ -133,7 +147,7 @@ class FastRenderer:
         caller builds a renderer. tests/experiments/test_bench.py checks that a renderer
         after the swap renders what a freshly built one does."""
         mi = self.model_index.get(mf.name)
-        if mi is None:
+        if mi is None or self.cache is not None:
             return False
         small = FastRenderer(Fields(models={mf.name: mf}), {"_": mf.name}, self.ambient, self.options)
         if small.params.shape[1] != self.params.shape[1] or \
@@ -164,6 +178,8 @@ class FastRenderer:
 
     def render(self, frame: Frame) -> RenderResult:
         t0 = time.perf_counter()
+        if self.cache is not None:
+            self.cache.prepare(self, frame)
         cam = frame.camera
         w, h = (int(x) for x in cam.resolution)
         forward, right, up, half_w, half_h = cam.basis()

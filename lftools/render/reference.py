@@ -98,11 +98,13 @@ def is_flat(sf, cell: float, options: RenderOptions) -> bool:
     """Every hit of the slab lies on its uv plane, within two depth steps (a wall, a floor
     modelled as a plane): lookups there need no depth correction and the surface cannot
     shadow itself."""
-    hits = sf.depth[sf.hit]
     # The distance from the uv plane counts, not the spread, and not in uv cells: a thin box's
     # top face lies flat 2.5 cm above its uv plane, and a plain lookup reads the point beside
-    # the hit by that depth over tan(elevation): 14 cm for a ray 10° above the floor.
-    far = float(np.abs(sf.depth_offset + sf.depth_scale * hits.astype(np.float64)).max()) if hits.size else 0.0
+    # the hit by that depth over tan(elevation): 14 cm for a ray 10° above the floor. The
+    # distance is linear in the code, so its largest value is at the lowest or highest hit
+    # code (sf.hit_codes(), which a slab not decoded yet states: lftools.codec.access).
+    codes = np.asarray(sf.hit_codes(), np.float64)
+    far = float(np.abs(sf.depth_offset + sf.depth_scale * codes).max()) if codes.size else 0.0
     return far <= 2 * sf.depth_scale
 
 

@@ -225,7 +225,7 @@ CONFIG_KEYS = {  # the keys of each stage's saved *.config.json "config" (commit
     "bake": ["scene", "output", "models", "bare_cast"],
     "truth": ["scene", "output", "frames", "half", "png", "animation", "animation_fps", "animation_width"],
     "render": ["container", "scene", "output", "interp", "engine", "frames", "half", "animation", "animation_fps",
-               "animation_width"],
+               "animation_width", "cache_mb"],
     "verify": ["scene", "fields", "compressed", "output", "interp", "engine", "frames", "sheets", "table", "page", "charts"],
     "compress": ["fields", "output", "table", "scene", "models", "block", "codewords", "quantizer", "search", "coder",
                  "depth_weight", "train_size", "beam", "seed", "workers"],

@@ -1,0 +1,118 @@
+"""Rendering from a chunked compressed container (lftools.codec.access, lftools.render.access):
+the numba engine decodes only the chunks a frame reads, and renders exactly what it renders
+from the fully decoded fields. The arrays outside the decoded chunks are poisoned, so a
+lookup that read an undecoded (or dropped) chunk would change the pixels."""
+import numpy as np
+import pytest
+
+from lftools.codec.access import open_chunked
+from lftools.codec.container import Codec, compress_fields, decode_compressed, write_compressed
+from lftools.errors import ContainerError
+from lftools.fields.load import load_light_fields
+from lftools.render.numba_engine import FastRenderer
+from lftools.render.reference import RenderOptions
+from lftools.scene import tiny
+
+
+def scene_doc():
+    """A floor (one chunk), a ball with 16 × 16 st samples (64 chunks a slab) and a box; frame
+    0 has the lamp inside the ball's box (every chunk of the ball is read), frame 2 looks at
+    the ball from close by with the lamp far away, frame 3 turns the ball."""
+    models = {"floor": tiny.floor(4.0, uv=32, texture=None), "ball": tiny.ball(0.5, uv=16, st=16, texture=tiny.CHECKER),
+              "block": tiny.box((0.6, 0.8, 0.6), uv=8, st=8)}
+    objects = {"floor": {"model": "floor", **tiny.FLOOR_POSE},
+               "ball": {"model": "ball", "translation": [1.3, 1.0, -0.6]},
+               "block": {"model": "block", "translation": [0.75, 0.9, 1.6]}}
+    lights = {"lamp": tiny.point_light([1.7, 1.4, -0.2]),
+              "spot": tiny.spot_light([-1.0, 3.0, 1.0], [0.3, -1.0, -0.4], [0.4, 0.5, 1.2], inner_deg=20, outer_deg=35)}
+    cam = tiny.camera([0.2, 1.4, 1.8], [0.1, 0.9, -1.0], fov_deg=70, resolution=(48, 36))
+    frames = [{}, {"objects": {"ball": {"translation": [-1.2, 0.7, -1.4]}},
+                   "camera": tiny.frame_camera([1.5, 1.8, 1.5], [-0.5, 0.5, -1.0], fov_deg=60)},
+              {"camera": tiny.frame_camera([3.2, 0.9, -0.6], [1.3, 1.0, -0.6], fov_deg=30),
+               "lights": {"lamp": {"position": [4.0, 1.5, 3.0]}}},
+              {"objects": {"ball": {"translation": [0.0, 0.6, 0.3], "rotation": [30.0, 45.0, 0.0]}},
+               "lights": {"lamp": {"position": [-3.0, 2.0, 3.0]}},
+               "camera": tiny.frame_camera([-1.5, 2.5, 2.5], [0.0, 0.5, 0.0], fov_deg=50)}]
+    return tiny.scene_doc(models, objects, lights, cam, frames)
+
+
+@pytest.fixture(scope="module")
+def built(tmp_path_factory):
+    scene, fields, _ = tiny.bake_doc(scene_doc())
+    path = tmp_path_factory.mktemp("access") / "c.h5"
+    write_compressed(path, compress_fields(fields, {n: Codec("80", 16) for n in fields.models}))
+    return scene, path, decode_compressed(path)
+
+
+def _assert_same(a, b):
+    """Every output of two renders bit for bit: colour, object id, shadows, hit distance."""
+    for x, y in ((a.rgb, b.rgb), (a.object_id, b.object_id), (a.shadow, b.shadow),
+                 (a.extra["cast_shadow"], b.extra["cast_shadow"]), (a.extra["t"], b.extra["t"])):
+        np.testing.assert_array_equal(x, y)
+
+
+@pytest.mark.parametrize("cache_bytes,interp", [(None, "quadrilinear"), (1, "depth-corrected")])
+def test_chunked_render_is_the_decoded_render_and_reads_only_decoded_chunks(built, cache_bytes, interp):
+    """Every frame, pixel for pixel, with the undecoded chunks poisoned; with a 1-byte cache
+    every chunk of an earlier frame is dropped (and poisoned again) before the next."""
+    scene, path, dec = built
+    chunked = open_chunked(path)
+    chunked.poison = True
+    if cache_bytes is not None:
+        chunked.cache_bytes = cache_bytes
+    opts = RenderOptions(interp=interp)
+    full = FastRenderer(dec, scene.object_models, scene.ambient, opts)
+    lazy = FastRenderer(chunked, scene.object_models, scene.ambient, opts)
+    ball = [k for k, c in enumerate(lazy.cache.chunks) if c[0] == "ball"]
+    needs = []
+    for fr in scene.frames:
+        needs.append(int(lazy.cache.needed(lazy, fr)[ball].sum()))
+        _assert_same(lazy.render(fr), full.render(fr))
+    assert needs[0] > 0.9 * len(ball)  # the lamp inside the ball's box: (nearly) every chunk of the ball
+    assert min(needs[2:]) < len(ball) / 2  # frames 2 and 3 read fewer than half
+    st = lazy.cache.stats
+    assert st["decoded"] > 0 and (st["dropped"] > 0) == (cache_bytes is not None)
+    if cache_bytes is not None:  # only the last frame's chunks remain
+        assert st["resident_bytes"] == 7 * lazy.cache.rays[lazy.cache.filled].sum() > 0
+
+
+def test_load_light_fields_opens_version_3_chunked_and_older_versions_whole(built):
+    from pathlib import Path
+
+    _, path, _ = built
+    assert hasattr(load_light_fields(path, chunked=True), "spans")
+    assert not hasattr(load_light_fields(path), "spans")
+    old = Path(__file__).parents[1] / "data" / "compressed_v2.h5"
+    assert open_chunked(old) is None
+    assert not hasattr(load_light_fields(old, chunked=True), "spans")
+
+
+def test_a_damaged_chunk_is_a_one_line_error_when_a_frame_reads_it(built, tmp_path):
+    """A chunk whose bytes changed after the file was sealed with a matching checksum: the
+    container opens, and the frame that needs the chunk stops with FILE: WHERE: WHAT."""
+    import h5py
+
+    from lftools.containers import seal
+
+    scene, path, _ = built
+    bad = tmp_path / "bad.h5"
+    bad.write_bytes(path.read_bytes())
+    with h5py.File(bad, "r+") as f:
+        ds = f["models/ball/slabs/+z/index_chunks"]
+        table = np.frombuffer(ds[()].tobytes(), "<u4").reshape(-1, 3).copy()
+        table[:, 2] ^= 1  # every chunk's CRC-32 wrong
+        data = table.astype("<u4").tobytes()
+        attrs = dict(ds.attrs)
+        del f["models/ball/slabs/+z/index_chunks"]
+        new = f.create_dataset("models/ball/slabs/+z/index_chunks", data=np.frombuffer(data, np.uint8))
+        for k, v in attrs.items():
+            new.attrs[k] = v
+        import zlib
+        new.attrs["crc32"] = zlib.crc32(data)
+    seal(bad)
+    r = FastRenderer(open_chunked(bad), scene.object_models, scene.ambient)
+    with pytest.raises(ContainerError) as e:
+        for fr in scene.frames:
+            r.render(fr)
+    msg = str(e.value)
+    assert msg.startswith("bad.h5: models/ball/slabs/+z/index: chunk ") and "checksum mismatch" in msg and "\n" not in msg
