@@ -19,8 +19,8 @@ from pathlib import Path
 
 import numpy as np
 
-from lftools.codec.container import (CHUNKED_SINCE, CompressedFields, DecodeError, check_slab, decode_chunk, read_compressed,
-                                     slab_side_depth, slab_skip)
+from lftools.codec.container import (CHUNKED_SINCE, CompressedFields, DecodeError, check_hit_codes, check_slab, chunk_indices,
+                                     decode_chunk, read_compressed, slab_side_depth, slab_skip)
 from lftools.codec.entropy import unpack_counts
 from lftools.containers import READ_ERRORS, brief
 from lftools.errors import ContainerError
@@ -72,13 +72,51 @@ class ChunkedFields(Fields):
         if cm.raw:
             sf = cm.slabs[slab].fields
             return sf.ambient, sf.diffuse, sf.depth
+        return self._checked(model, slab, c, lambda counts, skip: decode_chunk(
+            cm, slab, c, counts, skip, slab_side_depth(cm, slab))[:3])
+
+    def codes(self, model: str, slab: str, c: int):
+        """Chunk c as (empty flags of its blocks, indices of the non-empty ones, codebook),
+        checked (lftools.codec.container.chunk_indices), for a decoder that writes the rays
+        itself (lftools.render.access); None for a raw model or depth beside the vectors."""
+        cm = self.source.models[model]
+        if cm.raw or cm.codec.block.depth != "vector":
+            return None
+        return self._checked(model, slab, c, lambda counts, skip: (*chunk_indices(cm, slab, c, counts, skip), cm.vectors()))
+
+    def layout(self, model: str, slab: str) -> tuple:
+        """What a decoder of `codes` needs: block shape (bu, bv, bs, bt), channels per ray in
+        the vector, diffuse channels, the slab's miss code and (miss − 1) / DEPTH_TOP, the map
+        of vector-space depth to codes (formats/compressed.md, Conventions)."""
+        from lftools.codec.blocks import DEPTH_TOP
+
+        cm = self.source.models[model]
+        miss = cm.slabs[slab].fields.depth_miss
+        return (*cm.codec.block.shape, cm.codec.block.channels(cm.meta.diffuse_kind),
+                1 if cm.meta.diffuse_kind == "ratio" else 2, miss, (miss - 1) / DEPTH_TOP)
+
+    def hit_error(self, model: str, slab: str, c: int, got: tuple):
+        """The ContainerError for chunk c whose decoded hit depth codes `got` lie outside its
+        slab's, else None."""
+        try:
+            check_hit_codes(self.source.models[model].slabs[slab], slab, c, got)
+        except DecodeError as e:
+            return ContainerError(f"{self.name}: models/{model}/{e}")
+        return None
+
+    def _checked(self, model: str, slab: str, c: int, fn):
+        """fn(counts, skip) with the model's frequency table and the slab's skip map (each
+        decoded once); a defect becomes the one-line ContainerError."""
+        cm = self.source.models[model]
         try:
             if model not in self._counts:
-                self._counts[model] = unpack_counts(cm.counts_blob, cm.codewords)
+                counts = unpack_counts(cm.counts_blob, cm.codewords)
+                counts.flags.writeable = False  # the coder may then keep its model by the array's identity
+                self._counts[model] = counts
             if (model, slab) not in self._skip:
                 check_slab(cm, slab)
                 self._skip[model, slab] = slab_skip(cm, slab)
-            return decode_chunk(cm, slab, c, self._counts[model], self._skip[model, slab], slab_side_depth(cm, slab))[:3]
+            return fn(self._counts[model], self._skip[model, slab])
         except DecodeError as e:
             raise ContainerError(f"{self.name}: models/{model}/{str(e).splitlines()[0]}") from None
         except (ValueError, *READ_ERRORS) as e:

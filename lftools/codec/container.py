@@ -132,26 +132,29 @@ class CompressedSlab:
     def coded(self) -> int:
         return self.blocks - self.empty
 
-    def chunk_spans(self, bs: int, bt: int) -> list[tuple[int, int, int, int, int, int]]:
-        """Per chunk: its rectangle of st samples, first and end s, first and end t, then its
-        first and end block (block order), for st blocks of bs × bt samples."""
+    def chunk_span(self, c: int, bs: int, bt: int) -> tuple[int, int, int, int, int, int]:
+        """Chunk c's rectangle of st samples, first and end s, first and end t, then its first
+        and end block (block order), for st blocks of bs × bt samples."""
         gs, gt = int(self.grid[0]), int(self.grid[1])
         ns, nt = (int(x) for x in self.fields.slab.shape[:2])
         uv = self.blocks // (gs * gt)  # blocks per st block
-        out = []
-        for k0 in range(0, gs * gt, self.chunk_blocks):
-            k1 = min(gs * gt, k0 + self.chunk_blocks)
-            sb0, tb0 = divmod(k0, gt)
-            sb1, tb1 = (k1 - 1) // gt + 1, (k1 - 1) % gt + 1
-            if sb1 > sb0 + 1:  # whole rows
-                tb0, tb1 = 0, gt
-            out.append((sb0 * bs, min(ns, sb1 * bs), tb0 * bt, min(nt, tb1 * bt), k0 * uv, k1 * uv))
-        return out
+        k0 = c * self.chunk_blocks
+        k1 = min(gs * gt, k0 + self.chunk_blocks)
+        sb0, tb0 = divmod(k0, gt)
+        sb1, tb1 = (k1 - 1) // gt + 1, (k1 - 1) % gt + 1
+        if sb1 > sb0 + 1:  # whole rows
+            tb0, tb1 = 0, gt
+        return sb0 * bs, min(ns, sb1 * bs), tb0 * bt, min(nt, tb1 * bt), k0 * uv, k1 * uv
+
+    def chunk_spans(self, bs: int, bt: int) -> list[tuple[int, int, int, int, int, int]]:
+        """`chunk_span` of every chunk."""
+        n = -(-int(self.grid[0]) * int(self.grid[1]) // self.chunk_blocks)
+        return [self.chunk_span(c, bs, bt) for c in range(n)]
 
     def chunk_stream(self, c: int) -> bytes:
         """The index stream of chunk c."""
-        ends = np.cumsum(self.chunks[:, 1])
-        return self.index[int(ends[c] - self.chunks[c, 1]):int(ends[c])]
+        start = int(self.chunks[:c, 1].sum())
+        return self.index[start:start + int(self.chunks[c, 1])]
 
 
 @dataclass
@@ -403,15 +406,14 @@ def slab_side_depth(cm: CompressedModel, n: str) -> np.ndarray | None:
     return side
 
 
-def decode_chunk(cm: CompressedModel, n: str, c: int, counts: np.ndarray, skip: np.ndarray, side=None):
-    """Chunk c of slab n: (ambient, diffuse, depth) of its st samples (the slab's arrays
-    ``[s0:s1, t0:t1]``, CompressedSlab.chunk_spans) and its decoded indices. counts: the model's
-    frequency table; skip: `slab_skip`; side: `slab_side_depth`. Checks the chunk's
-    CRC-32, its symbols against the skip map, every index below K, the stream consumed
-    exactly, and its hit depth codes within the slab's ``hit_codes``."""
-    cs, spec, kind = cm.slabs[n], cm.codec.block, cm.meta.diffuse_kind
-    sf, where = cs.fields, f"slabs/{n}/index"
-    s0, s1, t0, t1, b0, b1 = cs.chunk_spans(*spec.shape[2:])[c]
+def chunk_indices(cm: CompressedModel, n: str, c: int, counts: np.ndarray, skip: np.ndarray):
+    """Chunk c of slab n as its blocks' empty flags ((b1 − b0,) bool) and the codeword
+    indices of its non-empty blocks, in block order. counts: the model's frequency table;
+    skip: `slab_skip`. Checks the chunk's CRC-32, its symbols against the skip map, the
+    stream consumed exactly and every index below K."""
+    cs, spec = cm.slabs[n], cm.codec.block
+    where = f"slabs/{n}/index"
+    b0, b1 = cs.chunk_span(c, *spec.shape[2:])[4:]
     sym = int(cs.chunks[c, 0])
     data = cs.chunk_stream(c)
     if zlib.crc32(data) != int(cs.chunks[c, 2]):
@@ -420,10 +422,29 @@ def decode_chunk(cm: CompressedModel, n: str, c: int, counts: np.ndarray, skip: 
     if int((~empty).sum()) != sym:
         raise DecodeError(f"{where}: chunk {c}: {sym} symbols, the skip map has {int((~empty).sum())} coded blocks")
     idx = _stream(f"{where}: chunk {c}", decode_chunk_indices, get_coder(cm.codec.coder), data, sym, counts)
-    codebook = cm.vectors()
-    K, dim = codebook.shape
+    K = cm.codewords
     if len(idx) and (idx.min() < 0 or idx.max() >= K):
         raise DecodeError(f"{where}: chunk {c}: index {idx.max()} outside the codebook ({K})")
+    return empty, idx
+
+
+def check_hit_codes(cs: CompressedSlab, n: str, c: int, got: tuple) -> None:
+    """A chunk's hit depth codes (lowest, highest; () for none) within its slab's."""
+    if cs.hit_codes is not None and got and (not cs.hit_codes or got[0] < cs.hit_codes[0] or got[1] > cs.hit_codes[1]):
+        raise DecodeError(f"slabs/{n}: chunk {c}: hit depth codes {got[0]}..{got[1]} outside the slab's hit_codes {cs.hit_codes}")
+
+
+def decode_chunk(cm: CompressedModel, n: str, c: int, counts: np.ndarray, skip: np.ndarray, side=None):
+    """Chunk c of slab n: (ambient, diffuse, depth) of its st samples (the slab's arrays
+    ``[s0:s1, t0:t1]``, CompressedSlab.chunk_spans) and its decoded indices. counts: the model's
+    frequency table; skip: `slab_skip`; side: `slab_side_depth`. The checks of
+    `chunk_indices`, and its hit depth codes within the slab's ``hit_codes``."""
+    cs, spec, kind = cm.slabs[n], cm.codec.block, cm.meta.diffuse_kind
+    sf, where = cs.fields, f"slabs/{n}/index"
+    s0, s1, t0, t1, b0, b1 = cs.chunk_span(c, *spec.shape[2:])
+    empty, idx = chunk_indices(cm, n, c, counts, skip)
+    codebook = cm.vectors()
+    dim = codebook.shape[1]
     _stream(where, check_allocation, (b1 - b0) * dim, "block vectors")
     vec = np.empty((b1 - b0, dim), np.uint8)
     vec[empty] = empty_vector(spec, kind)
@@ -432,9 +453,7 @@ def decode_chunk(cm: CompressedModel, n: str, c: int, counts: np.ndarray, skip: 
     grid = (-(-(s1 - s0) // bs), -(-(t1 - t0) // bt), *cs.grid[2:])
     a, d, z = from_blocks(vec, grid, (s1 - s0, t1 - t0, *sf.slab.shape[2:]), spec, kind, sf.depth_miss,
                           side_depth=None if side is None else side[s0:s1, t0:t1])
-    got = hit_code_range(z, sf.depth_miss)
-    if cs.hit_codes is not None and got and (not cs.hit_codes or got[0] < cs.hit_codes[0] or got[1] > cs.hit_codes[1]):
-        raise DecodeError(f"slabs/{n}: chunk {c}: hit depth codes {got[0]}..{got[1]} outside the slab's hit_codes {cs.hit_codes}")
+    check_hit_codes(cs, n, c, hit_code_range(z, sf.depth_miss))
     return a, d, z, idx
 
 

@@ -165,18 +165,30 @@ _MODELS: dict = {}
 """Frequency table bytes → its model, for the last few tables: the chunks of one model's
 index streams (lftools.codec.container, one stream per chunk) build the model once (2 ms for
 16384 symbols) instead of once per chunk; the key is the table itself, so a table changed in
-place is a new key."""
+place is a new key, or for a read-only array its identity (kept with it, so that the id
+cannot be reused while the entry lives)."""
 
 
 def _model(counts: np.ndarray):
+    if not counts.flags.writeable:  # a table that cannot change: its identity is the key
+        hit = _MODELS.get(id(counts))
+        if hit is not None and hit[0] is counts:
+            return hit[1]
+        model = _build_model(counts)
+        _remember(id(counts), (counts, model))
+        return model
     key = np.ascontiguousarray(counts, np.int64).tobytes()
     model = _MODELS.get(key)
     if model is None:
         model = _build_model(counts)
-        if len(_MODELS) >= 16:
-            _MODELS.pop(next(iter(_MODELS)))
-        _MODELS[key] = model
+        _remember(key, model)
     return model
+
+
+def _remember(key, value) -> None:
+    if len(_MODELS) >= 16:
+        _MODELS.pop(next(iter(_MODELS)))
+    _MODELS[key] = value
 
 
 def _build_model(counts: np.ndarray):

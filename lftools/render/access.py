@@ -36,6 +36,7 @@ import mmap
 import numpy as np
 from numba import njit
 
+from lftools.codec.blocks import MISS_THRESHOLD
 from lftools.render.numba_engine import (P_AXIS, P_CELL, P_CX, P_DIST, P_NS, P_SH0, P_SIGN, _pack, _to_model)
 
 FOOTPRINT_PAD = (0.1, 4.0)
@@ -81,7 +82,7 @@ class ChunkCache:
         for c, (s0, s1, t0, t1) in enumerate(self.fields.spans(model, slab)):
             ids[s0:s1, t0:t1] = len(self.chunks)
             runs = [(off + (s * nt + t0) * nu * nv, off + (s * nt + t1) * nu * nv) for s in range(s0, s1)]
-            self.chunks.append((model, slab, c, runs, (s1 - s0) * (t1 - t0) * nu * nv))
+            self.chunks.append((model, slab, c, runs, (s1 - s0) * (t1 - t0) * nu * nv, (off, s0, s1, t0, t1, nt, nu, nv)))
         self.st_chunk.append(ids.reshape(-1))
 
     def finish(self) -> None:
@@ -126,7 +127,20 @@ class ChunkCache:
         self.stats["resident_bytes"] = int(7 * self.rays[self.filled].sum())
 
     def _fill(self, k: int) -> None:
-        model, slab, c, runs, _ = self.chunks[k]
+        model, slab, c, runs, _, (off, s0, s1, t0, t1, nt, nu, nv) = self.chunks[k]
+        codes = self.fields.codes(model, slab, c)
+        if codes is not None:  # straight from the codebook into the arrays (`_unpack`)
+            empty, idx, codebook = codes
+            bu, bv, bs, bt, nc, nd, miss, scale = self.fields.layout(model, slab)
+            lo, hi = _unpack(codebook, idx, empty, -(-(s1 - s0) // bs), -(-(t1 - t0) // bt), -(-nu // bu), -(-nv // bv),
+                             bs, bt, bu, bv, nc, nd, s0, t0, s1 - s0, t1 - t0, nt, nu, nv, off, miss, scale, MISS_THRESHOLD,
+                             self.chan, self.depth)
+            err = self.fields.hit_error(model, slab, c, (lo, hi) if lo <= hi else ())
+            if err is not None:
+                raise err
+            self.filled[k] = True
+            self.stats["decoded"] += 1
+            return
         a, d, z = self.fields.decode(model, slab, c)
         for i, (r0, r1) in enumerate(runs):  # one run of rays per s sample of the chunk
             n = r1 - r0
@@ -148,6 +162,64 @@ class ChunkCache:
                     mm.madvise(mmap.MADV_DONTNEED, lo, hi - lo)
         self.filled[k] = False
         self.stats["dropped"] += 1
+
+
+@njit(cache=True)
+def _unpack(codebook, idx, empty, gs, gt, gu, gv, bs, bt, bu, bv, nc, nd, s0, t0, ns, nt_c, nt, nu, nv, off, miss, scale,
+            threshold, chan, depth):
+    """Write a chunk's rays into the renderer's arrays straight from its codewords: what
+    lftools.codec.blocks.from_blocks and then `_pack` write, bit for bit (depth in the vector:
+    a component >= threshold is MISS, else rint(x * scale) clipped to [0, miss − 1]; colour
+    and diffuse 0 at MISS; an empty block is all MISS). The chunk: blocks (gs, gt, gu, gv) of
+    (bs, bt, bu, bv) samples with nc channels (nd diffuse), covering st samples s0 … s0 + ns,
+    t0 … t0 + nt_c of a slab with nt t samples and nu × nv uv samples, whose rays start at
+    `off`. Returns the lowest and highest hit depth code written (lo > hi when none)."""
+    lo, hi = miss, -1
+    j = 0
+    b = 0
+    for sb in range(gs):
+        for tb in range(gt):
+            for ub in range(gu):
+                for vb in range(gv):
+                    e = empty[b]
+                    b += 1
+                    row = 0
+                    if not e:
+                        row = idx[j]
+                        j += 1
+                    for i_s in range(bs):
+                        s = sb * bs + i_s
+                        if s >= ns:
+                            continue
+                        for i_t in range(bt):
+                            t = tb * bt + i_t
+                            if t >= nt_c:
+                                continue
+                            for i_u in range(bu):
+                                u = ub * bu + i_u
+                                if u >= nu:
+                                    continue
+                                for i_v in range(bv):
+                                    v = vb * bv + i_v
+                                    if v >= nv:
+                                        continue
+                                    r = off + (((s0 + s) * nt + t0 + t) * nu + u) * nv + v
+                                    q = miss
+                                    comp = (((i_s * bt + i_t) * bu + i_u) * bv + i_v) * nc
+                                    if not e:
+                                        x = codebook[row, comp + nc - 1]
+                                        if x < threshold:
+                                            q = int(min(max(np.rint(x * scale), 0.0), miss - 1.0))
+                                    depth[r] = q
+                                    if q == miss:
+                                        for ch in range(5):
+                                            chan[r, ch] = 0
+                                        continue
+                                    lo, hi = min(lo, q), max(hi, q)
+                                    for ch in range(4):
+                                        chan[r, ch] = codebook[row, comp + ch]
+                                    chan[r, 4] = codebook[row, comp + 4] if nd == 2 else 0
+    return lo, hi
 
 
 @njit(cache=True)
