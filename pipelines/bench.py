@@ -38,8 +38,6 @@ from pathlib import Path
 
 HELP = "benchmarks: rate-distortion, render time vs PSNR, cost vs scene complexity, throughput -> results.json + charts"
 SECTIONS = ("rd", "render", "complexity", "throughput", "container")
-CHUNK_SIZES = (1, 2, 4, 64)
-"""s blocks per index chunk measured by the container section (64: every slab one chunk)."""
 
 
 @dataclass
@@ -96,6 +94,9 @@ class Config:
     """Frame sizes W,H at which the numba engine is timed against its frozen old version."""
     old_kernel: bool = True
     """Pair the numba engine with its frozen pre-[speed] version (render section and profile)."""
+    chunk_sizes: list[int] = field(default_factory=lambda: [1, 4, 16, 1024])
+    """st blocks per index chunk measured by the container section (16: one s block row of a
+    32 x 32 st slab; 1024: every slab one chunk)."""
 
 
 def _say(msg: str) -> None:
@@ -374,7 +375,7 @@ def section_render(ctx: _Context) -> dict:
 
 def section_container(ctx: _Context) -> dict:
     """Random access to the compressed container (docs/design.md §6.6): per chunk size
-    (CHUNK_SIZES, the container re-coded by lftools.experiments.bench.rechunk), the file's
+    (--chunk-sizes, the container re-coded by lftools.experiments.bench.rechunk), the file's
     bytes, its load seconds (open_chunked against read_fields and a whole decode), the
     resident memory of a fresh process rendering the frames (fields against chunked), and the
     numba frame times from the fields and from the chunked container, paired."""
@@ -389,7 +390,7 @@ def section_container(ctx: _Context) -> dict:
     out = {"source": str(path), "how": how, "frames": list(cfg.frames), "points": []}
     out["fields_load_s"], out["fields_load_all_s"], _ = B.median_seconds(lambda: read_fields(cfg.fields), repeat=cfg.repeat)
     out["fields_memory"] = B.memory_point(cfg.fields, cfg.scene, cfg.frames)
-    for cb in CHUNK_SIZES:
+    for cb in cfg.chunk_sizes:
         _say(f"container: chunks of {cb} s blocks")
         p = Path(cfg.work) / f"compressed_chunks{cb}.h5"
         write_compressed(p, B.rechunk(cf, cb))

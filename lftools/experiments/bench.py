@@ -1015,13 +1015,18 @@ def memory_probe(container, scene_path, frames, cache_mb=None) -> dict:
 
 def memory_point(container, scene_path, frames, cache_mb=None) -> dict:
     """`memory_probe` in a fresh Python process (nothing else allocated before it)."""
+    from pathlib import Path
+
     import json
     import subprocess
     import sys
 
+    import lftools
+
     code = ("import json; from lftools.experiments.bench import memory_probe; "
             f"print(json.dumps(memory_probe({str(container)!r}, {str(scene_path)!r}, {list(frames)!r}, {cache_mb!r})))")
-    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
+    env = {**os.environ, "PYTHONPATH": str(Path(lftools.__file__).resolve().parents[1])}  # this lftools, not another checkout's
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True, env=env)
     return json.loads(out.stdout.strip().splitlines()[-1])
 
 

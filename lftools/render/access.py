@@ -176,7 +176,6 @@ def _unpack(codebook, idx, empty, gs, gt, gu, gv, bs, bt, bu, bv, nc, nd, s0, t0
     `off`. Returns the lowest and highest hit depth code written (lo > hi when none)."""
     lo, hi = miss, -1
     j = 0
-    per = bs * bt * bu * bv
     for b in range(gs * gt * gu * gv):  # blocks in C order over (s, t, u, v)
         sb, tb, ub, vb = b // (gt * gu * gv), b // (gu * gv) % gt, b // gv % gu, b % gv
         e = empty[b]
@@ -184,27 +183,32 @@ def _unpack(codebook, idx, empty, gs, gt, gu, gv, bs, bt, bu, bv, nc, nd, s0, t0
         if not e:
             row = idx[j]
             j += 1
-        for k in range(per):  # the block's samples, C order over (i_s, i_t, i_u, i_v): component k * nc
-            s, t = sb * bs + k // (bt * bu * bv), tb * bt + k // (bu * bv) % bt
-            u, v = ub * bu + k // bv % bu, vb * bv + k % bv
-            if s >= ns or t >= nt_c or u >= nu or v >= nv:
-                continue  # padding past the slab's edge
-            r = off + (((s0 + s) * nt + t0 + t) * nu + u) * nv + v
-            comp = k * nc
-            q = miss
-            if not e:
-                x = codebook[row, comp + nc - 1]
-                if x < threshold:
-                    q = int(min(max(np.rint(x * scale), 0.0), miss - 1.0))
-            depth[r] = q
-            if q == miss:
-                for ch in range(5):
-                    chan[r, ch] = 0
-                continue
-            lo, hi = min(lo, q), max(hi, q)
-            for ch in range(4):
-                chan[r, ch] = codebook[row, comp + ch]
-            chan[r, 4] = codebook[row, comp + 4] if nd == 2 else 0
+        for i_s in range(bs):
+            s = sb * bs + i_s
+            for i_t in range(bt):
+                t = tb * bt + i_t
+                for i_u in range(bu):
+                    u = ub * bu + i_u
+                    for i_v in range(bv):
+                        v = vb * bv + i_v
+                        if s >= ns or t >= nt_c or u >= nu or v >= nv:
+                            continue  # padding past the slab's edge
+                        r = off + (((s0 + s) * nt + t0 + t) * nu + u) * nv + v
+                        comp = (((i_s * bt + i_t) * bu + i_u) * bv + i_v) * nc
+                        q = miss
+                        if not e:
+                            x = codebook[row, comp + nc - 1]
+                            if x < threshold:
+                                q = int(min(max(np.rint(x * scale), 0.0), miss - 1.0))
+                        depth[r] = q
+                        if q == miss:
+                            for ch in range(5):
+                                chan[r, ch] = 0
+                            continue
+                        lo, hi = min(lo, q), max(hi, q)
+                        for ch in range(4):
+                            chan[r, ch] = codebook[row, comp + ch]
+                        chan[r, 4] = codebook[row, comp + 4] if nd == 2 else 0
     return lo, hi
 
 

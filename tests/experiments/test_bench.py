@@ -73,14 +73,18 @@ def test_bench_stage_on_a_tiny_scene(tiny):
                        train_size=4096, zstd_levels=[1], zstd_drop_bits=[2], webp_qualities=[50],
                        scales=["0.5,0.5", "1,1"], interps=["nearest", "quadrilinear"], numpy_interps=["quadrilinear"],
                        complexity_levels=[0, 1], complexity_frames=[0], complexity_models=["ball"],
-                       quick_train_size=4096, vq_time_sample=256)
+                       quick_train_size=4096, vq_time_sample=256, chunk_sizes=[1])
     assert bench.main(cfg) == 0
     res = json.loads((out / "results.json").read_text())
     assert res["machine"]["cpu_count"] >= 1 and len(res["machine"]["loadavg"]) == 3 and res["machine"]["time"]
     for path, v in _numbers(res):
         assert math.isfinite(v), path
     s = res["sections"]
-    assert set(s) == {"rd", "render", "complexity", "throughput"}
+    assert set(s) == {"rd", "render", "complexity", "throughput", "container"}
+    (pt,) = s["container"]["points"]
+    assert pt["chunk_blocks"] == 1 and pt["load_s"] > 0 and pt["memory"]["rss_frames_mb"] > 0
+    assert pt["animation"]["ratio"]["compressed"] > 0 and pt["resident"]["cache"]["decoded"] > 0
+    assert s["container"]["fields_memory"]["growth_mb"] > 0
     pts = s["rd"]["models"]["ball"]["points"]
     vq = [p for p in pts if p["codec"] == "vq"]
     assert {p["search"] for p in vq} == {"tree", "full"} and {p["block"] for p in vq} == {"80", "16"}

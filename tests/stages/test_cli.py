@@ -234,7 +234,7 @@ CONFIG_KEYS = {  # the keys of each stage's saved *.config.json "config" (commit
     "bench": ["output", "scene", "fields", "compressed", "work", "sections", "frames", "repeat", "rd_sweep", "rd_codewords",
               "rd_full_max", "train_size", "zstd_levels", "zstd_drop_bits", "webp_qualities", "scales", "interps",
               "numpy_interps", "complexity_levels", "complexity_frames", "complexity_models", "quick_train_size",
-              "vq_time_sample", "charts_only", "speed_resolutions", "old_kernel"],
+              "vq_time_sample", "charts_only", "speed_resolutions", "old_kernel", "chunk_sizes"],
 }
 
 
