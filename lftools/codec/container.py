@@ -43,10 +43,11 @@ CHUNKED_SINCE = 3
 """The first version whose slabs carry a chunk table (``index_chunks``); an older slab's
 index stream is read as one chunk of all its s blocks."""
 
-CHUNK_BLOCKS = 1
+CHUNK_BLOCKS = 4
 """st blocks per index chunk, the unit of random access (docs/design.md §6.6): consecutive
 (s block, t block) pairs in C order, all their uv blocks; a slab uses the largest count up to
-this that divides its t blocks or is a multiple of them (`fit_chunk`)."""
+this that divides its t blocks or is a multiple of them (`fit_chunk`). Measured on the
+benchmark (1, 4, 16 st blocks): 4 decodes the chunks that come into view fastest."""
 
 
 def fit_chunk(chunk_blocks: int, grid: tuple) -> int:
@@ -531,11 +532,13 @@ def field_psnr(ref: ModelFields, dec: ModelFields) -> dict:
     return out
 
 
-def compress_fields(fields: Fields, codecs: dict, *, progress=None) -> CompressedFields:
-    """Compress every model; codecs: model name → Codec (missing models get Codec())."""
+def compress_fields(fields: Fields, codecs: dict, *, progress=None, chunk_blocks: int = CHUNK_BLOCKS) -> CompressedFields:
+    """Compress every model; codecs: model name → Codec (missing models get Codec());
+    chunk_blocks: st blocks per index chunk (compress_model)."""
     models = {}
     for name, mf in fields.models.items():
-        models[name] = compress_model(mf, codecs.get(name, Codec()), progress=(lambda s, n=name: progress(n, s)) if progress else None)
+        models[name] = compress_model(mf, codecs.get(name, Codec()), progress=(lambda s, n=name: progress(n, s)) if progress else None,
+                                      chunk_blocks=chunk_blocks)
     attrs = {k: v for k, v in fields.attrs.items() if k not in ("format", "version", "tool")}
     return CompressedFields(models, fields.scene_name, attrs)
 

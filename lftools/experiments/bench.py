@@ -980,21 +980,40 @@ def rechunk(cf, chunk_blocks: int):
     return out
 
 
+def _warm_numba() -> None:
+    """Load numba (LLVM) and the numba engine's and random access's kernels from their cache,
+    on a tiny scene and empty arrays: what every render holds whatever it renders from."""
+    from lftools.render.access import _footprint, _unpack
+    from lftools.render.numba_engine import FastRenderer
+    from lftools.scene import tiny
+
+    doc = tiny.scene_doc({"ball": tiny.ball(0.5, uv=8, st=4, texture=None)}, {"ball": {"model": "ball"}},
+                         {"lamp": tiny.point_light([1.0, 2.0, 2.0])}, tiny.camera([0.0, 0.0, 3.0]))
+    scene, fields, _ = tiny.bake_doc(doc)
+    FastRenderer(fields, scene.object_models, scene.ambient).render(scene.frames[0])
+    z = np.zeros
+    _unpack(z((1, 5), np.uint8), z(0, np.int64), z(0, bool), 0, 0, 0, 0, 1, 1, 1, 1, 5, 1, 0, 0, 0, 0, 1, 1, 1, 0, 255, 1.0,
+            223, z((1, 5), np.uint8), z(1, np.uint16))
+    _footprint(z((1, 25)), z((1, 6), np.int64), z((1, 6)), z(0, np.int64), z((0, 3, 3)), z((0, 3)), z((1, 3)), 0.1, 4.0,
+               z(2, np.int64), z(1, bool))
+
+
 def memory_probe(container, scene_path, frames, cache_mb=None) -> dict:
     """In this process, as `lftools render` does it: load `container` (a compressed one of
     version 3 chunked, lftools.codec.access), build the numba renderer and render `frames`.
-    Returns the resident memory (MB = 1e6 B, psutil) before loading (every module imported),
-    after building the renderer and after the frames, the growth over the first, and the load
-    and build seconds."""
+    Returns the resident memory (MB = 1e6 B, psutil) before loading (every module imported,
+    numba and the kernels loaded: `_warm_numba`), after building the renderer and after the
+    frames, the growth over the first, and the load and build seconds."""
     import psutil
 
-    import lftools.codec.access  # noqa: F401 - imported before the baseline, like the engine
     from lftools.fields.load import load_light_fields
     from lftools.render.reference import RenderOptions, make_renderer
     from lftools.scene.model import read_scene
 
     scene = read_scene(scene_path, check_meshes=False)
     proc = psutil.Process()
+    rss_start = proc.memory_info().rss
+    _warm_numba()
     rss0 = proc.memory_info().rss
     t = time.perf_counter()
     fields = load_light_fields(container, chunked=True, cache_mb=cache_mb)
@@ -1007,7 +1026,8 @@ def memory_probe(container, scene_path, frames, cache_mb=None) -> dict:
         r.render(scene.frames[i])
     rss2 = proc.memory_info().rss
     cache = getattr(r, "cache", None)
-    return {"container": str(container), "load_s": load_s, "build_s": build_s, "rss_base_mb": rss0 / 1e6,
+    return {"container": str(container), "load_s": load_s, "build_s": build_s, "rss_start_mb": rss_start / 1e6,
+            "rss_base_mb": rss0 / 1e6,
             "rss_built_mb": rss1 / 1e6, "rss_frames_mb": rss2 / 1e6, "growth_mb": (rss2 - rss0) / 1e6,
             "cache_resident_mb": cache.stats["resident_bytes"] / 1e6 if cache is not None else None,
             "cache_bound_mb": cache.budget / 1e6 if cache is not None else None, "frames": len(list(frames))}

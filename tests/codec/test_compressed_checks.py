@@ -40,7 +40,7 @@ def files(tmp_path_factory):
     d = tmp_path_factory.mktemp("c")
     fields = Fields({"Ball": baked("Ball"), "Flat": baked("Flat", kind="plane", slabs=("+z",), uv=(16, 8), st=(1, 1)),
                      "Raw": baked("Raw", slabs=("+y",), uv=(4, 4), st=(2, 2))}, scene_name="checks")
-    cf = compress_fields(fields, {"Ball": Codec("80", 16), "Flat": Codec("16", 8), "Raw": Codec("80", 0)})
+    cf = compress_fields(fields, {"Ball": Codec("80", 16), "Flat": Codec("16", 8), "Raw": Codec("80", 0)}, chunk_blocks=1)
     write_compressed(d / "c.h5", cf)
     write_fields(d / "f.h5", fields)
     return (d / "c.h5").read_bytes(), (d / "f.h5").read_bytes()

@@ -40,7 +40,7 @@ def scene_doc():
 def built(tmp_path_factory):
     scene, fields, _ = tiny.bake_doc(scene_doc())
     path = tmp_path_factory.mktemp("access") / "c.h5"
-    write_compressed(path, compress_fields(fields, {n: Codec("80", 16) for n in fields.models}))
+    write_compressed(path, compress_fields(fields, {n: Codec("80", 16) for n in fields.models}, chunk_blocks=1))
     return scene, path, decode_compressed(path)
 
 
