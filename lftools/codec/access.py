@@ -58,6 +58,14 @@ class ChunkedFields(Fields):
     _counts: dict = field(default_factory=dict)
     _skip: dict = field(default_factory=dict)
 
+    def renderer_cache(self, total_rays: int):
+        """The numba renderer's arrays for these fields, `total_rays` rays, filled chunk by
+        chunk as frames read them (lftools.render.access.ChunkCache; the engine asks the
+        fields for it, so that it does not import the module that imports it)."""
+        from lftools.render.access import ChunkCache
+
+        return ChunkCache(self, total_rays, poison=self.poison)
+
     def spans(self, model: str, slab: str) -> list[tuple[int, int, int, int]]:
         """Per chunk of the slab: its rectangle of st samples, first and end s, first and end t."""
         cm = self.source.models[model]

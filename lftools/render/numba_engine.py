@@ -102,9 +102,7 @@ class FastRenderer:
         # them (lftools.render.access).
         self.cache = None
         if hasattr(fields, "spans"):
-            from lftools.render.access import ChunkCache
-
-            self.cache = ChunkCache(fields, total, poison=fields.poison)
+            self.cache = fields.renderer_cache(total)
             self.chan, self.depth = self.cache.chan, self.cache.depth
         else:
             self.chan = np.empty((total, 5), np.uint8)
