@@ -1001,36 +1001,39 @@ def _warm_numba() -> None:
 def memory_probe(container, scene_path, frames, cache_mb=None) -> dict:
     """In this process, as `lftools render` does it: load `container` (a compressed one of
     version 3 chunked, lftools.codec.access), build the numba renderer and render `frames`.
-    Returns the resident memory (MB = 1e6 B, psutil) before loading (every module imported,
+    Returns the resident memory (MB = 1e6 B, /proc/self/statm) before loading (every module imported,
     numba and the kernels loaded: `_warm_numba`), after building the renderer and after the
     frames, the growth over the first, and the load and build seconds."""
-    import psutil
-
     from lftools.fields.load import load_light_fields
     from lftools.render.reference import RenderOptions, make_renderer
     from lftools.scene.model import read_scene
 
     scene = read_scene(scene_path, check_meshes=False)
-    proc = psutil.Process()
-    rss_start = proc.memory_info().rss
+    rss_start = _rss()
     _warm_numba()
-    rss0 = proc.memory_info().rss
+    rss0 = _rss()
     t = time.perf_counter()
     fields = load_light_fields(container, chunked=True, cache_mb=cache_mb)
     load_s = time.perf_counter() - t
     t = time.perf_counter()
     r = make_renderer(fields, scene.object_models, scene.ambient, RenderOptions(), engine="numba")
     build_s = time.perf_counter() - t
-    rss1 = proc.memory_info().rss
+    rss1 = _rss()
     for i in frames:
         r.render(scene.frames[i])
-    rss2 = proc.memory_info().rss
+    rss2 = _rss()
     cache = getattr(r, "cache", None)
     return {"container": str(container), "load_s": load_s, "build_s": build_s, "rss_start_mb": rss_start / 1e6,
             "rss_base_mb": rss0 / 1e6,
             "rss_built_mb": rss1 / 1e6, "rss_frames_mb": rss2 / 1e6, "growth_mb": (rss2 - rss0) / 1e6,
             "cache_resident_mb": cache.stats["resident_bytes"] / 1e6 if cache is not None else None,
             "cache_bound_mb": cache.budget / 1e6 if cache is not None else None, "frames": len(list(frames))}
+
+
+def _rss() -> int:
+    """This process's resident memory, bytes (Linux)."""
+    with open("/proc/self/statm") as f:
+        return int(f.read().split()[1]) * os.sysconf("SC_PAGE_SIZE")
 
 
 def memory_point(container, scene_path, frames, cache_mb=None) -> dict:
