@@ -35,13 +35,13 @@ from lftools.fields.container import (FIELDS_FORMAT, FIELDS_VERSION, Fields, Mod
 COMPRESSED_FORMAT = "lftools-compressed"
 COMPRESSED_VERSION = 3
 """The newest version written (3: every slab's index stream in independently decodable
-chunks of s blocks, with a chunk table; 2: no wall-clock seconds in the file, and the
+chunks of st blocks, with a chunk table; 2: no wall-clock seconds in the file, and the
 whole-file checksum header of lftools.containers); read_compressed reads every version from
 1 to it."""
 
 CHUNKED_SINCE = 3
 """The first version whose slabs carry a chunk table (``index_chunks``); an older slab's
-index stream is read as one chunk of all its s blocks."""
+index stream is read as one chunk of all its st blocks."""
 
 CHUNK_BLOCKS = 4
 """st blocks per index chunk, the unit of random access (docs/design.md §6.6): consecutive
