@@ -198,8 +198,14 @@ class CompressedModel:
             return {"raw": raw, "codebook": 0, "tree": 0, "counts": 0, "skip": 0, "index": 0, "side": 0}
         return {"raw": 0, "codebook": len(self.codebook_blob), "tree": len(self.tree_blob), "counts": len(self.counts_blob),
                 "skip": sum(len(s.skip) for s in self.slabs.values()),
-                "index": sum(len(s.index) + 12 * len(s.chunks) for s in self.slabs.values()),
+                "index": sum(len(s.index) + _table_bytes(s) for s in self.slabs.values()),
                 "side": sum(len(s.side_depth) for s in self.slabs.values())}
+
+
+def _table_bytes(cs: CompressedSlab) -> int:
+    """Bytes of the slab's stored chunk table: none before version 3, whose slabs (read or
+    compressed now) state their hit codes; 12 a chunk from it on."""
+    return 0 if cs.hit_codes is None else 12 * len(cs.chunks)
 
 
 @dataclass
