@@ -31,7 +31,7 @@ def index_parts(cm) -> dict:
     model, decoded from its streams."""
     from lftools.codec.container import decode_streams
 
-    return {n: (idx, empty.reshape(cm.slabs[n].grid)) for n, (idx, empty, _) in decode_streams(cm).items()}
+    return {n: (idx, empty.reshape(cm.slabs[n].grid)) for n, (idx, empty, *_) in decode_streams(cm).items()}
 
 
 def recode_indices(cm, indices: str, parts: dict, hits: dict):

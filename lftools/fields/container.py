@@ -51,6 +51,13 @@ this version or later without one is refused."""
 
 DIFFUSE_KINDS = ("ratio", "normal")
 
+
+def hit_code_range(depth: np.ndarray, miss: int) -> tuple:
+    """(lowest, highest) code of the hit rays of a depth code array, () when none hits."""
+    hits = depth[depth != miss]
+    return (int(hits.min()), int(hits.max())) if hits.size else ()
+
+
 @dataclass
 class SlabFields:
     slab: Slab
@@ -77,6 +84,15 @@ class SlabFields:
     def hit(self) -> np.ndarray:
         """(Ns, Nt, Nu, Nv) bool: the ray hits the model."""
         return self.depth != self.depth_miss
+
+    def hit_codes(self) -> tuple:
+        """(lowest, highest) depth code of the hit rays, () when none hits."""
+        return hit_code_range(self.depth, self.depth_miss)
+
+    def has_boundary(self) -> bool:
+        """Whether the slab has boundary codes (a slab not decoded yet may have them without
+        the array: lftools.codec.access)."""
+        return self.boundary is not None
 
     def depth_m(self) -> np.ndarray:
         """Depth in metres, NaN at MISS."""

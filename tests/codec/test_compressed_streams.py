@@ -79,13 +79,18 @@ def test_a_damaged_stream_is_a_one_line_error(both, tmp_path, stream):
     bad = tmp_path / "bad.h5"
     bad.write_bytes(path.read_bytes())
     name = f"models/Ball/slabs/+x/{stream}"
-    with h5py.File(bad, "r+") as f:  # the stream cut by one word, its CRC-32 and the file's checksum made to match
-        cut, attrs = f[name][()][:-4], dict(f[name].attrs)
-        del f[name]
-        ds = f.create_dataset(name, data=cut)
-        ds.attrs.update({**attrs, "crc32": zlib.crc32(cut.tobytes())})
+    with h5py.File(bad, "r+") as f:  # the last chunk's stream cut by one word, its chunk table row,
+        # the CRC-32s and the file's checksum made to match
+        table = np.frombuffer(f["models/Ball/slabs/+x/chunks"][()].tobytes(), "<u4").reshape(-1, 4).copy()
+        table[-1, 1 if stream == "index" else 2] -= 4
+        for key, data in ((name, f[name][()][:-4]), ("models/Ball/slabs/+x/chunks", np.frombuffer(table.tobytes(), np.uint8))):
+            attrs = dict(f[key].attrs)
+            del f[key]
+            ds = f.create_dataset(key, data=data)
+            ds.attrs.update({**attrs, "crc32": zlib.crc32(data.tobytes())})
     seal(bad)
-    with pytest.raises(ContainerError, match=rf"^bad.h5: models/Ball/slabs/\+x/{stream}: {stream} stream: [^\n]*$"):
+    last = len(table) - 1
+    with pytest.raises(ContainerError, match=rf"^bad.h5: models/Ball/slabs/\+x/{stream}: chunk {last}: {stream} stream: [^\n]*$"):
         decode_compressed(bad)
 
 
