@@ -403,7 +403,7 @@ def section_render(ctx: _Context) -> dict:
 
 
 def section_container(ctx: _Context) -> dict:
-    """Random access to the compressed container (docs/design.md §6.6): per chunk size
+    """Random access to the compressed container (docs/design.md §6.7): per chunk size
     (--chunk-sizes, the container re-coded by lftools.experiments.bench.rechunk), the file's
     bytes, its load seconds (open_chunked against read_fields and a whole decode), the
     resident memory of a fresh process rendering the frames (fields against chunked), and the

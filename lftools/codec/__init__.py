@@ -7,7 +7,8 @@
 version 3); `container` compresses models, decodes them, and reads and writes the compressed container
 (`formats/compressed.md`); `compress` resolves every model's codec from the scene file and
 overrides and compresses all models in worker processes; `table` is the paper's Table 1
-accounting.
+accounting; `access` opens a compressed container for random access (its chunks decoded on
+demand, version 4).
 """
 from lftools._exports import lazy_exports
 
@@ -19,4 +20,5 @@ __getattr__, __all__ = lazy_exports(__name__, {
                      "read_compressed", "decode_compressed"], "container"),
     **dict.fromkeys(["resolve_codecs", "scene_codec_settings", "compress_models"], "compress"),
     **dict.fromkeys(["container_table", "paper_table", "format_markdown", "format_csv"], "table"),
+    "open_chunked": "access",
 })

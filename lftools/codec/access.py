@@ -1,4 +1,4 @@
-"""Random access to a compressed container (formats/compressed.md, version 4; docs/design.md §6.6).
+"""Random access to a compressed container (formats/compressed.md, version 4; docs/design.md §6.7).
 
 `open_chunked(path)` reads the container's streams (the coded bytes only: the codebooks stay
 coded until a chunk of their model is decoded) and returns `ChunkedFields`: the `Fields` of
@@ -29,7 +29,7 @@ from lftools.fields.container import Fields, SlabFields, hit_code_range
 
 CACHE_MB = 256.0
 """Default bound of the renderer's decoded chunks, MB (lftools.render.access.ChunkCache):
-more than the chunks one benchmark frame reads (docs/design.md §6.6), so a moving camera
+more than the chunks one benchmark frame reads (docs/design.md §6.7), so a moving camera
 decodes only what comes into view."""
 
 

@@ -50,7 +50,7 @@ CHUNKED_SINCE = 4
 streams are read as one chunk of all its st blocks."""
 
 CHUNK_BLOCKS = 4
-"""st blocks per chunk, the unit of random access (docs/design.md §6.6): consecutive
+"""st blocks per chunk, the unit of random access (docs/design.md §6.7): consecutive
 (s block, t block) pairs in C order, all their uv blocks; a slab uses the largest count up to
 this that divides its t blocks or is a multiple of them (`fit_chunk`)."""
 CHUNK_COLUMNS = ("symbols", "index", "coverage", "boundary")

@@ -965,7 +965,7 @@ def _presets():
 
 
 # ---------------------------------------------------------------------------------------
-# Random access to the compressed container (docs/design.md §6.6)
+# Random access to the compressed container (docs/design.md §6.7)
 
 
 def rechunk(cf, chunk_blocks: int):
@@ -989,6 +989,33 @@ def rechunk(cf, chunk_blocks: int):
         for n, p in streams.items():
             code_boundary_chunks(cm2.slabs[n], p[3], cm.codec.block)
         out.models[name] = cm2
+    return out
+
+
+def chunk_shapes(cf, model: str, sizes) -> list[dict]:
+    """Per chunk size in `sizes` (st blocks): model `model` of the CompressedFields `cf`
+    re-chunked (`rechunk`), its stored bytes per stream and the seconds of decoding each of its
+    chunks to codes (lftools.codec.container.decode_chunk_codes): median per chunk and per
+    1000 rays (docs/design.md §6.7)."""
+    from lftools.codec.container import check_slab, chunk_decoders, decode_chunk_codes, slab_skip
+
+    one = replace(cf, models={model: cf.models[model]})
+    out = []
+    for cb in sizes:
+        cm = rechunk(one, cb).models[model]
+        size = {k: sum(len(getattr(cs, k)) for cs in cm.slabs.values()) for k in ("index", "coverage", "boundary")}
+        size["table"] = sum(4 * cs.chunks.size for cs in cm.slabs.values())
+        dec, times, rays = chunk_decoders(cm), [], []
+        for n, cs in cm.slabs.items():
+            check_slab(cm, n)
+            skip = slab_skip(cm, n) if dec[1] is None else None
+            for c in range(len(cs.chunks)):
+                t = time.perf_counter()
+                ch = decode_chunk_codes(cm, n, c, dec, skip)
+                times.append(time.perf_counter() - t)
+                rays.append((ch.span[1] - ch.span[0]) * (ch.span[3] - ch.span[2]) * int(np.prod(cs.fields.slab.shape[2:])))
+        out.append({"model": model, "chunk_blocks": int(cb), "chunks": len(times), "bytes": size,
+                    "chunk_ms_median": 1e3 * float(np.median(times)), "us_per_kray": 1e9 * float(np.sum(times) / np.sum(rays))})
     return out
 
 

@@ -6,7 +6,8 @@ the shading math that every renderer and the bake call is written once;
 `make_renderer`, which picks an engine by name through `lftools.registry`;
 `numba_engine` renders the same pixels with numba; `truth` renders the posed meshes with
 open3d ray casting; `result` is what every renderer returns; `frames` reads and writes
-frames (EXR, PNG, contact sheets; `formats/frames.md`).
+frames (EXR, PNG, contact sheets; `formats/frames.md`); `access` fills the numba engine's
+arrays from a chunked compressed container, the chunks each frame reads (`ChunkCache`).
 """
 from lftools._exports import lazy_exports
 

@@ -1,5 +1,5 @@
 """The numba renderer's arrays filled from a chunked compressed container on demand
-(docs/design.md §6.6; lftools.codec.access).
+(docs/design.md §6.7; lftools.codec.access).
 
 The renderer's per-ray arrays (`FastRenderer.chan`, `.depth`: 7 bytes a ray, and `.bnd`, one
 byte a ray of the slabs whose boundary codes it uses) are anonymous memory maps: a page is resident only once a chunk is written into it. Before each frame,

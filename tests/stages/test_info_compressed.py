@@ -30,7 +30,7 @@ def info_json(path, capsys) -> dict:
 def test_info_on_a_vq_container(capsys):
     path = BAD / "ok_compressed.h5"
     d = info_json(path, capsys)
-    assert d["format"] == "lftools-compressed" and d["version"] <= COMPRESSED_VERSION and d["scene"] == "bad-corpus"
+    assert d["format"] == "lftools-compressed" and d["version"] == COMPRESSED_VERSION and d["scene"] == "bad-corpus"
     (m,) = d["models"]
     with h5py.File(path) as f:
         assert d["version"] == int(f.attrs["version"])
@@ -50,7 +50,7 @@ def test_info_on_a_vq_container(capsys):
     assert d["total"]["raw_mb"] == m["raw_mb"] and d["total"]["total_coded_mb"] == m["total_coded_mb"]
     assert main(["info", str(path)]) == 0
     text = capsys.readouterr().out
-    assert text.startswith(f"{path}: lftools-compressed v2, scene 'bad-corpus'")  # the corpus file is version 2
+    assert text.startswith(f"{path}: lftools-compressed v{COMPRESSED_VERSION}, scene 'bad-corpus'")
     row = next(line for line in text.splitlines() if line.startswith("ball "))
     assert row.split()[:6] == ["ball", "vq", "1", "4x4", "2x2", str(k)]
 
