@@ -25,25 +25,49 @@ from lftools import __version__
 from lftools.containers import brief as brief_error
 from lftools.codec.blocks import (DEPTH_TOP, MISS_THRESHOLD, BlockSpec, block_axes, block_spec, channel_weights, empty_vector,
                      enforce_coverage, from_blocks, slab_to_blocks)
-from lftools.codec.entropy import (BYTE_CODERS, CODERS, entropy_bits, get_coder, pack_array, pack_counts, symbol_counts,
-                                   unpack_array, unpack_counts, zstd_compress, zstd_decompress)
+from lftools.codec.entropy import (BYTE_CODERS, CODERS, array_header, entropy_bits, get_coder, pack_array, pack_counts,
+                                   symbol_counts, unpack_array, unpack_counts, zstd_compress, zstd_decompress)
 from lftools.containers import READ_ERRORS, check_allocation, open_container, read_container, writing  # noqa: F401 - open_container: public name
 from lftools.codec.context import COVERAGE_TABLES, INDEX_TABLES
 from lftools.errors import ContainerError
-from lftools.fields.container import (FIELDS_FORMAT, FIELDS_VERSION, Fields, ModelFields, SlabFields, read_model_meta,
-                                      read_slab_arrays, read_slab_meta, write_model_meta, write_slab_meta)
+from lftools.fields.container import (FIELDS_FORMAT, FIELDS_VERSION, Fields, ModelFields, SlabFields, hit_code_range,
+                                      read_model_meta, read_slab_arrays, read_slab_meta, write_model_meta, write_slab_meta)
 
 COMPRESSED_FORMAT = "lftools-compressed"
 COMPRESSED_VERSION = 4
 """The newest version written (2: no wall-clock seconds in the file, and the whole-file
 checksum header of lftools.containers; 3: each slab's boundary codes, when the fields have
 them, in a lossless stream; 4: optional lossless coverage streams and context-coded index
-streams, lftools.codec.context); read_compressed reads every version from 1 to it."""
+streams, lftools.codec.context, and every `vq` slab's streams in independently decodable
+chunks of st blocks, with a chunk table); read_compressed reads every version from 1 to it."""
 
 BOUNDARY_SINCE = 3
 """The first version whose slabs may carry a `boundary` stream."""
 STREAMS_SINCE = 4
 """The first version whose codecs may name `coverage` `stream` or `indices` `context`."""
+CHUNKED_SINCE = 4
+"""The first version whose `vq` slabs carry a chunk table (`chunks`); an older slab's
+streams are read as one chunk of all its st blocks."""
+
+CHUNK_BLOCKS = 64
+"""st blocks per chunk, the unit of random access (docs/design.md §6.7): consecutive
+(s block, t block) pairs in C order, all their uv blocks; a slab uses the largest count up to
+this that divides its t blocks or is a multiple of them (`fit_chunk`)."""
+CHUNK_COLUMNS = ("symbols", "index", "coverage")
+"""Columns of a slab's chunk table: per chunk, its coded blocks and the bytes of its part of
+each stream (0 for a stream the slab does not have). The boundary codes are one zstd frame a
+slab (docs/design.md §6.7: zstd loses 29-37% on chunks of them)."""
+
+
+def fit_chunk(chunk_blocks: int, grid: tuple) -> int:
+    """The st blocks per chunk a slab of block `grid` (s, t, u, v) uses for a requested
+    `chunk_blocks`: a divisor of its t blocks (a chunk inside one s block row) or a multiple
+    of them (whole rows: a range of s blocks), at most all its st blocks (0: all of them)."""
+    gs, gt = int(grid[0]), int(grid[1])
+    cb = gs * gt if int(chunk_blocks) == 0 else max(1, min(int(chunk_blocks), gs * gt))
+    if cb >= gt:
+        return cb // gt * gt
+    return max(d for d in range(1, cb + 1) if gt % d == 0)
 
 COVERAGES = ("vq", "stream")
 """Codec.coverage values (version 4; older files are 'vq')."""
@@ -93,6 +117,9 @@ class Codec:
     """Bits of a `vq` model's boundary codes stored (1 … 8; 0 = as the fields have them; a
     raw model stores them exactly). Fewer bits requantize the distance
     (lftools.fields.boundary.requantize_boundary); the hit flags, the codes' top bit, stay exact."""
+    chunk_blocks: int = CHUNK_BLOCKS
+    """st blocks per chunk of a `vq` model's streams, the unit of random access (`fit_chunk`;
+    0: one chunk of all a slab's st blocks, docs/design.md §6.7)."""
 
     def __post_init__(self):
         object.__setattr__(self, "block", block_spec(self.block))
@@ -107,17 +134,20 @@ class Codec:
             raise ValueError(f"indices 'context' are ANS-coded; coder {self.coder!r} does not apply")
         if not 0 <= int(self.boundary_bits) <= 8:
             raise ValueError(f"boundary_bits must be 0 (as the fields) or 1 … 8, got {self.boundary_bits!r}")
+        if int(self.chunk_blocks) < 0:
+            raise ValueError(f"chunk_blocks must be >= 0 (0: one chunk per slab), got {self.chunk_blocks!r}")
 
     def to_dict(self) -> dict:
         return {"block": self.block.to_dict(), "codewords": int(self.codewords), "quantizer": self.quantizer,
                 "params": dict(self.params), "weights": dict(self.weights), "search": self.search,
                 "coder": self.coder, "codebook_coder": self.codebook_coder, "seed": int(self.seed), "depth_top": DEPTH_TOP, "miss_threshold": MISS_THRESHOLD,
-                "coverage": self.coverage, "indices": self.indices, "boundary_bits": int(self.boundary_bits)}
+                "coverage": self.coverage, "indices": self.indices, "boundary_bits": int(self.boundary_bits),
+                "chunk_blocks": int(self.chunk_blocks)}
 
     @classmethod
     def from_dict(cls, d: dict) -> "Codec":
         keys = ("block", "codewords", "quantizer", "params", "weights", "search", "coder", "codebook_coder", "seed",
-                "coverage", "indices", "boundary_bits")
+                "coverage", "indices", "boundary_bits", "chunk_blocks")
         return cls(**{k: d[k] for k in keys if k in d})
 
 
@@ -133,12 +163,45 @@ class CompressedSlab:
     index: bytes = b""
     side_depth: bytes = b""
     boundary: bytes = b""
-    """The slab's boundary codes (fields.boundary), zstd; b"" when it has none."""
-    coverage: bytes = b""  # the lossless coverage stream (codec coverage 'stream'; replaces skip)
+    """The slab's boundary codes (fields.boundary), one zstd frame; b"" when it has none."""
+    coverage: bytes = b""  # the lossless coverage streams (codec coverage 'stream'; replaces skip), one per chunk
+    chunk_blocks: int = 0
+    """st blocks per chunk (`fit_chunk`; the last chunk may have fewer)."""
+    chunks: np.ndarray | None = None
+    """(chunks, 3) int64, CHUNK_COLUMNS: coded blocks, bytes of its index and coverage streams."""
+    hit_codes: tuple | None = None
+    """(lowest, highest) depth code of the decoded hit rays, () when none hits, None when
+    not known (before version 4): what a renderer needs of a slab's depth before any chunk
+    of it is decoded (lftools.render.reference.is_flat)."""
 
     @property
     def coded(self) -> int:
         return self.blocks - self.empty
+
+    def chunk_span(self, c: int, bs: int, bt: int) -> tuple[int, int, int, int, int, int]:
+        """Chunk c's rectangle of st samples, first and end s, first and end t, then its first
+        and end block (block order), for st blocks of bs × bt samples."""
+        gs, gt = int(self.grid[0]), int(self.grid[1])
+        ns, nt = (int(x) for x in self.fields.slab.shape[:2])
+        uv = self.blocks // (gs * gt)  # blocks per st block
+        k0 = c * self.chunk_blocks
+        k1 = min(gs * gt, k0 + self.chunk_blocks)
+        sb0, tb0 = divmod(k0, gt)
+        sb1, tb1 = (k1 - 1) // gt + 1, (k1 - 1) % gt + 1
+        if sb1 > sb0 + 1:  # whole rows
+            tb0, tb1 = 0, gt
+        return sb0 * bs, min(ns, sb1 * bs), tb0 * bt, min(nt, tb1 * bt), k0 * uv, k1 * uv
+
+    def chunk_spans(self, bs: int, bt: int) -> list[tuple[int, int, int, int, int, int]]:
+        """`chunk_span` of every chunk."""
+        n = -(-int(self.grid[0]) * int(self.grid[1]) // self.chunk_blocks)
+        return [self.chunk_span(c, bs, bt) for c in range(n)]
+
+    def part(self, c: int, stream: str) -> bytes:
+        """Chunk c's part of `stream` ('index' or 'coverage')."""
+        col = CHUNK_COLUMNS.index(stream)
+        start = int(self.chunks[:c, col].sum())
+        return getattr(self, stream)[start:start + int(self.chunks[c, col])]
 
 
 @dataclass
@@ -156,7 +219,7 @@ class CompressedModel:
 
     @property
     def raw(self) -> bool:
-        return self.codebook is None
+        return self.codebook is None and not self.codebook_blob
 
     @property
     def dim(self) -> int:
@@ -164,7 +227,16 @@ class CompressedModel:
 
     @property
     def codewords(self) -> int:
-        return 0 if self.codebook is None else len(self.codebook)
+        if self.codebook is None:
+            return array_header(self.codebook_blob)[0] if self.codebook_blob else 0
+        return len(self.codebook)
+
+    def vectors(self) -> np.ndarray:
+        """The (K, dim) uint8 codebook, decoded from its blob on first use (a container read
+        with ``codebooks=False`` defers it to the first chunk decoded)."""
+        if self.codebook is None:
+            self.codebook = unpack_array(self.codebook_blob, self.codec.codebook_coder, shape=(self.codewords, self.dim))
+        return self.codebook
 
     def stored_bytes(self) -> dict:
         """Bytes stored per part (what the table reports as coded sizes); "skip" is the
@@ -174,8 +246,15 @@ class CompressedModel:
             raw = sum(sf.fields.ambient.nbytes + sf.fields.diffuse.nbytes + sf.fields.depth.nbytes for sf in self.slabs.values())
             return {"raw": raw, "codebook": 0, "tree": 0, "counts": 0, "skip": 0, "index": 0, "side": 0, "boundary": boundary}
         return {"raw": 0, "codebook": len(self.codebook_blob), "tree": len(self.tree_blob), "counts": len(self.counts_blob),
-                "skip": sum(len(s.skip) + len(s.coverage) for s in self.slabs.values()) + len(self.coverage_blob), "index": sum(len(s.index) for s in self.slabs.values()),
+                "skip": sum(len(s.skip) + len(s.coverage) for s in self.slabs.values()) + len(self.coverage_blob),
+                "index": sum(len(s.index) + _table_bytes(s) for s in self.slabs.values()),
                 "side": sum(len(s.side_depth) for s in self.slabs.values()), "boundary": boundary}
+
+
+def _table_bytes(cs: CompressedSlab) -> int:
+    """Bytes of the slab's stored chunk table: none before version 4, whose slabs (read or
+    compressed now) state their hit codes; 16 a chunk from it on."""
+    return 0 if cs.hit_codes is None or cs.chunks is None else 4 * cs.chunks.size
 
 
 @dataclass
@@ -246,7 +325,7 @@ def compress_model(mf: ModelFields, codec: Codec = Codec(), *, progress=None, fi
     slabs, parts, pos = {}, {}, 0
     for n, b in blocks.items():
         m = int((~b.empty).sum())
-        slabs[n] = coded_slab(mf.slabs[n], b.grid, b.empty, b.side_depth)
+        slabs[n] = coded_slab(mf.slabs[n], b.grid, b.empty, b.side_depth, codec.chunk_blocks)
         parts[n] = (idx[pos:pos + m], b.empty.reshape(b.grid))
         pos += m
     cm = CompressedModel(_meta(mf), codec, slabs, codebook, pack_array(codebook, codec.codebook_coder, groups=spec.channels(kind)),
@@ -257,6 +336,8 @@ def compress_model(mf: ModelFields, codec: Codec = Codec(), *, progress=None, fi
     t0 = time.perf_counter()
     dec = decode_model(cm)
     decode_s = time.perf_counter() - t0
+    for n, sf in dec.slabs.items():
+        slabs[n].hit_codes = sf.hit_codes()
     cm.stats = {"train_s": train_s, "encode_s": encode_s, "decode_s": decode_s, "vectors": int(sum(len(b.empty) for b in blocks.values())),
                 "empty_blocks": int(sum(b.empty.sum() for b in blocks.values())), "coded_vectors": int(len(X)),
                 "codewords_trained": int(vq.n_codewords_), "entropy_bits": entropy_bits(symbol_counts(idx, len(codebook))),
@@ -280,11 +361,13 @@ def with_boundary_bits(mf: ModelFields, bits: int) -> ModelFields:
     return replace(mf, slabs=slabs)
 
 
-def coded_slab(sf: SlabFields, grid, empty: np.ndarray, side_depth=None) -> CompressedSlab:
+def coded_slab(sf: SlabFields, grid, empty: np.ndarray, side_depth=None, chunk_blocks: int = CHUNK_BLOCKS) -> CompressedSlab:
     """A VQ slab as stored, but for its coverage and index streams (`code_streams` codes
-    them): block grid, the counts of its `empty` (blocks,) bool, the boundary codes of `sf`
-    and, with depth beside the vector, `side_depth` (the slab's depth codes)."""
-    cs = CompressedSlab(_shell(sf), tuple(grid), len(empty), int(empty.sum()), boundary=boundary_blob(sf))
+    them): block grid, the counts of its `empty` (blocks,) bool, its chunking (`fit_chunk` of
+    `chunk_blocks`), the boundary codes of `sf` and, with depth beside the vector,
+    `side_depth` (the slab's depth codes)."""
+    cs = CompressedSlab(_shell(sf), tuple(grid), len(empty), int(empty.sum()), boundary=boundary_blob(sf),
+                        chunk_blocks=fit_chunk(chunk_blocks, grid))
     if side_depth is not None:
         cs.side_depth = zstd_compress(np.ascontiguousarray(side_depth).tobytes())
     return cs
@@ -295,38 +378,62 @@ def boundary_blob(sf: SlabFields) -> bytes:
     return b"" if sf.boundary is None else zstd_compress(np.ascontiguousarray(sf.boundary, np.uint8).tobytes())
 
 
+def chunk_parts(cs: CompressedSlab, spec: BlockSpec, idx: np.ndarray, empty: np.ndarray) -> list:
+    """The slab's chunks as (st samples (s0, s1, t0, t1), block rectangle (sb0, sb1, tb0, tb1),
+    indices of the chunk's non-empty blocks, its empty (grid) bool): idx the slab's indices in
+    block order, empty its (grid) bool. A chunk's blocks are consecutive in block order."""
+    bs, bt = spec.shape[2:]
+    out, pos = [], 0
+    for s0, s1, t0, t1, _, _ in cs.chunk_spans(bs, bt):
+        sb, tb = (s0 // bs, -(-s1 // bs)), (t0 // bt, -(-t1 // bt))
+        e = empty[sb[0]:sb[1], tb[0]:tb[1]]
+        m = int((~e).sum())
+        out.append(((s0, s1, t0, t1), (*sb, *tb), idx[pos:pos + m], e))
+        pos += m
+    return out
+
+
 def code_streams(cm: CompressedModel, parts: dict, hits: dict) -> None:
     """Entropy-code a `vq` model's streams into `cm` (its slabs' skip or coverage and index
-    streams, its index and coverage models), as its codec says. parts: slab → (indices of
-    the non-empty blocks in block order, empty (grid) bool); hits: slab → (Ns, Nt, Nu, Nv)
-    bool hit mask (read with coverage 'stream')."""
+    streams, one independent stream per chunk, their chunk tables, its index and coverage
+    models), as its codec says. parts: slab → (indices of the non-empty blocks in block
+    order, empty (grid) bool); hits: slab → (Ns, Nt, Nu, Nv) bool hit mask (read with
+    coverage 'stream')."""
     from lftools.codec import context
 
     K, codec = cm.codewords, cm.codec
+    chunks = {n: chunk_parts(cm.slabs[n], codec.block, np.asarray(idx, np.int64), empty) for n, (idx, empty) in parts.items()}
+    covs = {n: [b""] * len(ch) for n, ch in chunks.items()}
     if codec.coverage == "stream":
         cov = context.ContextModel.empty(np.array([0, 0]))
         block = block_axes(codec.block.shape)
-        for n in parts:
-            context.coverage_counts(hits[n], block, cov)
+        for n, ch in chunks.items():
+            for (s0, s1, t0, t1), *_ in ch:
+                context.coverage_counts(hits[n][s0:s1, t0:t1], block, cov)
         cm.coverage_blob = cov.pack(context.COVERAGE_TABLES)
-        for n in parts:
-            cm.slabs[n].coverage = context.encode_coverage_stream(hits[n], block, cov)
+        for n, ch in chunks.items():
+            covs[n] = [context.encode_coverage_stream(hits[n][s0:s1, t0:t1], block, cov) for (s0, s1, t0, t1), *_ in ch]
     else:
         for n, (_, empty) in parts.items():
             cm.slabs[n].skip = zstd_compress(np.packbits(empty.reshape(-1)).tobytes())
     if codec.indices == "context":
         model = context.ContextModel.empty(index_groups(cm))
-        for idx, empty in parts.values():
-            context.index_counts(idx, empty, model)
+        for ch in chunks.values():
+            for _, _, idx, empty in ch:
+                context.index_counts(idx, empty, model)
         cm.counts_blob = model.pack(context.INDEX_TABLES)
-        for n, (idx, empty) in parts.items():
-            cm.slabs[n].index = context.encode_index_stream(idx, empty, model)
+        encode = lambda idx, empty: context.encode_index_stream(idx, empty, model)  # noqa: E731
     else:
         counts = symbol_counts(np.concatenate([p[0] for p in parts.values()]) if parts else np.zeros(0, np.int64), K)
         coder = get_coder(codec.coder)
         cm.counts_blob = pack_counts(counts)
-        for n, (idx, _) in parts.items():
-            cm.slabs[n].index = coder.encode(idx, counts)
+        encode = lambda idx, empty: coder.encode(idx, counts)  # noqa: E731
+    for n, ch in chunks.items():
+        cs = cm.slabs[n]
+        streams = [encode(idx, empty) for _, _, idx, empty in ch]
+        cs.index, cs.coverage = b"".join(streams), b"".join(covs[n])
+        cs.chunks = np.array([[len(p[2]), len(x), len(y)] for p, x, y in zip(ch, streams, covs[n])],
+                             np.int64).reshape(-1, len(CHUNK_COLUMNS))
 
 
 def index_groups(cm: CompressedModel) -> np.ndarray:
@@ -382,57 +489,176 @@ def _stream(where: str, decode, *args):
         raise DecodeError(f"{where}: {e}") from None
 
 
+def check_slab(cm: CompressedModel, n: str) -> None:
+    """A `vq` slab's counts against its shape and block, and its chunk table against its
+    streams (DecodeError naming the slab)."""
+    cs, where = cm.slabs[n], f"slabs/{n}"
+    grid = block_grid(cs.fields.slab.shape, cm.codec.block)
+    if tuple(cs.grid) != grid or cs.blocks != int(np.prod(grid)) or not 0 <= cs.empty <= cs.blocks:
+        raise DecodeError(f"{where}: grid {tuple(cs.grid)}, {cs.blocks} blocks, {cs.empty} empty; the slab's "
+                          f"shape and the block make grid {grid}, {int(np.prod(grid))} blocks")
+    want = -(-grid[0] * grid[1] // max(cs.chunk_blocks, 1))
+    t = cs.chunks
+    if cs.chunk_blocks != fit_chunk(cs.chunk_blocks, grid) or t is None or t.shape != (want, len(CHUNK_COLUMNS)):
+        raise DecodeError(f"{where}/chunks: {0 if t is None else len(t)} chunks of {cs.chunk_blocks} st blocks, "
+                          f"the grid's {grid[0] * grid[1]} st blocks make {want}")
+    sizes = (cs.coded, len(cs.index), len(cs.coverage))
+    if tuple(int(x) for x in t.sum(axis=0)) != sizes:
+        raise DecodeError(f"{where}/chunks: sums {tuple(int(x) for x in t.sum(axis=0))} of {', '.join(CHUNK_COLUMNS)}; "
+                          f"the slab's blocks and streams make {sizes}")
+
+
+def slab_skip(cm: CompressedModel, n: str) -> np.ndarray:
+    """(blocks,) bool: the empty blocks of a `vq` slab's skip map (coverage 'vq'), checked
+    against its block and empty-block counts."""
+    cs, where = cm.slabs[n], f"slabs/{n}/skip"
+    bits = np.unpackbits(np.frombuffer(_stream(where, zstd_decompress, cs.skip, (cs.blocks + 7) // 8), np.uint8))
+    if bits[cs.blocks:].any():
+        raise DecodeError(f"{where}: bits set past its {cs.blocks} blocks")
+    if int(bits.sum()) != cs.empty:
+        raise DecodeError(f"{where}: {int(bits.sum())} empty blocks, the slab says {cs.empty}")
+    return bits[:cs.blocks].astype(bool)
+
+
+@dataclass
+class ChunkCodes:
+    """A chunk of a `vq` slab decoded to codes (`decode_chunk_codes`): its rays are the slab's
+    [s0:s1, t0:t1] (`span`, CompressedSlab.chunk_span), its blocks b0 … b1 − 1."""
+
+    span: tuple
+    """(s0, s1, t0, t1, b0, b1)."""
+    empty: np.ndarray
+    """(b1 − b0,) bool: the all-MISS blocks."""
+    idx: np.ndarray
+    """The codeword indices of the other blocks, in block order."""
+    hit: np.ndarray | None
+    """(s1 − s0, t1 − t0, Nu, Nv) bool from the coverage stream (coverage 'stream'), else None."""
+
+
+def chunk_decoders(cm: CompressedModel):
+    """(index decoder, coverage decoder or None, symbol counts to check or None) of a `vq`
+    model (`_index_decoder`, `_coverage_decoder`), its models unpacked once."""
+    index_stream, seen = _index_decoder(cm, sum(cs.coded for cs in cm.slabs.values()))
+    return index_stream, _coverage_decoder(cm), seen
+
+
+def decode_chunk_codes(cm: CompressedModel, n: str, c: int, decoders, skip: np.ndarray | None) -> ChunkCodes:
+    """Chunk c of `vq` slab n decoded to codes: decoders from `chunk_decoders`, skip from
+    `slab_skip` (None with coverage 'stream'). Checks its coded blocks against the chunk
+    table, every stream part consumed exactly, every index below K (DecodeError naming the
+    stream and the chunk)."""
+    index_stream, coverage_stream, _ = decoders
+    cs, spec = cm.slabs[n], cm.codec.block
+    sf, where = cs.fields, f"slabs/{n}"
+    span = cs.chunk_span(c, *spec.shape[2:])
+    s0, s1, t0, t1, b0, b1 = span
+    shape = (s1 - s0, t1 - t0, *sf.slab.shape[2:])
+    hit = None
+    if coverage_stream is None:
+        empty = skip[b0:b1]
+    else:
+        hit, empty = _stream(f"{where}/coverage: chunk {c}", coverage_stream, cs.part(c, "coverage"), shape)
+    sym = int(cs.chunks[c, 0])
+    if int((~empty).sum()) != sym:
+        raise DecodeError(f"{where}/{'skip' if hit is None else 'coverage'}: chunk {c}: {int((~empty).sum())} coded blocks, "
+                          f"the chunk table says {sym}")
+    grid = block_grid(shape, spec)
+    idx = _stream(f"{where}/index: chunk {c}", index_stream, cs.part(c, "index"), empty.reshape(grid))
+    if len(idx) and (idx.min() < 0 or idx.max() >= cm.codewords):
+        raise DecodeError(f"{where}/index: chunk {c}: index {idx.max()} outside the codebook ({cm.codewords})")
+    return ChunkCodes(span, empty, idx, hit)
+
+
+def slab_boundary(cm: CompressedModel, n: str) -> np.ndarray | None:
+    """The stored boundary codes (Ns, Nt, Nu, Nv) uint8 of `vq` slab n (before
+    `agree_with_depth`), None without: its zstd frame decoded to exactly the slab's rays
+    (size checked first), every code below 2^bits (DecodeError naming the stream)."""
+    cs = cm.slabs[n]
+    if not cs.boundary:
+        return None
+    sf, where = cs.fields, f"slabs/{n}/boundary"
+    _stream(where, check_allocation, sf.slab.rays, "boundary codes")
+    codes = np.frombuffer(_stream(where, zstd_decompress, cs.boundary, sf.slab.rays), np.uint8).reshape(sf.slab.shape)
+    if int(codes.max(initial=0)) >= 1 << sf.boundary_bits:
+        raise DecodeError(f"{where}: code {int(codes.max())} beyond the {(1 << sf.boundary_bits) - 1} of "
+                          f"{sf.boundary_bits}-bit codes")
+    return codes
+
+
+def _assemble(shape: tuple, parts: list, key: str) -> np.ndarray | None:
+    """The slab's (shape) array of ChunkCodes field `key` from its chunks (None when they have none)."""
+    first = getattr(parts[0], key)
+    if first is None or len(parts) == 1:
+        return first
+    out = np.empty(shape, first.dtype)
+    for p in parts:
+        s0, s1, t0, t1 = p.span[:4]
+        out[s0:s1, t0:t1] = getattr(p, key)
+    return out
+
+
 def decode_streams(cm: CompressedModel) -> dict:
     """slab → (indices of its non-empty blocks in block order, empty (blocks,) bool, hit mask
-    (Ns, Nt, Nu, Nv) bool or None) of a `vq` model: its skip or coverage and index streams
-    decoded, every size checked (a slab's grid, block and empty-block counts against its
-    shape, the symbols of the index streams against the index model, which must be their own
-    symbol counts, every stream consumed exactly); a mismatch raises DecodeError."""
+    (Ns, Nt, Nu, Nv) bool or None) of a `vq` model: its streams decoded chunk by chunk (`decode_chunk_codes`), every size checked
+    (a slab's grid, block and empty-block counts against its shape, its chunk table against
+    its streams, the symbols of the index streams against the index model, which must be
+    their own symbol counts, every stream consumed exactly); a mismatch raises DecodeError."""
     K = cm.codewords
-    index_stream, seen = _index_decoder(cm, sum(cs.coded for cs in cm.slabs.values()))
-    coverage_stream = _coverage_decoder(cm)
+    decoders = chunk_decoders(cm)
+    seen = decoders[2]
     out = {}
     for n, cs in cm.slabs.items():
-        sf, where = cs.fields, f"slabs/{n}"
-        grid = block_grid(sf.slab.shape, cm.codec.block)
-        if tuple(cs.grid) != grid or cs.blocks != int(np.prod(grid)) or not 0 <= cs.empty <= cs.blocks:
-            raise DecodeError(f"{where}: grid {tuple(cs.grid)}, {cs.blocks} blocks, {cs.empty} empty; the slab's "
-                             f"shape and the block make grid {grid}, {int(np.prod(grid))} blocks")
-        hit = None
-        if coverage_stream is None:
-            bits = np.unpackbits(np.frombuffer(_stream(f"{where}/skip", zstd_decompress, cs.skip, (cs.blocks + 7) // 8), np.uint8))
-            if bits[cs.blocks:].any():
-                raise DecodeError(f"{where}/skip: bits set past its {cs.blocks} blocks")
-            empty = bits[:cs.blocks].astype(bool)
-        else:
-            hit, empty = _stream(f"{where}/coverage", coverage_stream, cs.coverage, sf.slab.shape)
+        check_slab(cm, n)
+        skip = slab_skip(cm, n) if decoders[1] is None else None
+        parts = [decode_chunk_codes(cm, n, c, decoders, skip) for c in range(len(cs.chunks))]
+        idx = np.concatenate([p.idx for p in parts]).astype(np.int64)
+        empty = np.concatenate([p.empty for p in parts])
         if int(empty.sum()) != cs.empty:
-            raise DecodeError(f"{where}/{'skip' if hit is None else 'coverage'}: {int(empty.sum())} empty blocks, "
+            raise DecodeError(f"slabs/{n}/{'skip' if skip is not None else 'coverage'}: {int(empty.sum())} empty blocks, "
                               f"the slab says {cs.empty}")
-        idx = _stream(f"{where}/index", index_stream, cs.index, empty.reshape(grid))
-        if len(idx) and (idx.min() < 0 or idx.max() >= K):
-            raise DecodeError(f"{where}/index: index {idx.max()} outside the codebook ({K})")
         if seen is not None:
             seen += np.bincount(idx, minlength=K)
-        out[n] = (idx, empty, hit)
+        shape = cs.fields.slab.shape
+        out[n] = (idx, empty, _assemble(shape, parts, "hit"))
     if seen is not None and (seen != _stream("index_model", unpack_counts, cm.counts_blob, K)).any():
         raise DecodeError("index_model: the frequency table is not the symbol counts of the index streams")
     return out
+
+
+def slab_side_depth(cm: CompressedModel, n: str) -> np.ndarray | None:
+    """The slab's lossless depth codes (Ns, Nt, Nu, Nv) with block depth 'side', else None."""
+    if cm.codec.block.depth != "side":
+        return None
+    cs = cm.slabs[n]
+    sf, where = cs.fields, f"slabs/{n}/side_depth"
+    item = 1 if sf.depth_bits <= 8 else 2
+    raw = _stream(where, zstd_decompress, cs.side_depth, sf.slab.rays * item)
+    side = np.frombuffer(raw, "<u1" if item == 1 else "<u2").reshape(sf.slab.shape).astype(np.uint8 if item == 1 else np.uint16)
+    if int(side.max(initial=0)) > sf.depth_miss:
+        raise DecodeError(f"{where}: depth code {int(side.max())} beyond the miss code {sf.depth_miss}")
+    return side
+
+
+def check_hit_codes(cs: CompressedSlab, n: str, what: str, got: tuple) -> None:
+    """Decoded hit depth codes (lowest, highest; () for none) of the slab or one of its chunks
+    (`what`) within the slab's stated ``hit_codes`` (unknown before version 4: not checked)."""
+    if cs.hit_codes is not None and got and (not cs.hit_codes or got[0] < cs.hit_codes[0] or got[1] > cs.hit_codes[1]):
+        raise DecodeError(f"slabs/{n}: {what}hit depth codes {got[0]}..{got[1]} outside the slab's hit_codes {cs.hit_codes}")
 
 
 def decode_model(cm: CompressedModel) -> ModelFields:
     """The model's (quantised) fields, as lftools.fields.container.ModelFields.
 
     Every size is checked before it is used (`decode_streams`; the decoded arrays against
-    lftools.containers.check_allocation). A mismatch raises DecodeError naming the stream
-    (``slabs/+z/index: ...``)."""
+    lftools.containers.check_allocation); the decoded hit depth codes must be the slab's
+    ``hit_codes``. A mismatch raises DecodeError naming the stream (``slabs/+z/index: ...``)."""
     mf = replace(cm.meta, slabs={})
     if cm.raw:
         for n, cs in cm.slabs.items():
             mf.slabs[n] = cs.fields
         return mf
     spec, kind = cm.codec.block, cm.meta.diffuse_kind
-    K, dim = cm.codebook.shape
+    K, dim = cm.vectors().shape
     if dim != spec.dim(kind):
         raise DecodeError(f"codebook: vectors of {dim} bytes, the codec's block makes {spec.dim(kind)}")
     for n, cs in cm.slabs.items():
@@ -440,23 +666,19 @@ def decode_model(cm: CompressedModel) -> ModelFields:
         _stream(f"slabs/{n}", check_allocation, cs.fields.slab.rays * 3, "decoded ambient")
     for n, (idx, empty, hit) in decode_streams(cm).items():
         cs = cm.slabs[n]
-        sf, where = cs.fields, f"slabs/{n}"
-        item = 1 if sf.depth_bits <= 8 else 2
+        sf = cs.fields
         vec = np.empty((cs.blocks, dim), np.uint8)
         vec[empty] = empty_vector(spec, kind)
         vec[~empty] = cm.codebook[idx]
-        side = None
-        if spec.depth == "side":
-            raw = _stream(f"{where}/side_depth", zstd_decompress, cs.side_depth, sf.slab.rays * item)
-            side = np.frombuffer(raw, "<u1" if item == 1 else "<u2").reshape(sf.slab.shape).astype(
-                np.uint8 if item == 1 else np.uint16)
-            if int(side.max(initial=0)) > sf.depth_miss:
-                raise DecodeError(f"{where}/side_depth: depth code {int(side.max())} beyond the miss code {sf.depth_miss}")
-        a, d, z = from_blocks(vec, cs.grid, sf.slab.shape, spec, kind, sf.depth_miss, side_depth=side, hit=hit)
-        mf.slabs[n] = _shell(sf, (a, d, z))
-    for n, sf in mf.slabs.items():
-        if sf.boundary is not None:
-            mf.slabs[n] = replace(sf, boundary=agree_with_depth(sf.boundary, sf.hit, sf.boundary_bits))
+        a, d, z = from_blocks(vec, cs.grid, sf.slab.shape, spec, kind, sf.depth_miss, side_depth=slab_side_depth(cm, n), hit=hit)
+        got = hit_code_range(z, sf.depth_miss)
+        if cs.hit_codes is not None and got != tuple(cs.hit_codes):
+            raise DecodeError(f"slabs/{n}: hit depth codes {got}, the slab says {tuple(cs.hit_codes)}")
+        out = _shell(sf, (a, d, z))
+        codes = slab_boundary(cm, n)
+        if codes is not None:
+            out = replace(out, boundary=agree_with_depth(codes, z != sf.depth_miss, sf.boundary_bits))
+        mf.slabs[n] = out
     return mf
 
 
@@ -608,7 +830,7 @@ def write_compressed(path, cf: CompressedFields) -> None:
             for sname, cs in cm.slabs.items():
                 h = sg.create_group(sname)
                 write_slab_meta(h, cs.fields)
-                if cs.fields.boundary is not None:
+                if cs.boundary:
                     _blob(h, "boundary", cs.boundary, "zstd",
                           bits=cs.fields.boundary_bits, radius_cells=cs.fields.boundary_radius_cells, axes="s,t,u,v",
                           meaning="the fields container's boundary codes (requantized to `bits` where the codec asks fewer)")
@@ -628,7 +850,11 @@ def write_compressed(path, cf: CompressedFields) -> None:
                 else:
                     _blob(h, "skip", cs.skip, "zstd(packbits)", count=cs.blocks, axes="block (C order over grid s,t,u,v)")
                 _blob(h, "index", cs.index, "context-ans" if cm.codec.indices == "context" else cm.codec.coder,
-                      symbols=cs.coded, word="<u4", axes="non-empty block (C order over grid)")
+                      symbols=cs.coded, word="<u4", axes="non-empty block (C order over grid), one stream per chunk")
+                h.attrs["chunk_blocks"] = cs.chunk_blocks
+                h.attrs["hit_codes"] = np.asarray(cs.hit_codes or (-1, -1), np.int64)
+                _blob(h, "chunks", np.asarray(cs.chunks, "<u4").tobytes(), "u32le", rows=len(cs.chunks),
+                      columns=", ".join(CHUNK_COLUMNS))
                 if cm.codec.block.depth == "side":
                     _blob(h, "side_depth", cs.side_depth, "zstd", dtype="<u1" if cs.fields.depth_bits <= 8 else "<u2",
                           axes="s,t,u,v")
@@ -654,10 +880,13 @@ def read_codec(r, g) -> Codec:
     return codec
 
 
-def read_compressed(path) -> CompressedFields:
+def read_compressed(path, *, codebooks: bool = True) -> CompressedFields:
     """Read a compressed container (versions 1 … COMPRESSED_VERSION; no decoding, but every
     stream's CRC and every size checked); raises ContainerError with a one-line message
-    ``FILE: WHERE: WHAT`` (lftools.containers), the same checks and words as read_fields."""
+    ``FILE: WHERE: WHAT`` (lftools.containers), the same checks and words as read_fields.
+    codebooks=False leaves each codebook coded (its header checked) until
+    CompressedModel.vectors() is first called. A `vq` slab older than version 4 gets a chunk
+    table of one chunk: its whole streams."""
     with read_container(path, COMPRESSED_FORMAT, COMPRESSED_VERSION, sealed_since=SEALED_SINCE) as r:
         models = {}
         for mname, g in r.groups(r.f, "models"):
@@ -677,12 +906,16 @@ def read_compressed(path) -> CompressedFields:
                 with r.at(r.path(g, "codebook")):
                     check_allocation(k * dim, "codebook")
                     try:
-                        cm.codebook = unpack_array(cm.codebook_blob, codec.codebook_coder, shape=(k, dim))
+                        if array_header(cm.codebook_blob)[:2] != (k, dim):
+                            raise ValueError(f"coded array is {' x '.join(map(str, array_header(cm.codebook_blob)[:2]))}, "
+                                             f"expected {k} x {dim}")
+                        if codebooks:
+                            cm.vectors()
                     except ValueError as e:
                         raise r.error(r.path(g, "codebook"), f"{e} (disagrees with the model attributes or damaged)") from None
             for sname, h in r.groups(g, "slabs"):
                 slab, depth = read_slab_meta(r, h, sname, meta)
-                bnd = read_boundary_stream(r, h, slab)
+                bnd = read_boundary_stream(r, h, slab, decode=raw)
                 bblob = bnd.pop("blob", b"")
                 depth.update(bnd)
                 if raw:
@@ -713,18 +946,20 @@ def read_compressed(path) -> CompressedFields:
                     cs.skip = cover
                 if codec.block.depth == "side":
                     cs.side_depth, _ = r.blob(h, "side_depth")
+                read_chunk_table(r, h, cs, depth["depth_bits"])
                 cm.slabs[sname] = cs
             models[mname] = cm
         scene = r.attr(r.f, "scene", str, optional=True, default="")
         return CompressedFields(models, scene, r.plain_attrs(r.f, skip=("scene",)))
 
 
-def read_boundary_stream(r, h, slab) -> dict:
+def read_boundary_stream(r, h, slab, *, decode: bool = True) -> dict:
     """A compressed slab's boundary codes as SlabFields keywords and its stored bytes (`blob`;
-    {} when it has none): the zstd stream decoded to exactly the slab's rays, its bits and
-    clamp checked, codes below 2^bits (`boundary_codes`; the hit-flag invariant is checked
-    against a raw model's depth by read_compressed, and made to hold for a VQ model's decoded
-    depth by `decode_model`)."""
+    {} when it has none): its bits and clamp checked, and (`decode`: a raw slab's) the zstd
+    stream decoded to exactly the slab's rays, codes below 2^bits (`boundary_codes`; the
+    hit-flag invariant is checked against a raw model's depth by read_compressed). A `vq`
+    slab's stream is decoded when its rays are (`slab_boundary`), and made to hold for the
+    decoded depth (`decode_model`)."""
     if not r.has(h, "boundary"):
         return {}
     where = r.path(h, "boundary")
@@ -735,6 +970,8 @@ def read_boundary_stream(r, h, slab) -> dict:
     radius = r.attr(ds, "radius_cells", float)
     if not radius > 0:
         raise r.error(where, f"attribute radius_cells: {radius} must be positive")
+    if not decode:
+        return dict(boundary_bits=bits, boundary_radius_cells=radius, blob=blob)
     with r.at(where):
         check_allocation(slab.rays, "boundary codes")
         try:
@@ -743,6 +980,48 @@ def read_boundary_stream(r, h, slab) -> dict:
             raise r.error(where, brief_error(e)) from None
     r.boundary_codes(where, codes, bits)
     return dict(boundary=codes, boundary_bits=bits, boundary_radius_cells=radius, blob=blob)
+
+
+def read_chunk_table(r, h, cs: CompressedSlab, depth_bits: int) -> None:
+    """The chunk table and hit depth codes of a `vq` slab group `h` into `cs` (version 4), or
+    one chunk of its whole streams (older versions); the table's shape, and its sums against
+    the slab's coded blocks and stream lengths, checked."""
+    gs, gt = int(cs.grid[0]), int(cs.grid[1])
+    if r.version < CHUNKED_SINCE:
+        cs.chunk_blocks = gs * gt
+        cs.chunks = np.array([[cs.coded, len(cs.index), len(cs.coverage)]], np.int64)
+        return
+    miss = (1 << depth_bits) - 1
+    cs.chunk_blocks = r.attr(h, "chunk_blocks", int, lo=1, hi=gs * gt)
+    if cs.chunk_blocks != fit_chunk(cs.chunk_blocks, cs.grid):
+        raise r.error(r.path(h), f"attribute chunk_blocks: {cs.chunk_blocks} neither divides nor is a multiple of the "
+                                 f"grid's {gt} t blocks")
+    lo, hi = r.attr(h, "hit_codes", int, shape=(2,), lo=-1, hi=miss - 1)
+    if (lo < 0 or hi < 0) and (lo, hi) != (-1, -1) or lo > hi:
+        raise r.error(r.path(h), f"attribute hit_codes: ({lo}, {hi}), expected codes lo <= hi below {miss}, or (-1, -1)")
+    cs.hit_codes = () if lo < 0 else (lo, hi)
+    where = r.path(h, "chunks")
+    blob, _ = r.blob(h, "chunks")
+    n, w = -(-gs * gt // cs.chunk_blocks), len(CHUNK_COLUMNS)
+    if len(blob) != 4 * w * n:
+        raise r.error(where, f"{len(blob)} bytes, {n} chunks of {cs.chunk_blocks} st blocks take {4 * w * n}")
+    cs.chunks = np.frombuffer(blob, "<u4").reshape(n, w).astype(np.int64)
+    sums = tuple(int(x) for x in cs.chunks.sum(axis=0))
+    sizes = (cs.coded, len(cs.index), len(cs.coverage))
+    if sums != sizes:
+        raise r.error(where, f"sums {sums} of {', '.join(CHUNK_COLUMNS)}; the slab's blocks and streams make {sizes}")
+
+
+def stage_seconds(path) -> dict:
+    """Model → the compress stage's wall-clock seconds (train_s, encode_s, decode_s) of the
+    container at `path`, from the ``*.config.json`` the stage wrote beside it (``stats.models``;
+    version 2 and later keep no seconds in the file); {} without a readable sidecar."""
+    side = Path(path).with_suffix(".config.json")
+    try:
+        models = json.loads(side.read_text()).get("stats", {}).get("models", {})
+    except (OSError, ValueError, AttributeError):
+        return {}
+    return {n: t for n, t in models.items() if isinstance(t, dict)} if isinstance(models, dict) else {}
 
 
 def decode_fields(cf: CompressedFields) -> Fields:

@@ -139,6 +139,7 @@ def compress_streamed(path, name: str, codec, *, progress=None):
         K = len(stored)
         counts = np.zeros(K, np.int64)
         sums, dec_s = field_error_sums(None, None), 0.0
+        hit_codes = {n: [] for n in slabs}
         for n, s in slabs.items():
             for c, (si, piece, b) in enumerate(s.pieces()):
                 if repair is not None:
@@ -146,13 +147,16 @@ def compress_streamed(path, name: str, codec, *, progress=None):
                     repair.rechosen += moved
                 counts += np.bincount(idx[n][c], minlength=K)
                 t1 = time.perf_counter()
-                sums = field_error_sums(piece, _decoded(stored, b, idx[n][c], spec, kind, piece, lossless), sums)
+                dec = _decoded(stored, b, idx[n][c], spec, kind, piece, lossless)
+                sums = field_error_sums(piece, dec, sums)
+                hit_codes[n].extend(dec.hit_codes())
                 dec_s += time.perf_counter() - t1
         out, parts = {}, {}
         sfs = with_boundary_bits(replace(mf, slabs={n: sl.sf for n, sl in slabs.items()}), codec.boundary_bits).slabs
         for n, sl in slabs.items():
             side = np.concatenate([sl.read("depth", si) for si in sl.chunks]) if spec.depth == "side" else None
-            out[n] = coded_slab(sfs[n], _grid(sl), sl.empty, side)
+            out[n] = coded_slab(sfs[n], _grid(sl), sl.empty, side, codec.chunk_blocks)
+            out[n].hit_codes = (min(hit_codes[n]), max(hit_codes[n])) if hit_codes[n] else ()
             parts[n] = (np.concatenate(idx[n]), sl.empty.reshape(_grid(sl)))
     cm = CompressedModel(_meta(mf), codec, out, stored, pack_array(stored, codec.codebook_coder, groups=spec.channels(kind)),
                          _tree_blob(vq))

@@ -312,12 +312,10 @@ def compare_at_equal_psnr(vq: list[dict], baseline: list[dict], *, x: str = "bit
 
 def index_stream(cm) -> np.ndarray:
     """Every slab's decoded VQ indices of a CompressedModel, concatenated (int64)."""
-    from lftools.codec.entropy import get_coder, unpack_counts
+    from lftools.codec.container import decode_streams
 
-    counts = unpack_counts(cm.counts_blob, cm.codewords)
-    coder = get_coder(cm.codec.coder)
-    parts = [coder.decode(cs.index, cs.coded, counts) for cs in cm.slabs.values() if cs.coded]
-    return np.concatenate(parts) if parts else np.zeros(0, np.int64)
+    parts = [p[0] for p in decode_streams(cm).values()]
+    return np.concatenate(parts).astype(np.int64) if parts else np.zeros(0, np.int64)
 
 
 def summarize_comparison(rows: list[dict]) -> dict:
@@ -935,18 +933,22 @@ def profile_render(renderer, frame, *, repeat: int = 5, groups: dict | None = No
 def container_point(path, name: str, fields_model: ModelFields):
     """The row of one model of a compressed container written by the compress stage (its own
     training set and codec), accounted like `vq_point`. Returns (row, decoded ModelFields) or
-    None when the container has no such model or stores it raw."""
-    from lftools.codec.container import decode_model, read_compressed
+    None when the container has no such model or stores it raw. The train and encode seconds
+    are the stage's (its ``*.config.json`` beside the container, or version 1's stats; None
+    without either); the decode seconds are timed here."""
+    from lftools.codec.container import decode_model, read_compressed, stage_seconds
     from lftools.codec.table import MB, model_row
 
     cf = read_compressed(path)
     cm = cf.models.get(name)
     if cm is None or cm.raw:
         return None
+    t = time.perf_counter()
     dec = decode_model(cm)
+    decode_s = time.perf_counter() - t
     r = model_row(cm)
     rays = _rays(fields_model)
-    st = cm.stats
+    st = {**cm.stats, **stage_seconds(path).get(name, {})}
     row = {"codec": "vq", "source": "compress stage", "container": str(path), "model": name,
            "block": next((k for k, v in _presets().items() if v == cm.codec.block), "x".join(map(str, cm.codec.block.shape))),
            "block_shape": list(cm.codec.block.shape), "block_depth": cm.codec.block.depth, "dim": int(cm.dim),
@@ -956,8 +958,8 @@ def container_point(path, name: str, fields_model: ModelFields):
            "bits_per_index": r["bits_per_index"], "entropy_bits": r["entropy_bits"],
            "coded_vectors": int(st.get("coded_vectors", 0)), "vectors": int(st.get("vectors", 0)),
            **{k: _finite(st.get(k)) for k in ("psnr_field", "psnr_rgb", "psnr_diffuse", "psnr_depth")},
-           "train_s": float(st.get("train_s", 0.0)), "encode_s": float(st.get("encode_s", 0.0)),
-           "decode_s": float(st.get("decode_s", 0.0))}
+           "train_s": _finite(st.get("train_s")), "encode_s": _finite(st.get("encode_s")), "decode_s": decode_s,
+           "stage_decode_s": _finite(st.get("decode_s"))}
     return row, dec
 
 
@@ -965,3 +967,155 @@ def _presets():
     from lftools.codec.blocks import BLOCK_PRESETS
 
     return BLOCK_PRESETS
+
+
+# ---------------------------------------------------------------------------------------
+# Random access to the compressed container (docs/design.md §6.7)
+
+
+def rechunk(cf, chunk_blocks: int):
+    """The CompressedFields `cf` with every vq slab's streams re-coded in chunks of
+    `chunk_blocks` st blocks (lftools.codec.container.fit_chunk): same codebooks and indices,
+    index and coverage models fitted again on the new chunks (a static frequency table is
+    unchanged), the hit depth codes filled in: what the compress stage writes with that chunk
+    size, without training again."""
+    from lftools.codec.container import code_streams, decode_model, decode_streams, fit_chunk
+
+    out = replace(cf, models={})
+    for name, cm in cf.models.items():
+        if cm.raw:
+            out.models[name] = cm
+            continue
+        dec, streams = decode_model(cm), decode_streams(cm)
+        cm2 = replace(cm, codec=replace(cm.codec, chunk_blocks=chunk_blocks),
+                      slabs={n: replace(cs, chunk_blocks=fit_chunk(chunk_blocks, cs.grid), chunks=None,
+                                            hit_codes=dec.slabs[n].hit_codes()) for n, cs in cm.slabs.items()})
+        code_streams(cm2, {n: (p[0], p[1].reshape(cm.slabs[n].grid)) for n, p in streams.items()},
+                     {n: p[2] for n, p in streams.items()})
+        out.models[name] = cm2
+    return out
+
+
+def chunk_shapes(cf, model: str, sizes) -> list[dict]:
+    """Per chunk size in `sizes` (st blocks): model `model` of the CompressedFields `cf`
+    re-chunked (`rechunk`), its stored bytes per stream and the seconds of decoding each of its
+    chunks to codes (lftools.codec.container.decode_chunk_codes): median per chunk and per
+    1000 rays (docs/design.md §6.7)."""
+    from lftools.codec.container import check_slab, chunk_decoders, decode_chunk_codes, slab_skip
+
+    one = replace(cf, models={model: cf.models[model]})
+    out = []
+    for cb in sizes:
+        cm = rechunk(one, cb).models[model]
+        size = {k: sum(len(getattr(cs, k)) for cs in cm.slabs.values()) for k in ("index", "coverage", "boundary")}
+        size["table"] = sum(4 * cs.chunks.size for cs in cm.slabs.values())
+        dec, times, rays = chunk_decoders(cm), [], []
+        for n, cs in cm.slabs.items():
+            check_slab(cm, n)
+            skip = slab_skip(cm, n) if dec[1] is None else None
+            for c in range(len(cs.chunks)):
+                t = time.perf_counter()
+                ch = decode_chunk_codes(cm, n, c, dec, skip)
+                times.append(time.perf_counter() - t)
+                rays.append((ch.span[1] - ch.span[0]) * (ch.span[3] - ch.span[2]) * int(np.prod(cs.fields.slab.shape[2:])))
+        out.append({"model": model, "chunk_blocks": int(cb), "chunks": len(times), "bytes": size,
+                    "chunk_ms_median": 1e3 * float(np.median(times)), "us_per_kray": 1e9 * float(np.sum(times) / np.sum(rays))})
+    return out
+
+
+def _warm_numba() -> None:
+    """Load numba (LLVM) and the numba engine's and random access's kernels from their cache,
+    on a tiny scene and empty arrays: what every render holds whatever it renders from."""
+    from lftools.render.access import _footprint, _unpack
+    from lftools.render.numba_engine import FastRenderer
+    from lftools.scene import tiny
+
+    doc = tiny.scene_doc({"ball": tiny.ball(0.5, uv=8, st=4, texture=None)}, {"ball": {"model": "ball"}},
+                         {"lamp": tiny.point_light([1.0, 2.0, 2.0])}, tiny.camera([0.0, 0.0, 3.0]))
+    scene, fields, _ = tiny.bake_doc(doc)
+    FastRenderer(fields, scene.object_models, scene.ambient).render(scene.frames[0])
+    z = np.zeros
+    _unpack(z((1, 5), np.uint8), z(0, np.int64), z(0, bool), z(0, np.uint8), 0, 0, 0, 0, 1, 1, 1, 1, 5, 1, 0, 0, 0, 0, 1, 1, 1, 0, 255, 1.0,
+            223, z((1, 5), np.uint8), z(1, np.uint16))
+    _footprint(z((1, 25)), z((1, 6), np.int64), z((1, 6)), z(0, np.int64), z((0, 3, 3)), z((0, 3)), z((1, 3)), 0.1, 4.0,
+               z(2, np.int64), z(1, bool))
+
+
+def memory_probe(container, scene_path, frames, cache_mb=None) -> dict:
+    """In this process, as `lftools render` does it: load `container` (a compressed one of
+    version 4 chunked, lftools.codec.access), build the numba renderer and render `frames`.
+    Returns the resident memory (MB = 1e6 B, /proc/self/statm) before loading (every module imported,
+    numba and the kernels loaded: `_warm_numba`), after building the renderer and after the
+    frames, the growth over the first, and the load and build seconds."""
+    from lftools.fields.load import load_light_fields
+    from lftools.render.reference import RenderOptions, make_renderer
+    from lftools.scene.model import read_scene
+
+    scene = read_scene(scene_path, check_meshes=False)
+    rss_start = _rss()
+    _warm_numba()
+    rss0 = _rss()
+    t = time.perf_counter()
+    fields = load_light_fields(container, chunked=True, cache_mb=cache_mb)
+    load_s = time.perf_counter() - t
+    t = time.perf_counter()
+    r = make_renderer(fields, scene.object_models, scene.ambient, RenderOptions(), engine="numba")
+    build_s = time.perf_counter() - t
+    rss1 = _rss()
+    for i in frames:
+        r.render(scene.frames[i])
+    rss2 = _rss()
+    cache = getattr(r, "cache", None)
+    return {"container": str(container), "load_s": load_s, "build_s": build_s, "rss_start_mb": rss_start / 1e6,
+            "rss_base_mb": rss0 / 1e6,
+            "rss_built_mb": rss1 / 1e6, "rss_frames_mb": rss2 / 1e6, "growth_mb": (rss2 - rss0) / 1e6,
+            "cache_resident_mb": cache.stats["resident_bytes"] / 1e6 if cache is not None else None,
+            "cache_bound_mb": cache.budget / 1e6 if cache is not None else None, "frames": len(list(frames))}
+
+
+def _rss() -> int:
+    """This process's resident memory, bytes (Linux)."""
+    with open("/proc/self/statm") as f:
+        return int(f.read().split()[1]) * os.sysconf("SC_PAGE_SIZE")
+
+
+def memory_point(container, scene_path, frames, cache_mb=None) -> dict:
+    """`memory_probe` in a fresh Python process (nothing else allocated before it)."""
+    from pathlib import Path
+
+    import json
+    import subprocess
+    import sys
+
+    import lftools
+
+    code = ("import json; from lftools.experiments.bench import memory_probe; "
+            f"print(json.dumps(memory_probe({str(container)!r}, {str(scene_path)!r}, {list(frames)!r}, {cache_mb!r})))")
+    env = {**os.environ, "PYTHONPATH": str(Path(lftools.__file__).resolve().parents[1])}  # this lftools, not another checkout's
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True, env=env)
+    return json.loads(out.stdout.strip().splitlines()[-1])
+
+
+def access_timing(fields: Fields, chunked, scene, frame_ids, *, repeat: int = 3) -> dict:
+    """Frame times of the numba engine from the fields and from a chunked compressed container
+    (lftools.codec.access), paired (`paired_ms`): "animation" renders each frame once, in
+    order, with the chunk cache starting from frame 0's chunks (what `lftools render` does:
+    the chunks that come into view are decoded inside the frame that reads them);
+    "resident" then renders them `repeat` times each (the chunks already decoded). Plus the
+    cache's counts (chunks decoded, dropped, resident bytes) after each."""
+    from lftools.render.numba_engine import FastRenderer
+
+    rf = FastRenderer(fields, scene.object_models, scene.ambient)
+    rc = FastRenderer(chunked, scene.object_models, scene.ambient)
+    pair = {"fields": rf, "compressed": rc}
+    anim = strip_last(paired_ms(pair, scene, frame_ids, repeat=1))
+    anim["cache"] = dict(rc.cache.stats, total=len(rc.cache.chunks))
+    res = strip_last(paired_ms(pair, scene, frame_ids, repeat=repeat, warmup=False))
+    res["cache"] = dict(rc.cache.stats, total=len(rc.cache.chunks))
+    return {"animation": anim, "resident": res}
+
+
+def strip_last(t: dict) -> dict:
+    """`paired_ms` output without the rendered images (JSON-ready)."""
+    return {k: ({kk: vv for kk, vv in v.items() if kk != "last"} if isinstance(v, dict) and "last" in v else v)
+            for k, v in t.items()}

@@ -91,12 +91,12 @@ def test_coverage_survives_quantisation(container, scene_fields):
 
 def test_decoded_blocks_are_the_chosen_codewords(scene_fields):
     from lftools.codec.blocks import slab_to_blocks
-    from lftools.codec.entropy import get_coder, unpack_counts
+    from lftools.codec.container import chunk_decoders, decode_chunk_codes, slab_skip
 
     cm = compress_model(scene_fields.models["Ball"], Codec("80", 32))
-    counts = unpack_counts(cm.counts_blob, cm.codewords)
+    decoders = chunk_decoders(cm)
     for s, cs in cm.slabs.items():
-        idx = get_coder("ans").decode(cs.index, cs.coded, counts)
+        idx = np.concatenate([decode_chunk_codes(cm, s, c, decoders, slab_skip(cm, s)).idx for c in range(len(cs.chunks))])
         b = slab_to_blocks(decode_model(cm).slabs[s], "80", fill=False)
         # Re-blocking the decoded slab gives back the stored codewords (MISS colour is 0 in both).
         np.testing.assert_array_equal(b.vectors[~b.empty], cm.codebook[idx])
@@ -159,9 +159,11 @@ def test_seeded_compression_is_deterministic(scene_fields):
 
 
 def _stored_indices(cm) -> np.ndarray:
-    """The codeword index of every coded vector, decoded from the model's index streams."""
+    """The codeword index of every coded vector, decoded from the model's index streams
+    (each slab's chunk by chunk, with the model's static frequency table)."""
     coder, counts = get_coder(cm.codec.coder), unpack_counts(cm.counts_blob, len(cm.codebook))
-    return np.concatenate([coder.decode(cs.index, cs.coded, counts) for cs in cm.slabs.values()])
+    return np.concatenate([coder.decode(cs.part(c, "index"), int(cs.chunks[c, 0]), counts)
+                           for cs in cm.slabs.values() for c in range(len(cs.chunks))])
 
 
 def test_full_search_codec(scene_fields):

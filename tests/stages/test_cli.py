@@ -225,19 +225,19 @@ CONFIG_KEYS = {  # the keys of each stage's saved *.config.json "config" (commit
     "bake": ["scene", "output", "models", "bare_cast", "scheduler", "workers"],
     "truth": ["scene", "output", "frames", "half", "png", "animation", "animation_fps", "animation_width"],
     "render": ["container", "scene", "output", "interp", "engine", "frames", "half", "animation", "animation_fps",
-               "animation_width", "coverage", "pinhole"],
+               "animation_width", "coverage", "pinhole", "cache_mb"],
     "verify": ["scene", "fields", "compressed", "output", "interp", "engine", "frames", "sheets", "table", "page", "charts",
                "coverage", "pinhole"],
     "compress": ["fields", "output", "table", "scene", "models", "block", "codewords", "quantizer", "search", "coder",
                  "depth_weight", "train_size", "beam", "seed", "workers", "scheduler", "max_loss_db", "rate_frames",
-                 "rate_trials", "rate_train_size", "coverage", "indices", "boundary_bits"],
+                 "rate_trials", "rate_train_size", "coverage", "indices", "boundary_bits", "chunk_blocks"],
     "plan": ["scene", "output", "scene_out", "target_psnr", "max_mb", "rounds"],
     "stability": ["output", "sweeps", "resolution", "engine"],
     "bench": ["output", "scene", "fields", "compressed", "work", "sections", "frames", "repeat", "rd_sweep", "rd_codewords",
               "rd_full_max", "train_size", "zstd_levels", "zstd_drop_bits", "webp_qualities", "scales", "interps",
               "numpy_interps", "complexity_levels", "complexity_frames", "complexity_models", "quick_train_size",
               "vq_time_sample", "charts_only", "speed_resolutions", "old_kernel", "scaling_models", "scaling_workers",
-              "scaling_train_size", "avif_qualities"],
+              "scaling_train_size", "avif_qualities", "chunk_sizes"],
 }
 
 
