@@ -113,9 +113,9 @@ class Config:
     """Training vectors per model in the scaling section's compress runs."""
     avif_qualities: list[int] = field(default_factory=lambda: [10, 50, 90])
     """AVIF qualities of the image-codec baseline (speed 8), where this Pillow writes AVIF; empty for none."""
-    chunk_sizes: list[int] = field(default_factory=lambda: [1, 4, 16, 1024])
-    """st blocks per chunk measured by the container section (16: one s block row of a
-    32 x 32 st slab; 1024: every slab one chunk)."""
+    chunk_sizes: list[int] = field(default_factory=lambda: [64, 0])
+    """st blocks per chunk measured by the container section (64: the compress default, 4 s
+    block rows of a 16 x 16 st block slab; 0: every slab one chunk)."""
 
 
 def _say(msg: str) -> None:

@@ -253,7 +253,7 @@ class CompressedModel:
 
 def _table_bytes(cs: CompressedSlab) -> int:
     """Bytes of the slab's stored chunk table: none before version 4, whose slabs (read or
-    compressed now) state their hit codes; 16 a chunk from it on."""
+    compressed now) state their hit codes; 12 a chunk from it on (CHUNK_COLUMNS)."""
     return 0 if cs.hit_codes is None or cs.chunks is None else 4 * cs.chunks.size
 
 

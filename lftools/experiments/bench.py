@@ -1099,16 +1099,20 @@ def memory_point(container, scene_path, frames, cache_mb=None) -> dict:
 def access_timing(fields: Fields, chunked, scene, frame_ids, *, repeat: int = 3) -> dict:
     """Frame times of the numba engine from the fields and from a chunked compressed container
     (lftools.codec.access), paired (`paired_ms`): "animation" renders each frame once, in
-    order, with the chunk cache starting from frame 0's chunks (what `lftools render` does:
-    the chunks that come into view are decoded inside the frame that reads them);
+    order, the chunk cache cold at the first (what `lftools render` does: the chunks that
+    come into view are decoded inside the frame that reads them; the kernels loaded before),
+    with `total_ratio` the animation's time from the container over its time from the fields;
     "resident" then renders them `repeat` times each (the chunks already decoded). Plus the
     cache's counts (chunks decoded, dropped, resident bytes) after each."""
     from lftools.render.numba_engine import FastRenderer
 
     rf = FastRenderer(fields, scene.object_models, scene.ambient)
     rc = FastRenderer(chunked, scene.object_models, scene.ambient)
+    rf.render(scene.frames[list(frame_ids)[0]])  # the kernels both renderers run
+    _warm_numba()  # and random access's own
     pair = {"fields": rf, "compressed": rc}
-    anim = strip_last(paired_ms(pair, scene, frame_ids, repeat=1))
+    anim = strip_last(paired_ms(pair, scene, frame_ids, repeat=1, warmup=False))
+    anim["total_ratio"] = sum(anim["compressed"]["ms_frames"]) / sum(anim["fields"]["ms_frames"])
     anim["cache"] = dict(rc.cache.stats, total=len(rc.cache.chunks))
     res = strip_last(paired_ms(pair, scene, frame_ids, repeat=repeat, warmup=False))
     res["cache"] = dict(rc.cache.stats, total=len(rc.cache.chunks))

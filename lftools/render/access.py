@@ -30,6 +30,8 @@ the occluder's box, which the per-pixel test has checked.
 """
 from __future__ import annotations
 
+import ctypes
+import ctypes.util
 import math
 import mmap
 
@@ -121,8 +123,12 @@ class ChunkCache:
         need = self.needed(renderer, frame)
         self.used[need] = tick
         boundaries = {}  # (model, slab) -> its stored boundary codes, decoded once this frame
-        for k in np.flatnonzero(need & ~self.filled):
+        todo = np.flatnonzero(need & ~self.filled)
+        for k in todo:
             self._fill(int(k), boundaries)
+        if len(todo):
+            del boundaries
+            give_back_heap()
         over = int(self.nbytes[self.filled].sum()) - self.budget
         if over > 0:
             old = np.flatnonzero(self.filled & ~need)
@@ -183,6 +189,16 @@ class ChunkCache:
                     mm.madvise(mmap.MADV_DONTNEED, lo, hi - lo)
         self.filled[k] = False
         self.stats["dropped"] += 1
+
+
+def give_back_heap() -> None:
+    """Return the C heap's free memory to the system (glibc's malloc_trim; nothing elsewhere):
+    a chunk's decoding frees its temporaries (wavefront tables, a slab's boundary codes), which
+    glibc otherwise keeps resident (the benchmark's 24 frames: 363 -> 304 MB growth)."""
+    name = ctypes.util.find_library("c")
+    trim = getattr(ctypes.CDLL(name), "malloc_trim", None) if name else None
+    if trim is not None:
+        trim(0)
 
 
 @njit(cache=True)

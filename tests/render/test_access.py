@@ -41,14 +41,38 @@ def baked():
     return tiny.bake_doc(scene_doc())[:2]
 
 
-@pytest.fixture(scope="module", params=[{}, {"coverage": "stream", "indices": "context"}], ids=["static", "streams"])
+STREAMS = {"coverage": "stream", "indices": "context"}
+
+
+@pytest.fixture(scope="module", params=[{"chunk_blocks": 1}, {"chunk_blocks": 1, **STREAMS}, {"chunk_blocks": 16, **STREAMS}],
+                ids=["static", "streams", "streams-s-rows"])
 def built(request, baked, tmp_path_factory):
-    """The scene compressed in chunks of one st block: skip maps and static indices, or
-    coverage streams and context-coded indices; every slab with boundary codes."""
+    """The scene compressed in chunks of one st block (skip maps and static indices, or
+    coverage streams and context-coded indices), or of two s block rows of the ball's 8 × 8
+    st blocks (streams); every slab with boundary codes."""
     scene, fields = baked
     path = tmp_path_factory.mktemp("access") / "c.h5"
-    write_compressed(path, compress_fields(fields, {n: Codec("80", 16, chunk_blocks=1, **request.param) for n in fields.models}))
+    write_compressed(path, compress_fields(fields, {n: Codec("80", 16, **request.param) for n in fields.models}))
     return scene, path, decode_compressed(path)
+
+
+def test_the_chunking_changes_no_decoded_ray(baked, tmp_path):
+    """Chunks of one st block, of two s block rows and one chunk a slab: the same VQ, so the
+    same decoded fields and boundary codes; the ball's slabs get the chunks asked for."""
+    _, fields = baked
+    out = {}
+    for cb in (1, 16, 0):
+        path = tmp_path / f"c{cb}.h5"
+        write_compressed(path, compress_fields(fields, {n: Codec("80", 16, chunk_blocks=cb, **STREAMS) for n in fields.models}))
+        ball = open_chunked(path).source.models["ball"]
+        assert {len(cs.chunks) for cs in ball.slabs.values()} == {64 if cb == 1 else 4 if cb == 16 else 1}
+        out[cb] = decode_compressed(path)
+    for cb in (16, 0):
+        for m, mf in out[1].models.items():
+            for n, sf in mf.slabs.items():
+                other = out[cb].models[m].slabs[n]
+                for key in ("ambient", "diffuse", "depth", "boundary"):
+                    np.testing.assert_array_equal(getattr(other, key), getattr(sf, key))
 
 
 def _assert_same(a, b):
@@ -78,7 +102,7 @@ def test_chunked_render_is_the_decoded_render_and_reads_only_decoded_chunks(buil
         needs.append(int(lazy.cache.needed(lazy, fr)[ball].sum()))
         _assert_same(lazy.render(fr), full.render(fr))
     assert needs[0] > 0.9 * len(ball)  # the lamp inside the ball's box: (nearly) every chunk of the ball
-    assert min(needs[2:]) < len(ball) / 2  # frames 2 and 3 read fewer than half
+    assert min(needs[2:]) <= len(ball) / 2  # frames 2 and 3 read at most half
     st = lazy.cache.stats
     assert st["decoded"] > 0 and (st["dropped"] > 0) == (cache_bytes is not None)
     if cache_bytes is not None:  # only the last frame's chunks remain
