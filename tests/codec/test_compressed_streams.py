@@ -81,7 +81,7 @@ def test_a_damaged_stream_is_a_one_line_error(both, tmp_path, stream):
     name = f"models/Ball/slabs/+x/{stream}"
     with h5py.File(bad, "r+") as f:  # the last chunk's stream cut by one word, its chunk table row,
         # the CRC-32s and the file's checksum made to match
-        table = np.frombuffer(f["models/Ball/slabs/+x/chunks"][()].tobytes(), "<u4").reshape(-1, 4).copy()
+        table = np.frombuffer(f["models/Ball/slabs/+x/chunks"][()].tobytes(), "<u4").reshape(-1, 3).copy()
         table[-1, 1 if stream == "index" else 2] -= 4
         for key, data in ((name, f[name][()][:-4]), ("models/Ball/slabs/+x/chunks", np.frombuffer(table.tobytes(), np.uint8))):
             attrs = dict(f[key].attrs)
