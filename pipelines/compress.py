@@ -82,6 +82,8 @@ class Config:
     """Index streams: 'context' (conditioned on neighbouring blocks' indices) or 'static' (memoryless; version 3's)."""
     boundary_bits: int = 6
     """Bits of the stored boundary codes of VQ models (1-8; 0 = as baked; raw models keep them exact); fewer bits requantize the distance, never the hit flags (6: README)."""
+    chunk_blocks: int = 64
+    """st blocks per independently decodable chunk of a VQ model's streams, whole rows of s blocks where a row has fewer (random access, docs/design.md §6.7); 0 = one chunk per slab."""
 
 
 def main(cfg: Config) -> int:
@@ -114,7 +116,7 @@ def main(cfg: Config) -> int:
     codecs = resolve_codecs(fields, settings, block=cfg.block, codewords=cfg.codewords, quantizer=cfg.quantizer,
                             search=cfg.search, coder=cfg.coder, depth_weight=cfg.depth_weight, train_size=cfg.train_size,
                             beam=cfg.beam, seed=cfg.seed, coverage=cfg.coverage, indices=cfg.indices,
-                            boundary_bits=cfg.boundary_bits)
+                            boundary_bits=cfg.boundary_bits, chunk_blocks=cfg.chunk_blocks)
     with progress(total=len(fields.models), desc="compress", unit="model") as bar:
         def report(name, status):
             bar.set_postfix_str(name if status is None else f"{name}: {status}")

@@ -14,7 +14,7 @@ from __future__ import annotations
 from contextlib import contextmanager
 from pathlib import Path
 
-from lftools.codec.container import Codec, CompressedFields, compress_model
+from lftools.codec.container import CHUNK_BLOCKS, Codec, CompressedFields, compress_model
 from lftools.errors import ConfigError
 from lftools.fields.container import Fields
 
@@ -87,7 +87,8 @@ def _block(v: str):
 
 def resolve_codecs(fields: Fields, settings: dict, *, block=(), codewords=(), quantizer: str = "tree", search: str = "tree",
                    coder: str = "ans", depth_weight: float = 4.0, train_size: int = 524288, beam: int = 2,
-                   seed: int = 0, coverage: str = "vq", indices: str = "static", boundary_bits: int = 0) -> dict[str, Codec]:
+                   seed: int = 0, coverage: str = "vq", indices: str = "static", boundary_bits: int = 0,
+                   chunk_blocks: int = CHUNK_BLOCKS) -> dict[str, Codec]:
     """Model name → Codec for every model of `fields`.
 
     settings: model name → CodecSettings (missing models: the defaults); block: items
@@ -95,7 +96,7 @@ def resolve_codecs(fields: Fields, settings: dict, *, block=(), codewords=(), qu
     items MODEL=K or K for all (0 = raw); the rest apply to every model (Codec;
     train_size and beam are tree-quantizer parameters, lftools.codec.vq.TreeVQ; coverage
     'stream' applies to the models with depth in the vector; boundary_bits 0 keeps the
-    fields' boundary codes as they are)."""
+    fields' boundary codes as they are; chunk_blocks 0 codes each slab's streams whole))."""
     from lftools.codec.blocks import block_spec
     from lftools.scene.model import CodecSettings
 
@@ -115,7 +116,7 @@ def resolve_codecs(fields: Fields, settings: dict, *, block=(), codewords=(), qu
                               weights={"depth": float(depth_weight)}, seed=seed,
                               params={"train_size": int(train_size), "beam": int(beam)} if quantizer.startswith("tree") else {},
                               coverage=coverage if block_spec(shape).depth == "vector" else "vq", indices=indices,
-                              boundary_bits=boundary_bits)
+                              boundary_bits=boundary_bits, chunk_blocks=chunk_blocks)
         except ValueError as e:
             raise ConfigError(f"model {n}: {e}") from None
     return codecs

@@ -35,6 +35,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
+from numba import njit
 
 INDEX_NEIGHBOURS = ((1, 0, 0, 0), (0, 1, 0, 0), (0, 0, 1, 0), (0, 0, 0, 1),
                     (0, 1, 0, 1), (1, 0, 1, 0), (0, 0, 1, 1), (1, 1, 0, 0))
@@ -71,36 +72,102 @@ def wavefronts(shape: tuple, flat: np.ndarray, offsets) -> list[tuple[np.ndarray
     part with the flat positions of its neighbours p − offset, (m, len(offsets)) int64, −1
     where that is outside the grid. Every neighbour at an offset of positive wavefront number
     lies in an earlier part."""
-    flat = np.asarray(flat, np.int64)
-    coords = np.unravel_index(flat, shape)
-    key = sum(w * c for w, c in zip(WAVE_WEIGHTS, coords))
-    order = np.argsort(key, kind="stable")
-    flat, key, coords = flat[order], key[order], [c[order] for c in coords]
-    strides = np.cumprod((1,) + tuple(shape[:0:-1]))[::-1]
-    nb = np.full((len(flat), len(offsets)), -1, np.int64)
-    for j, off in enumerate(offsets):
-        ok = np.ones(len(flat), bool)
-        for c, o, n in zip(coords, off, shape):
-            if o:
-                ok &= (c >= o) & (c - o < n)
-        nb[ok, j] = flat[ok] - int(np.dot(off, strides))
-    cuts = np.flatnonzero(key[1:] != key[:-1]) + 1
-    return list(zip(np.split(flat, cuts), np.split(nb, cuts))) if len(flat) else []
+    flat = np.ascontiguousarray(flat, np.int64)
+    if len(flat) == 0:
+        return []
+    order, nb, cuts = _wave_table(np.asarray(shape, np.int64), flat, np.asarray(WAVE_WEIGHTS, np.int64),
+                                  np.asarray(offsets, np.int64).reshape(-1, 4))
+    return [(order[a:b], nb[a:b]) for a, b in zip(cuts[:-1], cuts[1:])]
 
 
-def gather(values: np.ndarray, positions: np.ndarray, fill) -> np.ndarray:
+@njit(cache=True)
+def _wave_table(shape, flat, weights, offsets):
+    """`wavefronts` as arrays: (positions sorted by wavefront number, stably; their neighbours
+    (m, J), −1 outside the grid; (parts + 1,) bounds of the parts), by a counting sort."""
+    m, J = flat.shape[0], offsets.shape[0]
+    coords = np.empty((m, 4), np.int64)
+    key = np.empty(m, np.int64)
+    kmax = 0
+    for i in range(m):
+        p = flat[i]
+        k = 0
+        for ax in range(3, -1, -1):
+            coords[i, ax] = p % shape[ax]
+            p //= shape[ax]
+            k += weights[ax] * coords[i, ax]
+        key[i] = k
+        kmax = max(kmax, k)
+    start = np.zeros(kmax + 2, np.int64)
+    for i in range(m):
+        start[key[i] + 1] += 1
+    parts = 0
+    for k in range(kmax + 1):
+        parts += start[k + 1] > 0
+        start[k + 1] += start[k]
+    cuts = np.empty(parts + 1, np.int64)
+    j = 0
+    for k in range(kmax + 1):
+        if start[k + 1] > start[k]:
+            cuts[j] = start[k]
+            j += 1
+    cuts[parts] = m
+    where = start[:-1].copy()
+    order = np.empty(m, np.int64)
+    nb = np.empty((m, J), np.int64)
+    for i in range(m):
+        q = where[key[i]]
+        where[key[i]] += 1
+        order[q] = flat[i]
+        for jj in range(J):
+            ok = True
+            r = 0
+            for ax in range(4):
+                c = coords[i, ax] - offsets[jj, ax]
+                if c < 0 or c >= shape[ax]:
+                    ok = False
+                    break
+                r = r * shape[ax] + c
+            nb[q, jj] = r if ok else -1
+    return order, nb, cuts
+
+
+@njit(cache=True)
+def gather(values, positions, fill):
     """values[positions] (values flat), `fill` where a position is −1."""
-    return np.where(positions >= 0, values[np.maximum(positions, 0)], fill)
+    out = np.empty(positions.shape, values.dtype)
+    for i in range(positions.shape[0]):
+        for j in range(positions.shape[1]):
+            p = positions[i, j]
+            out[i, j] = values[p] if p >= 0 else fill
+    return out
 
 
-def _bits_context(bits: np.ndarray) -> np.ndarray:
-    """(m, n) 0/1 → (m,) int64 context number sum_j bits_j 2**j."""
-    return (bits.astype(np.int64) << np.arange(bits.shape[1])).sum(axis=1)
+@njit(cache=True)
+def _bits_context(values, positions):
+    """(m,) int64 context number sum_j v_j 2**j of the 0/1 values at the (m, n) `positions`
+    (0 outside the grid)."""
+    out = np.zeros(positions.shape[0], np.int64)
+    for i in range(positions.shape[0]):
+        for j in range(positions.shape[1]):
+            p = positions[i, j]
+            if p >= 0 and values[p]:
+                out[i] += 1 << j
+    return out
 
 
-def _class_context(classes: np.ndarray) -> np.ndarray:
-    """(m, n) classes 0…2 (3 = outside the grid, read as 0) → (m,) base-3 context number."""
-    return (np.where(classes > 2, 0, classes).astype(np.int64) * 3 ** np.arange(classes.shape[1])).sum(axis=1)
+@njit(cache=True)
+def _class_context(values, positions):
+    """(m,) int64 base-3 context number of the classes 0…2 at the (m, n) `positions` (outside
+    the grid read as 0)."""
+    out = np.zeros(positions.shape[0], np.int64)
+    for i in range(positions.shape[0]):
+        w = 1
+        for j in range(positions.shape[1]):
+            p = positions[i, j]
+            if p >= 0:
+                out[i] += w * values[p]
+            w *= 3
+    return out
 
 
 # ---------------------------------------------------------------------------------------
@@ -283,7 +350,7 @@ def _class_pass(classes: np.ndarray, model: ContextModel, io, counts: np.ndarray
     shape, flat_cls = classes.shape, classes.reshape(-1)
     rows_all = _probs(model.class_counts)
     for part, nb in wavefronts(shape, np.arange(flat_cls.size), CLASS_NEIGHBOURS):
-        sym = _code_part(io, flat_cls, part, _class_context(gather(flat_cls, nb, 3)), rows_all, counts)
+        sym = _code_part(io, flat_cls, part, _class_context(flat_cls, nb), rows_all, counts)
         if len(sym) and sym.max() > 2:
             raise ValueError(f"coverage stream: block class {int(sym.max())}")
     return classes
@@ -312,7 +379,7 @@ def _ray_pass(hit: np.ndarray, mixed: np.ndarray, model: ContextModel, io, count
     tot = bit_counts.sum(axis=1)
     p1 = np.where(tot > 0, bit_counts[:, 1] / np.maximum(tot, 1), 0.5)
     for part, nb in wavefronts(shape, np.flatnonzero(flat_mixed), RAY_NEIGHBOURS):
-        _code_part(io, flat_hit, part, _bits_context(gather(flat_hit, nb, 0)), p1, counts)
+        _code_part(io, flat_hit, part, _bits_context(flat_hit, nb), p1, counts)
 
 
 def _ray_block_mask(classes: np.ndarray, block: tuple, shape: tuple, value: int) -> np.ndarray:
@@ -362,20 +429,46 @@ def decode_coverage_stream(data: bytes, shape: tuple, block: tuple, model: Conte
 # Indices
 
 
-def _ranked(cand: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+@njit(cache=True)
+def _ranked(cand):
     """Candidates (m, J) int64 (−1 = none) → (ranked (m, J), n distinct (m,), context (m,)):
-    the distinct candidates by votes (how many of the J agree), ties by position, then −1."""
+    the distinct candidates by votes (how many of the J agree), ties by position, then −1;
+    the context n (J + 1) + votes of the first."""
     m, J = cand.shape
-    valid = cand >= 0
-    same = (cand[:, :, None] == cand[:, None, :]) & valid[:, None, :]
-    first = valid & ~np.tril(same, -1).any(axis=2)
-    votes = same.sum(axis=2)
-    order = np.argsort(np.where(first, -votes * (J + 1) + np.arange(J), (J + 1) ** 2), axis=1, kind="stable")
-    ok = np.take_along_axis(first, order, 1)
-    ranked = np.where(ok, np.take_along_axis(cand, order, 1), -1)
-    n = ok.sum(axis=1)
-    top = np.where(n > 0, np.take_along_axis(votes, order[:, :1], 1)[:, 0], 0)
-    return ranked, n, n * (J + 1) + top
+    ranked = np.full((m, J), -1, np.int64)
+    n = np.zeros(m, np.int64)
+    ctx = np.zeros(m, np.int64)
+    vals = np.empty(J, np.int64)
+    votes = np.empty(J, np.int64)
+    for i in range(m):
+        k = 0
+        for j in range(J):
+            c = cand[i, j]
+            if c < 0:
+                continue
+            q = 0
+            while q < k and vals[q] != c:
+                q += 1
+            if q < k:
+                votes[q] += 1
+            else:
+                vals[k] = c
+                votes[k] = 1
+                k += 1
+        for a in range(1, k):  # stable insertion sort by votes, descending
+            va, vo = vals[a], votes[a]
+            b = a - 1
+            while b >= 0 and votes[b] < vo:
+                vals[b + 1] = vals[b]
+                votes[b + 1] = votes[b]
+                b -= 1
+            vals[b + 1] = va
+            votes[b + 1] = vo
+        for q in range(k):
+            ranked[i, q] = vals[q]
+        n[i] = k
+        ctx[i] = k * (J + 1) + (votes[0] if k > 0 else 0)
+    return ranked, n, ctx
 
 
 def _index_pass(grid_idx: np.ndarray, model: ContextModel, io, counts: ContextModel | None) -> None:

@@ -128,12 +128,18 @@ class FastRenderer:
         total = sum(sf.slab.rays for name in names for sf in fields.models[name].slabs.values())
         sdf = self.options.coverage == "auto"
         total_b = sum(sf.slab.rays for name in names for sf in fields.models[name].slabs.values()
-                      if sdf and sf.boundary is not None)
+                      if sdf and sf.has_boundary())
         # One pass over the fields into the arrays the kernel reads (filled by `_pack`, which
-        # writes every byte: no zeroing, no per-slab temporaries, no concatenation).
-        self.chan = np.empty((total, 5), np.uint8)
-        self.depth = np.empty(total, np.uint16)
-        self.bnd = np.empty(total_b, np.uint8)  # boundary codes of the slabs that use them (P_BND)
+        # writes every byte: no zeroing, no per-slab temporaries, no concatenation); from a
+        # chunked compressed container (lftools.codec.access), chunk by chunk as frames read
+        # them (lftools.render.access).
+        self.cache = fields.renderer_cache(total, total_b) if hasattr(fields, "spans") else None
+        if self.cache is not None:
+            self.chan, self.depth, self.bnd = self.cache.chan, self.cache.depth, self.cache.bnd
+        else:
+            self.chan = np.empty((total, 5), np.uint8)
+            self.depth = np.empty(total, np.uint16)
+            self.bnd = np.empty(total_b, np.uint8)  # boundary codes of the slabs that use them (P_BND)
         tables = []
         off = boff = 0
         for mi, name in enumerate(names):
@@ -145,7 +151,7 @@ class FastRenderer:
                 ns, nt, nu, nv = s.shape
                 cell = max(2 * s.uv_half[0] / nu, 2 * s.uv_half[1] / nv)
                 slab_of[mi, SLAB_NAMES.index(sname)] = len(params)
-                use_b = sdf and sf.boundary is not None
+                use_b = sdf and sf.has_boundary()
                 # P_FLAT is read for 'normal' models only (a ratio model's self-shadow always
                 # looks up): the scan over every depth code is skipped for the others (most rays).
                 flat = kinds[mi] == 1 and is_flat(sf, cell, self.options)
@@ -153,17 +159,23 @@ class FastRenderer:
                 params.append([*s.center, s.axis, s.sign, s.distance, *s.uv_half, *s.st_half, ns, nt, nu, nv, off,
                                sf.depth_offset, sf.depth_scale, sf.depth_miss, cell, float(is_pinhole(sf, cell, self.options)),
                                float(flat), *s.half, bnd_flag, boff, mi])
-                _pack(np.ascontiguousarray(sf.ambient).reshape(-1, 3), np.ascontiguousarray(sf.diffuse).reshape(s.rays, -1),
-                      np.ascontiguousarray(sf.depth).reshape(-1), self.chan[off:off + s.rays], self.depth[off:off + s.rays])
                 tables.append(_boundary_table(sf) if use_b else np.zeros(BTAB_LEVELS))
+                if self.cache is not None:
+                    self.cache.add_slab(name, sname, len(params) - 1, off, s.shape, boff if use_b else -1)
+                else:
+                    _pack(np.ascontiguousarray(sf.ambient).reshape(-1, 3), np.ascontiguousarray(sf.diffuse).reshape(s.rays, -1),
+                          np.ascontiguousarray(sf.depth).reshape(-1), self.chan[off:off + s.rays], self.depth[off:off + s.rays])
                 if use_b:
-                    bad = _pack_boundary(np.ascontiguousarray(sf.boundary).reshape(-1), self.depth[off:off + s.rays],
-                                         sf.depth_miss, 1 << (sf.boundary_bits - 1), self.bnd[boff:boff + s.rays])
-                    if bad:
-                        raise ContainerError(f"models/{name}/slabs/{sname}/boundary: {bad} of {s.rays} codes disagree with "
-                                             f"the depth's hit flags (codes >= {1 << (sf.boundary_bits - 1)} must be the hits)")
+                    if self.cache is None:
+                        bad = _pack_boundary(np.ascontiguousarray(sf.boundary).reshape(-1), self.depth[off:off + s.rays],
+                                             sf.depth_miss, 1 << (sf.boundary_bits - 1), self.bnd[boff:boff + s.rays])
+                        if bad:
+                            raise ContainerError(f"models/{name}/slabs/{sname}/boundary: {bad} of {s.rays} codes disagree "
+                                                 f"with the depth's hit flags (codes >= {1 << (sf.boundary_bits - 1)} must be the hits)")
                     boff += s.rays
                 off += s.rays
+        if self.cache is not None:
+            self.cache.finish()
         self.params = np.asarray(params, np.float64)
         self.btab = np.stack(tables)
         self.slab_of = slab_of
@@ -182,7 +194,7 @@ class FastRenderer:
         caller builds a renderer. tests/experiments/test_bench.py checks that a renderer
         after the swap renders what a freshly built one does."""
         mi = self.model_index.get(mf.name)
-        if mi is None:
+        if mi is None or self.cache is not None:
             return False
         small = FastRenderer(Fields(models={mf.name: mf}), {"_": mf.name}, self.ambient, self.options)
         if small.params.shape[1] != self.params.shape[1] or \
@@ -217,6 +229,8 @@ class FastRenderer:
 
     def render(self, frame: Frame) -> RenderResult:
         t0 = time.perf_counter()
+        if self.cache is not None:
+            self.cache.prepare(self, frame)
         cam = frame.camera
         w, h = (int(x) for x in cam.resolution)
         forward, right, up, half_w, half_h = cam.basis()

@@ -141,11 +141,13 @@ def is_flat(sf, cell: float, options: RenderOptions) -> bool:
     """Every hit of the slab lies on its uv plane, within two depth steps (a wall, a floor
     modelled as a plane): lookups there need no depth correction and the surface cannot
     shadow itself."""
-    hits = sf.depth[sf.hit]
     # The distance from the uv plane counts, not the spread, and not in uv cells: a thin box's
     # top face lies flat 2.5 cm above its uv plane, and a plain lookup reads the point beside
-    # the hit by that depth over tan(elevation): 14 cm for a ray 10° above the floor.
-    far = float(np.abs(sf.depth_offset + sf.depth_scale * hits.astype(np.float64)).max()) if hits.size else 0.0
+    # the hit by that depth over tan(elevation): 14 cm for a ray 10° above the floor. The
+    # distance is linear in the code, so its largest value is at the lowest or highest hit
+    # code (sf.hit_codes(), which a slab not decoded yet states: lftools.codec.access).
+    codes = np.asarray(sf.hit_codes(), np.float64)
+    far = float(np.abs(sf.depth_offset + sf.depth_scale * codes).max()) if codes.size else 0.0
     return far <= 2 * sf.depth_scale
 
 
@@ -766,7 +768,7 @@ def edge_modes_used(fields: Fields, object_models: dict, options: RenderOptions)
     when the options render these fields as the classic modes do."""
     out = []
     slabs = [sf for m in sorted(set(object_models.values())) for sf in fields.models[m].slabs.values()]
-    if options.coverage == "auto" and any(sf.boundary is not None for sf in slabs):
+    if options.coverage == "auto" and any(sf.has_boundary() for sf in slabs):
         out.append("coverage 'auto'")
     if options.pinhole == "march" and any(is_pinhole(sf, 0.0, options) for sf in slabs):
         out.append("pinhole 'march'")

@@ -41,7 +41,7 @@ def files(tmp_path_factory):
     d = tmp_path_factory.mktemp("c")
     fields = Fields({"Ball": baked("Ball"), "Flat": baked("Flat", kind="plane", slabs=("+z",), uv=(16, 8), st=(1, 1)),
                      "Raw": baked("Raw", slabs=("+y",), uv=(4, 4), st=(2, 2))}, scene_name="checks")
-    cf = compress_fields(fields, {"Ball": Codec("80", 16), "Flat": Codec("16", 8), "Raw": Codec("80", 0)})
+    cf = compress_fields(fields, {"Ball": Codec("80", 16, chunk_blocks=1), "Flat": Codec("16", 8, chunk_blocks=1), "Raw": Codec("80", 0)})
     write_compressed(d / "c.h5", cf)
     write_fields(d / "f.h5", fields)
     return (d / "c.h5").read_bytes(), (d / "f.h5").read_bytes()
@@ -72,6 +72,22 @@ def blob(f, path) -> bytes:
     return f[path][()].tobytes()
 
 
+def chunk_streams(f, slab) -> tuple[list, np.ndarray]:
+    """A slab's index chunk streams and its chunk table (symbols, index and coverage bytes)."""
+    table = np.frombuffer(blob(f, f"{slab}/chunks"), "<u4").reshape(-1, 3).astype(np.int64)
+    data, ends = blob(f, f"{slab}/index"), np.cumsum(table[:, 1])
+    return [data[e - n:e] for e, n in zip(ends, table[:, 1])], table
+
+
+def put_chunks(f, slab, streams: list, table: np.ndarray):
+    """Replace a slab's index by these chunk streams, with a chunk table that agrees (bytes;
+    symbols as given): a consistent file as a writer could have made it."""
+    table = table.copy()
+    table[:, 1] = [len(x) for x in streams]
+    put_blob(f, f"{slab}/index", b"".join(streams))
+    put_blob(f, f"{slab}/chunks", table.astype("<u4").tobytes())
+
+
 def decode_error(path, match) -> str:
     read_compressed(path)  # the container itself reads: the defect is in what a stream decodes to
     with pytest.raises(ContainerError, match=match) as e:
@@ -95,14 +111,35 @@ def test_the_valid_file_decodes(tmp_path, files):
 
 
 def test_an_index_stream_that_ends_early_but_passes_its_crc_is_an_error(tmp_path, files):
-    def cut(f):
-        put_blob(f, f"{SLAB}/index", blob(f, f"{SLAB}/index")[:-4])
-    msg = decode_error(crafted(tmp_path, files[0], cut), r"does not end with its \d+ symbols")
-    assert msg.startswith("c.h5: models/Ball/slabs/+x/index: ans stream:"), msg
+    def edited(change):
+        def edit(f):
+            streams, table = chunk_streams(f, SLAB)
+            c = int(np.flatnonzero(table[:, 0] > 0)[0])
+            streams[c] = change(streams[c])
+            put_chunks(f, SLAB, streams, table)
+        return edit
+    msg = decode_error(crafted(tmp_path, files[0], edited(lambda x: x[:-4])), r"does not end with its \d+ symbols")
+    assert msg.startswith("c.h5: models/Ball/slabs/+x/index: chunk 0: ans stream:"), msg
+    decode_error(crafted(tmp_path, files[0], edited(lambda x: x + b"\x01\x00\x00\x00")),
+                 r"\+x/index: chunk 0: ans stream: does not end with its")
 
-    def padded(f):
-        put_blob(f, f"{SLAB}/index", blob(f, f"{SLAB}/index") + b"\x01\x00\x00\x00")
-    decode_error(crafted(tmp_path, files[0], padded), r"\+x/index: ans stream: does not end with its")
+
+def test_a_chunk_table_that_disagrees_with_its_streams_is_an_error(tmp_path, files):
+    def longer(f):
+        streams, table = chunk_streams(f, SLAB)
+        table[0, 1] += 4
+        put_blob(f, f"{SLAB}/chunks", table.astype("<u4").tobytes())
+    read_error(crafted(tmp_path, files[0], longer), r"\+x/chunks: sums \(\d+, \d+, 0\) of symbols, index, coverage; "
+                                                    r"the slab's blocks and streams make")
+
+    def moved(f):
+        """A symbol moved from chunk 0 to chunk 1: the sums agree, the skip map does not."""
+        streams, table = chunk_streams(f, SLAB)
+        table[0, 0] -= 1
+        table[1, 0] += 1
+        put_blob(f, f"{SLAB}/chunks", table.astype("<u4").tobytes())
+    decode_error(crafted(tmp_path, files[0], moved), r"\+x/skip: chunk 0: \d+ coded blocks, the chunk table says \d+")
+
 
 
 def test_a_skip_map_of_the_wrong_length_or_count_is_an_error(tmp_path, files):
@@ -152,9 +189,12 @@ def test_the_frequency_table_must_be_the_streams_own_counts(tmp_path, files):
         k = int(f[BALL].attrs["codewords"])
         counts = unpack_counts(blob(f, f"{BALL}/index_model"), k)
         ans = get_coder("ans")
-        idx = ans.decode(blob(f, f"{SLAB}/index"), int(f[f"{SLAB}/index"].attrs["symbols"]), counts)
+        streams, table = chunk_streams(f, SLAB)
+        c = int(np.flatnonzero(table[:, 0] > 0)[0])
+        idx = ans.decode(streams[c], int(table[c, 0]), counts)
         idx[0] = (idx[0] + 1) % k
-        put_blob(f, f"{SLAB}/index", ans.encode(idx, counts))
+        streams[c] = ans.encode(idx, counts)
+        put_chunks(f, SLAB, streams, table)
     decode_error(crafted(tmp_path, files[0], other_symbol), r"Ball/index_model: the frequency table is not the symbol counts")
 
     def more(f):
@@ -223,7 +263,6 @@ def test_a_huge_slab_whose_attributes_agree_is_refused_before_decoding(tmp_path,
         h.attrs["uv_res"], h.attrs["grid"], h.attrs["blocks"] = np.array([n, n]), grid, blocks
         h.attrs["empty_blocks"] = blocks - symbols
         h["skip"].attrs["count"] = blocks
-        del h["boundary"]  # its own size check would refuse the file at read (below), before decoding
     msg = decode_error(crafted(tmp_path, files[0], huge), r"more than this machine can hold")
     assert msg.startswith("c.h5: models/Ball/slabs/+x: block vectors: 87960930222080 bytes"), msg
 
