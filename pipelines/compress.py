@@ -47,7 +47,7 @@ class Config:
     models: list[str] | None = None
     """Compress only these models (default: all)."""
     block: list[str] = field(default_factory=list)
-    """Per-model block overrides MODEL=SHAPE, SHAPE a preset (80, 20, 16) or bu,bv,bs,bt; or SHAPE for all."""
+    """Per-model block overrides MODEL=SHAPE, SHAPE a preset (80, 20, 16) or bu,bv,bs,bt, then :vector, :side or :nearN (depth within N codes); or SHAPE for all."""
     codewords: list[str] = field(default_factory=list)
     """Per-model codebook size overrides MODEL=K (0 = raw), or K for all."""
     quantizer: str = "tree"
@@ -82,6 +82,8 @@ class Config:
     """Index streams: 'context' (conditioned on neighbouring blocks' indices) or 'static' (memoryless; version 3's)."""
     boundary_bits: int = 6
     """Bits of the stored boundary codes of VQ models (1-8; 0 = as baked; raw models keep them exact); fewer bits requantize the distance, never the hit flags (6: README)."""
+    rate_near_deltas: list[int] = field(default_factory=lambda: [4, 2, 1])
+    """Rate control: the deltas of the near-lossless depth stream among the candidates (depth within delta codes; empty: none)."""
 
 
 def main(cfg: Config) -> int:
@@ -166,7 +168,7 @@ def _rate_control(cfg: Config, every, fields, codecs: dict, scene, report):
     t0 = time.perf_counter()
     meshes = {n: load_mesh(m) for n, m in scene.models.items()}
     opts = RateOptions(max_loss_db=cfg.max_loss_db, frames=cfg.rate_frames, max_trials=cfg.rate_trials,
-                       train_size=cfg.rate_train_size)
+                       train_size=cfg.rate_train_size, near_deltas=tuple(cfg.rate_near_deltas))
     cf, rep = rate_control(fields, codecs, scene, meshes, options=opts, fixed=overridden(fields, cfg.block, cfg.codewords),
                            workers=cfg.workers, progress=report, scene_fields=every)
     return cf, {"rate_control": rep, "rate_control_s": time.perf_counter() - t0}

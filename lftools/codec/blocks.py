@@ -59,6 +59,12 @@ vector-space units) counts 4× an RGB or diffuse one. An error in depth moves a 
 colour only tints a pixel; measured in formats/compressed.md ("Channel weights")."""
 
 
+DEPTHS = ("vector", "side", "near")
+"""Where a block's depth goes (BlockSpec.depth)."""
+MAX_DELTA = 64
+"""Largest delta of depth 'near' (a step of 2·64 + 1 = 129 codes: half the 8-bit codes)."""
+
+
 @dataclass(frozen=True)
 class BlockSpec:
     """How a slab's rays are grouped into vectors."""
@@ -66,15 +72,22 @@ class BlockSpec:
     shape: tuple = (2, 2, 2, 2)
     """(bu, bv, bs, bt) samples per block along u, v, s, t."""
     depth: str = "vector"
-    """'vector': depth is a component of the vector; 'side': stored losslessly beside it."""
+    """'vector': depth is a component of the vector; 'side': stored losslessly beside it
+    (zstd); 'near': beside it in the near-lossless stream of lftools.codec.depthcode, every
+    decoded code within `delta` of the baked one (with the coverage in its stream)."""
+    delta: int = 0
+    """The bound on a decoded depth code's error with depth 'near' (0: lossless); 0 otherwise."""
 
     def __post_init__(self):
         shp = tuple(int(x) for x in self.shape)
         if len(shp) != 4 or min(shp) < 1:
             raise ValueError(f"block shape must be 4 positive integers (bu, bv, bs, bt), got {self.shape!r}")
-        if self.depth not in ("vector", "side"):
-            raise ValueError(f"block depth must be 'vector' or 'side', got {self.depth!r}")
+        if self.depth not in DEPTHS:
+            raise ValueError(f"block depth must be one of {DEPTHS}, got {self.depth!r}")
+        if not (0 <= int(self.delta) <= MAX_DELTA) or (self.depth != "near" and int(self.delta)):
+            raise ValueError(f"block delta must be 0 … {MAX_DELTA} with depth 'near' and 0 otherwise, got {self.delta!r}")
         object.__setattr__(self, "shape", shp)
+        object.__setattr__(self, "delta", int(self.delta))
 
     @property
     def samples(self) -> int:
@@ -88,7 +101,12 @@ class BlockSpec:
         return self.samples * self.channels(diffuse_kind)
 
     def to_dict(self) -> dict:
-        return {"shape": list(self.shape), "depth": self.depth}
+        """{shape, depth} (and `delta` with depth 'near': older codecs keep their bytes)."""
+        return {"shape": list(self.shape), "depth": self.depth, **({"delta": self.delta} if self.depth == "near" else {})}
+
+    def label(self) -> str:
+        """A short name: 'bu,bv,bs,bt:depth' ('…:near2' with delta 2), as the --block option writes it."""
+        return ",".join(map(str, self.shape)) + ":" + self.depth + (str(self.delta) if self.depth == "near" else "")
 
 
 BLOCK_PRESETS = {
@@ -106,7 +124,7 @@ def block_spec(x) -> BlockSpec:
     if isinstance(x, (str, int)) and str(x) in BLOCK_PRESETS:
         return BLOCK_PRESETS[str(x)]
     if isinstance(x, dict):
-        return BlockSpec(tuple(x["shape"]), x.get("depth", "vector"))
+        return BlockSpec(tuple(x["shape"]), x.get("depth", "vector"), x.get("delta", 0))
     if isinstance(x, str):
         raise ValueError(f"unknown block preset {x!r} (known: {', '.join(BLOCK_PRESETS)})")
     return BlockSpec(tuple(x))
@@ -274,7 +292,7 @@ def from_blocks(vectors: np.ndarray, grid: tuple, shape: tuple, spec, diffuse_ki
     """Inverse of `to_blocks`: (N, dim) uint8 vectors → (ambient, diffuse, depth) arrays of `shape`.
 
     Colour and diffuse channels of MISS samples are set to 0 (the bake's convention).
-    With spec.depth == 'side' the depth is `side_depth` (required), and its MISS zeroes
+    With spec.depth 'side' or 'near' the depth is `side_depth` (required), and its MISS zeroes
     the colour the same way. `hit` (shape, bool): the coverage decoded apart from the
     vectors; a hit then takes its depth from its component whatever its value (never MISS),
     and every other ray is MISS.
@@ -294,7 +312,7 @@ def from_blocks(vectors: np.ndarray, grid: tuple, shape: tuple, spec, diffuse_ki
         depth = depth_from_vector(a[..., -1], depth_miss, depth_top=depth_top, miss_threshold=miss_threshold)
     else:
         if side_depth is None:
-            raise ValueError("block depth is 'side': side_depth is required")
+            raise ValueError(f"block depth is {spec.depth!r}: side_depth is required")
         depth = np.asarray(side_depth)
     miss = depth == depth_miss
     ambient = np.ascontiguousarray(a[..., :3])

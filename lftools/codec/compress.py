@@ -14,7 +14,7 @@ from __future__ import annotations
 from contextlib import contextmanager
 from pathlib import Path
 
-from lftools.codec.container import Codec, CompressedFields, compress_model
+from lftools.codec.container import Codec, CompressedFields, compress_model, coverage_for
 from lftools.errors import ConfigError
 from lftools.fields.container import Fields
 
@@ -77,10 +77,21 @@ def overridden(fields: Fields, block=(), codewords=()) -> set:
 
 
 def _block(v: str):
-    from lftools.codec.blocks import BLOCK_PRESETS, block_spec
+    """SHAPE[:DEPTH]: SHAPE a preset or bu,bv,bs,bt; DEPTH 'vector', 'side' or 'nearN' (depth
+    'near' with delta N), default the preset's (vector for four integers)."""
+    import re
 
+    from lftools.codec.blocks import BLOCK_PRESETS, BlockSpec, block_spec
+
+    shape, _, depth = v.partition(":")
     try:
-        return block_spec(v) if v in BLOCK_PRESETS else block_spec(tuple(int(x) for x in v.split(",")))
+        spec = block_spec(shape) if shape in BLOCK_PRESETS else block_spec(tuple(int(x) for x in shape.split(",")))
+        if not depth:
+            return spec
+        m = re.fullmatch(r"(vector|side)|near(\d+)", depth)
+        if not m:
+            raise ValueError(f"depth {depth!r}: 'vector', 'side' or 'nearN' (N the bound on a depth code's error)")
+        return BlockSpec(spec.shape, m.group(1) or "near", int(m.group(2) or 0))
     except ValueError as e:
         raise ConfigError(f"--block {v}: {e}") from None
 
@@ -91,12 +102,12 @@ def resolve_codecs(fields: Fields, settings: dict, *, block=(), codewords=(), qu
     """Model name → Codec for every model of `fields`.
 
     settings: model name → CodecSettings (missing models: the defaults); block: items
-    MODEL=SHAPE or SHAPE for all, SHAPE a preset (80, 20, 16) or bu,bv,bs,bt; codewords:
+    MODEL=SHAPE or SHAPE for all, SHAPE a preset (80, 20, 16) or bu,bv,bs,bt, then
+    optionally :vector, :side or :nearN (`_block`); codewords:
     items MODEL=K or K for all (0 = raw); the rest apply to every model (Codec;
     train_size and beam are tree-quantizer parameters, lftools.codec.vq.TreeVQ; coverage
-    'stream' applies to the models with depth in the vector; boundary_bits 0 keeps the
-    fields' boundary codes as they are)."""
-    from lftools.codec.blocks import block_spec
+    'stream' applies to the models with depth in the vector, depth 'near' always has it
+    (`coverage_for`); boundary_bits 0 keeps the fields' boundary codes as they are)."""
     from lftools.scene.model import CodecSettings
 
     names = list(fields.models)
@@ -114,7 +125,7 @@ def resolve_codecs(fields: Fields, settings: dict, *, block=(), codewords=(), qu
             codecs[n] = Codec(block=shape, codewords=k, quantizer=quantizer, search=search, coder=coder,
                               weights={"depth": float(depth_weight)}, seed=seed,
                               params={"train_size": int(train_size), "beam": int(beam)} if quantizer.startswith("tree") else {},
-                              coverage=coverage if block_spec(shape).depth == "vector" else "vq", indices=indices,
+                              coverage=coverage_for(shape, coverage), indices=indices,
                               boundary_bits=boundary_bits)
         except ValueError as e:
             raise ConfigError(f"model {n}: {e}") from None

@@ -102,7 +102,9 @@ class Codec:
             raise ValueError(f"coverage must be one of {COVERAGES} and indices one of {INDEX_MODELS}, "
                              f"got {self.coverage!r}, {self.indices!r}")
         if self.coverage == "stream" and self.block.depth == "side":
-            raise ValueError("coverage 'stream' needs depth in the vector (side depth is lossless already)")
+            raise ValueError("coverage 'stream' needs depth in the vector or 'near' (side depth is lossless already)")
+        if self.block.depth == "near" and self.coverage != "stream":
+            raise ValueError("block depth 'near' needs coverage 'stream' (its stream codes the depth of the hits only)")
         if self.indices == "context" and self.coder != "ans":
             raise ValueError(f"indices 'context' are ANS-coded; coder {self.coder!r} does not apply")
         if not 0 <= int(self.boundary_bits) <= 8:
@@ -121,6 +123,13 @@ class Codec:
         return cls(**{k: d[k] for k in keys if k in d})
 
 
+def coverage_for(block, coverage: str) -> str:
+    """The coverage coding a block's depth allows: `coverage` with depth in the vector,
+    'stream' with depth 'near' (its stream codes hits only), 'vq' with 'side' (exact already)."""
+    depth = block_spec(block).depth
+    return coverage if depth == "vector" else "stream" if depth == "near" else "vq"
+
+
 @dataclass
 class CompressedSlab:
     """One slab: its geometry and depth coding, skip map and coded index stream (or raw arrays)."""
@@ -135,6 +144,8 @@ class CompressedSlab:
     boundary: bytes = b""
     """The slab's boundary codes (fields.boundary), zstd; b"" when it has none."""
     coverage: bytes = b""  # the lossless coverage stream (codec coverage 'stream'; replaces skip)
+    near_rows: int = 0
+    """With block depth 'near': the rows of s of each chunk of `side_depth` (0: one chunk)."""
 
     @property
     def coded(self) -> int:
@@ -246,7 +257,7 @@ def compress_model(mf: ModelFields, codec: Codec = Codec(), *, progress=None, fi
     slabs, parts, pos = {}, {}, 0
     for n, b in blocks.items():
         m = int((~b.empty).sum())
-        slabs[n] = coded_slab(mf.slabs[n], b.grid, b.empty, b.side_depth)
+        slabs[n] = coded_slab(mf.slabs[n], b.grid, b.empty, b.side_depth, spec)
         parts[n] = (idx[pos:pos + m], b.empty.reshape(b.grid))
         pos += m
     cm = CompressedModel(_meta(mf), codec, slabs, codebook, pack_array(codebook, codec.codebook_coder, groups=spec.channels(kind)),
@@ -280,12 +291,17 @@ def with_boundary_bits(mf: ModelFields, bits: int) -> ModelFields:
     return replace(mf, slabs=slabs)
 
 
-def coded_slab(sf: SlabFields, grid, empty: np.ndarray, side_depth=None) -> CompressedSlab:
+def coded_slab(sf: SlabFields, grid, empty: np.ndarray, side_depth=None, spec: BlockSpec = BlockSpec()) -> CompressedSlab:
     """A VQ slab as stored, but for its coverage and index streams (`code_streams` codes
     them): block grid, the counts of its `empty` (blocks,) bool, the boundary codes of `sf`
-    and, with depth beside the vector, `side_depth` (the slab's depth codes)."""
+    and, with depth beside the vector, `side_depth` (the slab's depth codes): zstd with
+    block `spec` depth 'side', the near-lossless stream of lftools.codec.depthcode with 'near'."""
     cs = CompressedSlab(_shell(sf), tuple(grid), len(empty), int(empty.sum()), boundary=boundary_blob(sf))
-    if side_depth is not None:
+    if side_depth is not None and spec.depth == "near":
+        from lftools.codec.depthcode import encode_near
+
+        cs.side_depth, _ = encode_near(side_depth, side_depth != sf.depth_miss, spec.delta, sf.depth_miss, cs.near_rows)
+    elif side_depth is not None:
         cs.side_depth = zstd_compress(np.ascontiguousarray(side_depth).tobytes())
     return cs
 
@@ -452,6 +468,11 @@ def decode_model(cm: CompressedModel) -> ModelFields:
                 np.uint8 if item == 1 else np.uint16)
             if int(side.max(initial=0)) > sf.depth_miss:
                 raise DecodeError(f"{where}/side_depth: depth code {int(side.max())} beyond the miss code {sf.depth_miss}")
+        elif spec.depth == "near":
+            from lftools.codec.depthcode import decode_near
+
+            side = _stream(f"{where}/near_depth", decode_near, cs.side_depth, hit, spec.delta, sf.depth_miss, cs.near_rows,
+                           np.uint8 if item == 1 else np.uint16)
         a, d, z = from_blocks(vec, cs.grid, sf.slab.shape, spec, kind, sf.depth_miss, side_depth=side, hit=hit)
         mf.slabs[n] = _shell(sf, (a, d, z))
     for n, sf in mf.slabs.items():
@@ -632,6 +653,9 @@ def write_compressed(path, cf: CompressedFields) -> None:
                 if cm.codec.block.depth == "side":
                     _blob(h, "side_depth", cs.side_depth, "zstd", dtype="<u1" if cs.fields.depth_bits <= 8 else "<u2",
                           axes="s,t,u,v")
+                elif cm.codec.block.depth == "near":
+                    _blob(h, "near_depth", cs.side_depth, "near-ans", s_rows=cs.near_rows, word="<u4",
+                          axes="chunks of s rows: table, then ANS words (lftools.codec.depthcode)")
 
 
 def read_codec(r, g) -> Codec:
@@ -648,9 +672,10 @@ def read_codec(r, g) -> Codec:
     for k, v in (("depth_top", DEPTH_TOP), ("miss_threshold", MISS_THRESHOLD)):
         if d.get(k, v) != v:
             raise r.error(where, f"attribute codec: {k} {d[k]!r}, this lftools decodes {v} only")
-    if r.version < STREAMS_SINCE and (codec.coverage, codec.indices) != ("vq", "static"):
+    if r.version < STREAMS_SINCE and (codec.coverage, codec.indices, codec.block.depth == "near") != ("vq", "static", False):
         raise r.error(where, f"attribute codec: coverage {codec.coverage!r}, indices {codec.indices!r} in a version-{r.version} "
-                             f"file (coverage and index streams exist since version {STREAMS_SINCE})")
+                             f"{'with depth near ' if codec.block.depth == 'near' else ''}"
+                             f"file (coverage, index and near-depth streams exist since version {STREAMS_SINCE})")
     return codec
 
 
@@ -713,6 +738,9 @@ def read_compressed(path) -> CompressedFields:
                     cs.skip = cover
                 if codec.block.depth == "side":
                     cs.side_depth, _ = r.blob(h, "side_depth")
+                elif codec.block.depth == "near":
+                    cs.side_depth, near_ds = r.blob(h, "near_depth")
+                    cs.near_rows = r.attr(near_ds, "s_rows", int, lo=0, hi=slab.shape[0])
                 cm.slabs[sname] = cs
             models[mname] = cm
         scene = r.attr(r.f, "scene", str, optional=True, default="")

@@ -15,10 +15,11 @@ has no pixels: loss 0 whatever the codec.
 **Search** (`search_model`, a generator that yields the (block, K) to try and is sent each
 trial's coded bytes and loss): raw storage (loss 0, its bytes known without a trial) is the
 first bound. The block shapes (`candidate_shapes`: the scene's, the other of (2, 2, 2, 2) and
-(2, 2, 1, 1), each with depth in the vector and beside it, clamped to the model's grids) are
-first each tried at the scene's K0, so that a passing codec bounds the rest early; a shape
-whose lower bound (the lossless side-depth stream of a depth-beside shape, which that codec
-stores whatever K) is not below the best size found is skipped. Then per shape, smallest
+(2, 2, 1, 1), each with depth in the vector, in the near-lossless stream at each of
+`RateOptions.near_deltas` (largest first) and in the lossless side stream, clamped to the
+model's grids) are first each tried at the scene's K0, so that a passing codec bounds the
+rest early; a shape whose lower bound (the depth stream of a depth-beside shape, which that
+codec stores whatever K) is not below the best size found is skipped. Then per shape, smallest
 first: if K0 passes, a binary search over K = K0·2^j downwards (to `k_min`) finds the
 smallest passing whole step; if it fails, K doubles until it passes, the coded size is no
 longer below the best found (a larger K only adds codebook), or `k_max` (or a quarter of
@@ -42,8 +43,9 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 
-from lftools.codec.blocks import BlockSpec, block_spec, empty_blocks
-from lftools.codec.container import Codec, CompressedFields, CompressedModel, clamp_block, compress_model, decode_model
+from lftools.codec.blocks import BlockSpec, empty_blocks
+from lftools.codec.container import (Codec, CompressedFields, CompressedModel, clamp_block, compress_model, coverage_for,
+                                     decode_model)
 from lftools.codec.entropy import zstd_compress
 
 DB_DIGITS = 4
@@ -76,6 +78,8 @@ class RateOptions:
     train_size: int = 131072
     """Training sample of the search's trials (at most the codec's own); the choice is then
     trained once more on the codec's own sample and kept if it still passes."""
+    near_deltas: tuple = (4, 2, 1)
+    """The deltas of the near-lossless depth stream (block depth 'near') among the candidates."""
 
 
 @dataclass(frozen=True)
@@ -104,13 +108,15 @@ def coded_bytes(cm: CompressedModel) -> int:
     return int(sum(cm.stored_bytes().values()))
 
 
-def candidate_shapes(given: BlockSpec, mf) -> list[BlockSpec]:
+def candidate_shapes(given: BlockSpec, mf, near_deltas=()) -> list[BlockSpec]:
     """Block shapes to try on model `mf`: the given one first, then (2, 2, 2, 2) and (2, 2, 1, 1),
-    each with depth in the vector and beside it; clamped to the model's grids (a 1×1 st grid
+    each with depth in the vector, in the near-lossless stream at each of `near_deltas` (in
+    that order) and in the lossless side stream; clamped to the model's grids (a 1×1 st grid
     makes the two the same), without repeats."""
     out = []
-    for spec in [given] + [BlockSpec(s, d) for s in ((2, 2, 2, 2), (2, 2, 1, 1)) for d in ("vector", "side")]:
-        c = clamp_block(Codec(block=spec), mf).block
+    depths = [("vector", 0)] + [("near", int(d)) for d in near_deltas] + [("side", 0)]
+    for spec in [given] + [BlockSpec(s, d, delta) for s in ((2, 2, 2, 2), (2, 2, 1, 1)) for d, delta in depths]:
+        c = clamp_block(Codec(block=spec, coverage=coverage_for(spec, "vq")), mf).block
         if c not in out:
             out.append(c)
     return out
@@ -119,12 +125,12 @@ def candidate_shapes(given: BlockSpec, mf) -> list[BlockSpec]:
 class ShapeFacts:
     """What a block shape costs a model whatever K, computed when first asked (the side
     stream takes seconds on a large model): ``coded_vectors(spec)`` (its non-empty blocks,
-    the most codewords worth training) and ``bound_bytes(spec)`` (the zstd side-depth
-    streams of a depth-beside shape, exactly as the container stores them, the same for
-    every such shape; 0 for depth in the vector)."""
+    the most codewords worth training) and ``bound_bytes(spec)`` (the depth streams of a
+    depth-beside shape, exactly as the container stores them: zstd for 'side', the
+    near-lossless stream at the shape's delta for 'near'; 0 for depth in the vector)."""
 
     def __init__(self, mf):
-        self.mf, self._coded, self._side = mf, {}, None
+        self.mf, self._coded, self._side, self._near = mf, {}, None, {}
 
     def coded_vectors(self, spec: BlockSpec) -> int:
         if spec not in self._coded:
@@ -132,6 +138,13 @@ class ShapeFacts:
         return self._coded[spec]
 
     def bound_bytes(self, spec: BlockSpec) -> int:
+        if spec.depth == "near":
+            if spec.delta not in self._near:
+                from lftools.codec.depthcode import encode_near
+
+                self._near[spec.delta] = sum(len(encode_near(sf.depth, sf.hit, spec.delta, sf.depth_miss)[0])
+                                             for sf in self.mf.slabs.values())
+            return self._near[spec.delta]
         if spec.depth != "side":
             return 0
         if self._side is None:
@@ -331,8 +344,7 @@ def rate_control(fields, codecs: dict, scene, meshes, *, options: RateOptions = 
             return
         full = p["codec"].params.get("train_size")
         params = {**p["codec"].params, **({"train_size": int(min(ts, full) if full else ts)} if ts else {})}
-        coverage = p["codec"].coverage if block_spec(spec).depth == "vector" else "vq"  # side depth: exact coverage already
-        trial = replace(p["codec"], block=spec, codewords=int(k), params=params, coverage=coverage)
+        trial = replace(p["codec"], block=spec, codewords=int(k), params=params, coverage=coverage_for(spec, p["codec"].coverage))
         running[pool.submit(_compress_one, n, trial)] = n
 
     try:
@@ -346,7 +358,7 @@ def rate_control(fields, codecs: dict, scene, meshes, *, options: RateOptions = 
                 _, cm = f.result()
                 t = Trial(cm.codec.block, int(cm.codec.codewords), coded_bytes(cm), judge.loss(n, decode_model(cm)),
                           cm.codec.params.get("train_size"))
-                say(n, f"{'x'.join(map(str, t.block.shape))} {t.block.depth} K {t.codewords}: "
+                say(n, f"{t.block.label()} K {t.codewords}: "
                        f"{t.coded_bytes / 1e6:.3f} MB, loss {t.loss_db:.2f} dB")
                 if t.loss_db <= plans[n]["max_loss"]:
                     plans[n]["kept"][t] = cm
@@ -379,7 +391,7 @@ def _plan(mf, codec: Codec, fixed: bool, options: RateOptions) -> dict:
     if fixed:
         gen = _given(clamp_block(codec, mf).block, codec.codewords, raw, full)
     else:
-        shapes = candidate_shapes(codec.block, mf)
+        shapes = candidate_shapes(codec.block, mf, options.near_deltas)
         facts = ShapeFacts(mf)
         gen = search_model(shapes, facts, codec.codewords or Codec().codewords, raw, options,
                            min(full, options.train_size) if full else None)

@@ -53,10 +53,12 @@ def s_chunks(shape: tuple, bs: int, max_rays: int = CHUNK_RAYS) -> list[slice]:
 
 def streamable(codec) -> bool:
     """Whether `compress_streamed` takes this codec: a VQ (not raw) codec whose quantizer
-    can train on a sample it is handed (TreeVQ.training_rows)."""
+    can train on a sample it is handed (TreeVQ.training_rows), without depth 'near' (whose
+    stream predicts each slab's depth whole: such a model is read whole)."""
     from lftools.registry import make_quantizer
 
-    return codec.codewords > 0 and hasattr(make_quantizer(codec.quantizer, 1, **codec.params), "training_rows")
+    return codec.codewords > 0 and codec.block.depth != "near" and \
+        hasattr(make_quantizer(codec.quantizer, 1, **codec.params), "training_rows")
 
 
 class _Slab:

@@ -196,7 +196,7 @@ def model_row(cm, *, rendered_psnr: float | None = None) -> dict:
     empty = sum(cs.empty for cs in cm.slabs.values())
     coded = vectors - empty
     fixed_bits = coded * index_bits(k) + (vectors if empty else 0)
-    if cm.codec.block.depth == "side":
+    if cm.codec.block.depth != "vector":  # side or near depth: counted raw
         fixed_bits += rays * 8 * (1 if first.depth_bits <= 8 else 2)
     # H0 of the indices: from the static model's counts, or as compress measured it (a context model's tables are not the counts)
     h0 = entropy_bits(unpack_counts(cm.counts_blob, k)) if cm.codec.indices == "static" else st.get("entropy_bits")

@@ -300,12 +300,15 @@ def _layout_file(layout: tuple, fields) -> bytes:
 @functools.lru_cache(maxsize=None)
 def compressed_bases(folder: str) -> tuple:
     """Valid compressed containers, written once per session under `folder`: the template
-    compressed with VQ (side depth and not) and raw, and the corpus' own."""
+    compressed with VQ (side depth, near-lossless depth and in the vector) and raw, and the corpus' own."""
+    from lftools.codec.blocks import BlockSpec
     from lftools.codec.container import Codec, CompressedFields, compress_model, write_compressed
 
     mf = template_fields().models["ball"]
     out = []
-    for name, codec in (("vq.h5", Codec("80", 4)), ("vq_side.h5", Codec("16", 8)), ("raw.h5", Codec("80", 0))):
+    near = Codec(BlockSpec((2, 2, 2, 2), "near", 1), 4, coverage="stream", indices="context")
+    for name, codec in (("vq.h5", Codec("80", 4)), ("vq_side.h5", Codec("16", 8)), ("vq_near.h5", near),
+                        ("raw.h5", Codec("80", 0))):
         try:
             cm = compress_model(mf, codec)
         except Exception:  # a codec this lftools has not: skip it (the corpus' files remain)

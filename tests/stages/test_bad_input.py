@@ -299,7 +299,8 @@ def test_read_fields_mutations(tmp_path, edits, which):
 
 
 @FUZZ
-@given(edits=_h5_edits(), which=st.sampled_from(["ok_compressed.h5", "ok_compressed_raw.h5", "ok_compressed_v1.h5"]))
+@given(edits=_h5_edits(), which=st.sampled_from(["ok_compressed.h5", "ok_compressed_raw.h5", "ok_compressed_v1.h5",
+                                                "ok_compressed_near.h5"]))
 def test_read_compressed_mutations(tmp_path, edits, which):
     p = tmp_path / "c.h5"
     p.write_bytes(mutate((BAD / which).read_bytes(), edits))

@@ -230,7 +230,7 @@ CONFIG_KEYS = {  # the keys of each stage's saved *.config.json "config" (commit
                "coverage", "pinhole"],
     "compress": ["fields", "output", "table", "scene", "models", "block", "codewords", "quantizer", "search", "coder",
                  "depth_weight", "train_size", "beam", "seed", "workers", "scheduler", "max_loss_db", "rate_frames",
-                 "rate_trials", "rate_train_size", "coverage", "indices", "boundary_bits"],
+                 "rate_trials", "rate_train_size", "coverage", "indices", "boundary_bits", "rate_near_deltas"],
     "plan": ["scene", "output", "scene_out", "target_psnr", "max_mb", "rounds"],
     "stability": ["output", "sweeps", "resolution", "engine"],
     "bench": ["output", "scene", "fields", "compressed", "work", "sections", "frames", "repeat", "rd_sweep", "rd_codewords",

@@ -215,6 +215,37 @@ def boundary_disagrees(f, slab: str = "models/ball/slabs/+z") -> None:
     new.attrs["crc32"] = zlib.crc32(data)
 
 
+def near_stream(edit):
+    """An edit of an open compressed container (h5py, r+) that replaces the near-lossless
+    depth stream of the ball's +z slab by edit(its bytes), its CRC made to match."""
+    import zlib
+
+    def apply(f) -> None:
+        path = "models/ball/slabs/+z/near_depth"
+        ds = f[path]
+        data, attrs = edit(ds[()].tobytes()), dict(ds.attrs)
+        del f[path]
+        new = f.create_dataset(path, data=np.frombuffer(data, np.uint8))
+        for k, v in attrs.items():
+            new.attrs[k] = v
+        new.attrs["crc32"] = zlib.crc32(data)
+    return apply
+
+
+def near_table(data: bytes) -> bytes:
+    """A near-depth chunk whose table counts one symbol more than the chunk's hits."""
+    import struct
+
+    from lftools.codec.depthcode import ALPHABET, CONTEXTS
+    from lftools.codec.entropy import pack_counts, unpack_counts
+
+    tlen, words = struct.unpack_from("<II", data)
+    counts = unpack_counts(data[8:8 + tlen], CONTEXTS * ALPHABET)
+    counts[0] += 1
+    table = pack_counts(counts)
+    return struct.pack("<II", len(table), words) + table + data[8 + tlen:]
+
+
 def write(name: str, data) -> None:
     (HERE / name).write_bytes(data.encode() if isinstance(data, str) else data)
 
@@ -223,6 +254,7 @@ def containers(manifest: list) -> None:
     import h5py
 
     from lftools.fields.bake import bake_model
+    from lftools.codec.blocks import BlockSpec
     from lftools.codec.container import COMPRESSED_VERSION, Codec, CompressedFields, compress_model, write_compressed
     from lftools.containers import USERBLOCK, seal
     from lftools.fields.container import FIELDS_VERSION, Fields, write_fields
@@ -238,6 +270,8 @@ def containers(manifest: list) -> None:
     write_compressed(ok_c, CompressedFields({"ball": compress_model(mf, Codec("80", 4))}, "bad-corpus", {}))
     write_compressed(HERE / "ok_compressed_raw.h5", CompressedFields({"ball": compress_model(mf, Codec("80", 0))},
                                                                      "bad-corpus", {}))
+    near = Codec(BlockSpec((2, 2, 2, 2), "near", 2), 4, coverage="stream", indices="context")
+    write_compressed(HERE / "ok_compressed_near.h5", CompressedFields({"ball": compress_model(mf, near)}, "bad-corpus", {}))
 
     def variant(src: Path, name: str, edit, expect: str, what: str, reader: str) -> None:
         dst = HERE / name
@@ -372,6 +406,20 @@ def containers(manifest: list) -> None:
             "slab attributes that contradict its name", "compressed")
     variant(HERE / "ok_compressed_raw.h5", "compressed_raw_object_dtype.h5", raw_object, "dtype object",
             "a raw-stored dataset of object (string) dtype", "compressed")
+    near_ok = HERE / "ok_compressed_near.h5"
+    variant(near_ok, "compressed_near_cut.h5", near_stream(lambda b: b[:-4]), f"{slab}/near_depth: near depth: ",
+            "a near-lossless depth stream one word short (its CRC matching)", "compressed")
+    variant(near_ok, "compressed_near_padded.h5", near_stream(lambda b: b + bytes(8)), f"{slab}/near_depth: near depth: 8 bytes after",
+            "a near-lossless depth stream with bytes after its last chunk", "compressed")
+    variant(near_ok, "compressed_near_table.h5", near_stream(near_table), "near depth: the table counts",
+            "a near-lossless depth table that counts more symbols than the slab has hits", "compressed")
+    variant(near_ok, "compressed_near_header.h5", near_stream(lambda b: b"\xff\xff\xff\x7f" + b[4:]), "table bytes and",
+            "a near-lossless depth chunk header that claims more bytes than there are", "compressed")
+    variant(near_ok, "compressed_near_rows.h5", set_attr(f"{slab}/near_depth", "s_rows", 99), "attribute s_rows: 99",
+            "chunks of more s rows than the slab has", "compressed")
+    variant(near_ok, "compressed_near_delta.h5", set_attr("models/ball", "codec", json.dumps(
+        {**near.to_dict(), "block": {"shape": [2, 2, 2, 2], "depth": "near", "delta": 99}})), "block delta must be 0",
+            "a near depth delta beyond the largest", "compressed")
     variant(HERE / "ok_compressed_raw.h5", "compressed_raw_boundary_disagrees.h5", boundary_disagrees,
             f"{slab}/boundary: 1 of 64 samples disagree", "a raw model's boundary code that says MISS where its "
             "depth says hit (stored losslessly: a damaged file, not repaired as a VQ model's is)", "compressed")
@@ -489,6 +537,8 @@ def main() -> None:
            {"file": "ok_fields.h5", "reader": "fields", "why": "the valid fields container"},
            {"file": "ok_compressed.h5", "reader": "compressed", "why": "the valid compressed container"},
            {"file": "ok_compressed_raw.h5", "reader": "compressed", "why": "a compressed container with a raw model"},
+           {"file": "ok_compressed_near.h5", "reader": "compressed",
+            "why": "a compressed container with near-lossless depth (delta 2) and the coverage stream"},
            {"file": "ok_fields_v1.h5", "reader": "fields", "why": "a frozen version-1 fields container (no checksum)"},
            {"file": "ok_compressed_v1.h5", "reader": "compressed", "why": "a frozen version-1 compressed container"}]
     doc = {"note": "generated by make_corpus.py; see tests/test_bad_input.py", "bad": manifest, "ok": ok,
