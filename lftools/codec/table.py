@@ -8,11 +8,11 @@ MB = 10^6 B. Beyond the paper, for a container:
 
 - all-MISS blocks are not coded: the fixed-length index is
   ``coded_vectors × ceil(log2 K) + vectors × 1`` bit (a 1-bit skip map, counted only when the
-  model has an all-MISS block at all); with ``depth='side'`` (preset "16") the depth codes
-  are counted raw (depth_bits/8 B a ray) in the fixed-length index too;
+  model has an all-MISS block at all); with ``depth='side'`` (preset "16") or ``'near'`` the
+  depth codes are counted raw (depth_bits/8 B a ray) in the fixed-length index too;
 - coded sizes are the bytes actually stored in the container: index_coded_mb = coded index
   streams + coded skip maps; model_mb = frequency table + tree shape; codebook_coded_mb =
-  coded codebook; side_mb = coded side depth; total_coded_mb = their sum;
+  coded codebook; side_mb = coded side (or near-lossless) depth; total_coded_mb = their sum;
 - bits_per_index = payload bits / coded vectors; entropy_bits = the zeroth-order entropy of
   that index stream (the limit of a memoryless code);
 - psnr_rgb / psnr_diffuse / psnr_depth: PSNR of the decoded 8-bit codes over the hit rays
