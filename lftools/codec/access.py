@@ -64,6 +64,7 @@ class ChunkedFields(Fields):
     (lftools.render.access.POISON), so that a read there shows in the pixels."""
     _decoders: dict = field(default_factory=dict)
     _skip: dict = field(default_factory=dict)
+    _side: dict = field(default_factory=dict)
 
     def renderer_cache(self, total_rays: int, boundary_rays: int):
         """The numba renderer's arrays for these fields, `total_rays` rays and `boundary_rays`
@@ -100,7 +101,7 @@ class ChunkedFields(Fields):
             vec = np.empty((len(ch.empty), cm.dim), np.uint8)
             vec[ch.empty] = empty_vector(spec, kind)
             vec[~ch.empty] = cm.vectors()[ch.idx]
-            side = slab_side_depth(cm, slab)
+            side = self.side_depth(model, slab)
             a, d, z = from_blocks(vec, (-(-shape[0] // spec.shape[2]), -(-shape[1] // spec.shape[3]), *cm.slabs[slab].grid[2:]),
                                   shape, spec, kind, sf.depth_miss, hit=ch.hit,
                                   side_depth=None if side is None else side[s0:s1, t0:t1])
@@ -109,6 +110,15 @@ class ChunkedFields(Fields):
             b = None if codes is None else agree_with_depth(codes[s0:s1, t0:t1], z != sf.depth_miss, sf.boundary_bits)
             return a, d, z, b
         return self._checked(model, slab, c, rays)
+
+    def side_depth(self, model: str, slab: str) -> np.ndarray | None:
+        """The slab's depth codes stored beside the vectors (block depth 'side' or 'near';
+        None with depth in the vector), decoded whole once and kept: a 'near' slab's stream
+        needs the slab's hit flags, so its first chunk decodes the model's coverage."""
+        key = (model, slab)
+        if key not in self._side:
+            self._side[key] = slab_side_depth(self.source.models[model], slab)
+        return self._side[key]
 
     def boundary(self, model: str, slab: str) -> np.ndarray | None:
         """The slab's stored boundary codes (Ns, Nt, Nu, Nv) uint8 of a `vq` model, before

@@ -129,7 +129,9 @@ class Codec:
             raise ValueError(f"coverage must be one of {COVERAGES} and indices one of {INDEX_MODELS}, "
                              f"got {self.coverage!r}, {self.indices!r}")
         if self.coverage == "stream" and self.block.depth == "side":
-            raise ValueError("coverage 'stream' needs depth in the vector (side depth is lossless already)")
+            raise ValueError("coverage 'stream' needs depth in the vector or 'near' (side depth is lossless already)")
+        if self.block.depth == "near" and self.coverage != "stream":
+            raise ValueError("block depth 'near' needs coverage 'stream' (its stream codes the depth of the hits only)")
         if self.indices == "context" and self.coder != "ans":
             raise ValueError(f"indices 'context' are ANS-coded; coder {self.coder!r} does not apply")
         if not 0 <= int(self.boundary_bits) <= 8:
@@ -149,6 +151,13 @@ class Codec:
         keys = ("block", "codewords", "quantizer", "params", "weights", "search", "coder", "codebook_coder", "seed",
                 "coverage", "indices", "boundary_bits", "chunk_blocks")
         return cls(**{k: d[k] for k in keys if k in d})
+
+
+def coverage_for(block, coverage: str) -> str:
+    """The coverage coding a block's depth allows: `coverage` with depth in the vector,
+    'stream' with depth 'near' (its stream codes hits only), 'vq' with 'side' (exact already)."""
+    depth = block_spec(block).depth
+    return coverage if depth == "vector" else "stream" if depth == "near" else "vq"
 
 
 @dataclass
@@ -173,6 +182,8 @@ class CompressedSlab:
     """(lowest, highest) depth code of the decoded hit rays, () when none hits, None when
     not known (before version 4): what a renderer needs of a slab's depth before any chunk
     of it is decoded (lftools.render.reference.is_flat)."""
+    near_rows: int = 0
+    """With block depth 'near': the rows of s of each chunk of `side_depth` (0: one chunk)."""
 
     @property
     def coded(self) -> int:
@@ -325,7 +336,7 @@ def compress_model(mf: ModelFields, codec: Codec = Codec(), *, progress=None, fi
     slabs, parts, pos = {}, {}, 0
     for n, b in blocks.items():
         m = int((~b.empty).sum())
-        slabs[n] = coded_slab(mf.slabs[n], b.grid, b.empty, b.side_depth, codec.chunk_blocks)
+        slabs[n] = coded_slab(mf.slabs[n], b.grid, b.empty, b.side_depth, spec, codec.chunk_blocks)
         parts[n] = (idx[pos:pos + m], b.empty.reshape(b.grid))
         pos += m
     cm = CompressedModel(_meta(mf), codec, slabs, codebook, pack_array(codebook, codec.codebook_coder, groups=spec.channels(kind)),
@@ -361,14 +372,20 @@ def with_boundary_bits(mf: ModelFields, bits: int) -> ModelFields:
     return replace(mf, slabs=slabs)
 
 
-def coded_slab(sf: SlabFields, grid, empty: np.ndarray, side_depth=None, chunk_blocks: int = CHUNK_BLOCKS) -> CompressedSlab:
+def coded_slab(sf: SlabFields, grid, empty: np.ndarray, side_depth=None, spec: BlockSpec = BlockSpec(),
+               chunk_blocks: int = CHUNK_BLOCKS) -> CompressedSlab:
     """A VQ slab as stored, but for its coverage and index streams (`code_streams` codes
     them): block grid, the counts of its `empty` (blocks,) bool, its chunking (`fit_chunk` of
     `chunk_blocks`), the boundary codes of `sf` and, with depth beside the vector,
-    `side_depth` (the slab's depth codes)."""
+    `side_depth` (the slab's depth codes): zstd with block `spec` depth 'side', the
+    near-lossless stream of lftools.codec.depthcode with 'near'."""
     cs = CompressedSlab(_shell(sf), tuple(grid), len(empty), int(empty.sum()), boundary=boundary_blob(sf),
                         chunk_blocks=fit_chunk(chunk_blocks, grid))
-    if side_depth is not None:
+    if side_depth is not None and spec.depth == "near":
+        from lftools.codec.depthcode import encode_near
+
+        cs.side_depth, _ = encode_near(side_depth, side_depth != sf.depth_miss, spec.delta, sf.depth_miss, cs.near_rows)
+    elif side_depth is not None:
         cs.side_depth = zstd_compress(np.ascontiguousarray(side_depth).tobytes())
     return cs
 
@@ -625,13 +642,25 @@ def decode_streams(cm: CompressedModel) -> dict:
     return out
 
 
-def slab_side_depth(cm: CompressedModel, n: str) -> np.ndarray | None:
-    """The slab's lossless depth codes (Ns, Nt, Nu, Nv) with block depth 'side', else None."""
-    if cm.codec.block.depth != "side":
+def slab_side_depth(cm: CompressedModel, n: str, hit: np.ndarray | None = None) -> np.ndarray | None:
+    """The slab's depth codes (Ns, Nt, Nu, Nv) stored beside the vectors: block depth 'side'
+    (lossless, zstd) or 'near' (within the codec's delta of the baked codes,
+    lftools.codec.depthcode, coded over the hit rays: `hit` the slab's decoded hit flags,
+    decoded here from the model's streams when not given); None with depth in the vector."""
+    spec = cm.codec.block
+    if spec.depth not in ("side", "near"):
         return None
     cs = cm.slabs[n]
-    sf, where = cs.fields, f"slabs/{n}/side_depth"
+    sf = cs.fields
     item = 1 if sf.depth_bits <= 8 else 2
+    if spec.depth == "near":
+        from lftools.codec.depthcode import decode_near
+
+        if hit is None:
+            hit = decode_streams(cm)[n][2]
+        return _stream(f"slabs/{n}/near_depth", decode_near, cs.side_depth, hit, spec.delta, sf.depth_miss, cs.near_rows,
+                       np.uint8 if item == 1 else np.uint16)
+    where = f"slabs/{n}/side_depth"
     raw = _stream(where, zstd_decompress, cs.side_depth, sf.slab.rays * item)
     side = np.frombuffer(raw, "<u1" if item == 1 else "<u2").reshape(sf.slab.shape).astype(np.uint8 if item == 1 else np.uint16)
     if int(side.max(initial=0)) > sf.depth_miss:
@@ -670,7 +699,7 @@ def decode_model(cm: CompressedModel) -> ModelFields:
         vec = np.empty((cs.blocks, dim), np.uint8)
         vec[empty] = empty_vector(spec, kind)
         vec[~empty] = cm.codebook[idx]
-        a, d, z = from_blocks(vec, cs.grid, sf.slab.shape, spec, kind, sf.depth_miss, side_depth=slab_side_depth(cm, n), hit=hit)
+        a, d, z = from_blocks(vec, cs.grid, sf.slab.shape, spec, kind, sf.depth_miss, side_depth=slab_side_depth(cm, n, hit), hit=hit)
         got = hit_code_range(z, sf.depth_miss)
         if cs.hit_codes is not None and got != tuple(cs.hit_codes):
             raise DecodeError(f"slabs/{n}: hit depth codes {got}, the slab says {tuple(cs.hit_codes)}")
@@ -858,6 +887,9 @@ def write_compressed(path, cf: CompressedFields) -> None:
                 if cm.codec.block.depth == "side":
                     _blob(h, "side_depth", cs.side_depth, "zstd", dtype="<u1" if cs.fields.depth_bits <= 8 else "<u2",
                           axes="s,t,u,v")
+                elif cm.codec.block.depth == "near":
+                    _blob(h, "near_depth", cs.side_depth, "near-ans", s_rows=cs.near_rows, word="<u4",
+                          axes="chunks of s rows: table, then ANS words (lftools.codec.depthcode)")
 
 
 def read_codec(r, g) -> Codec:
@@ -874,9 +906,10 @@ def read_codec(r, g) -> Codec:
     for k, v in (("depth_top", DEPTH_TOP), ("miss_threshold", MISS_THRESHOLD)):
         if d.get(k, v) != v:
             raise r.error(where, f"attribute codec: {k} {d[k]!r}, this lftools decodes {v} only")
-    if r.version < STREAMS_SINCE and (codec.coverage, codec.indices) != ("vq", "static"):
+    if r.version < STREAMS_SINCE and (codec.coverage, codec.indices, codec.block.depth == "near") != ("vq", "static", False):
         raise r.error(where, f"attribute codec: coverage {codec.coverage!r}, indices {codec.indices!r} in a version-{r.version} "
-                             f"file (coverage and index streams exist since version {STREAMS_SINCE})")
+                             f"{'with depth near ' if codec.block.depth == 'near' else ''}"
+                             f"file (coverage, index and near-depth streams exist since version {STREAMS_SINCE})")
     return codec
 
 
@@ -946,6 +979,9 @@ def read_compressed(path, *, codebooks: bool = True) -> CompressedFields:
                     cs.skip = cover
                 if codec.block.depth == "side":
                     cs.side_depth, _ = r.blob(h, "side_depth")
+                elif codec.block.depth == "near":
+                    cs.side_depth, near_ds = r.blob(h, "near_depth")
+                    cs.near_rows = r.attr(near_ds, "s_rows", int, lo=0, hi=slab.shape[0])
                 read_chunk_table(r, h, cs, depth["depth_bits"])
                 cm.slabs[sname] = cs
             models[mname] = cm

@@ -53,10 +53,12 @@ def s_chunks(shape: tuple, bs: int, max_rays: int = CHUNK_RAYS) -> list[slice]:
 
 def streamable(codec) -> bool:
     """Whether `compress_streamed` takes this codec: a VQ (not raw) codec whose quantizer
-    can train on a sample it is handed (TreeVQ.training_rows)."""
+    can train on a sample it is handed (TreeVQ.training_rows), without depth 'near' (whose
+    stream predicts each slab's depth whole: such a model is read whole)."""
     from lftools.registry import make_quantizer
 
-    return codec.codewords > 0 and hasattr(make_quantizer(codec.quantizer, 1, **codec.params), "training_rows")
+    return codec.codewords > 0 and codec.block.depth != "near" and \
+        hasattr(make_quantizer(codec.quantizer, 1, **codec.params), "training_rows")
 
 
 class _Slab:
@@ -155,7 +157,7 @@ def compress_streamed(path, name: str, codec, *, progress=None):
         sfs = with_boundary_bits(replace(mf, slabs={n: sl.sf for n, sl in slabs.items()}), codec.boundary_bits).slabs
         for n, sl in slabs.items():
             side = np.concatenate([sl.read("depth", si) for si in sl.chunks]) if spec.depth == "side" else None
-            out[n] = coded_slab(sfs[n], _grid(sl), sl.empty, side, codec.chunk_blocks)
+            out[n] = coded_slab(sfs[n], _grid(sl), sl.empty, side, spec, codec.chunk_blocks)
             out[n].hit_codes = (min(hit_codes[n]), max(hit_codes[n])) if hit_codes[n] else ()
             parts[n] = (np.concatenate(idx[n]), sl.empty.reshape(_grid(sl)))
     cm = CompressedModel(_meta(mf), codec, out, stored, pack_array(stored, codec.codebook_coder, groups=spec.channels(kind)),

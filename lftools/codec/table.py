@@ -8,11 +8,11 @@ MB = 10^6 B. Beyond the paper, for a container:
 
 - all-MISS blocks are not coded: the fixed-length index is
   ``coded_vectors × ceil(log2 K) + vectors × 1`` bit (a 1-bit skip map, counted only when the
-  model has an all-MISS block at all); with ``depth='side'`` (preset "16") the depth codes
-  are counted raw (depth_bits/8 B a ray) in the fixed-length index too;
+  model has an all-MISS block at all); with ``depth='side'`` (preset "16") or ``'near'`` the
+  depth codes are counted raw (depth_bits/8 B a ray) in the fixed-length index too;
 - coded sizes are the bytes actually stored in the container: index_coded_mb = coded index
   streams + coded skip maps; model_mb = frequency table + tree shape; codebook_coded_mb =
-  coded codebook; side_mb = coded side depth; total_coded_mb = their sum;
+  coded codebook; side_mb = coded side (or near-lossless) depth; total_coded_mb = their sum;
 - bits_per_index = payload bits / coded vectors; entropy_bits = the zeroth-order entropy of
   that index stream (the limit of a memoryless code);
 - psnr_rgb / psnr_diffuse / psnr_depth: PSNR of the decoded 8-bit codes over the hit rays
@@ -196,7 +196,7 @@ def model_row(cm, *, rendered_psnr: float | None = None) -> dict:
     empty = sum(cs.empty for cs in cm.slabs.values())
     coded = vectors - empty
     fixed_bits = coded * index_bits(k) + (vectors if empty else 0)
-    if cm.codec.block.depth == "side":
+    if cm.codec.block.depth != "vector":  # side or near depth: counted raw
         fixed_bits += rays * 8 * (1 if first.depth_bits <= 8 else 2)
     # H0 of the indices: from the static model's counts, or as compress measured it (a context model's tables are not the counts)
     h0 = entropy_bits(unpack_counts(cm.counts_blob, k)) if cm.codec.indices == "static" else st.get("entropy_bits")
