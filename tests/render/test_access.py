@@ -6,6 +6,7 @@ import numpy as np
 import pytest
 
 from lftools.codec.access import open_chunked
+from lftools.codec.blocks import BlockSpec
 from lftools.codec.container import Codec, compress_fields, decode_compressed, write_compressed
 from lftools.errors import ContainerError
 from lftools.fields.load import load_light_fields
@@ -44,15 +45,19 @@ def baked():
 STREAMS = {"coverage": "stream", "indices": "context"}
 
 
-@pytest.fixture(scope="module", params=[{"chunk_blocks": 1}, {"chunk_blocks": 1, **STREAMS}, {"chunk_blocks": 16, **STREAMS}],
-                ids=["static", "streams", "streams-s-rows"])
+@pytest.fixture(scope="module", params=[{"chunk_blocks": 1}, {"chunk_blocks": 1, **STREAMS}, {"chunk_blocks": 16, **STREAMS},
+                                        {"chunk_blocks": 16, **STREAMS, "block": BlockSpec((2, 2, 2, 2), "near", 2)}],
+                ids=["static", "streams", "streams-s-rows", "near-depth"])
 def built(request, baked, tmp_path_factory):
     """The scene compressed in chunks of one st block (skip maps and static indices, or
     coverage streams and context-coded indices), or of two s block rows of the ball's 8 × 8
-    st blocks (streams); every slab with boundary codes."""
+    st blocks (streams; also with the depth beside the vectors in the near-lossless stream,
+    which a chunk reads whole); every slab with boundary codes."""
     scene, fields = baked
     path = tmp_path_factory.mktemp("access") / "c.h5"
-    write_compressed(path, compress_fields(fields, {n: Codec("80", 16, **request.param) for n in fields.models}))
+    kw = dict(request.param)
+    block = kw.pop("block", "80")
+    write_compressed(path, compress_fields(fields, {n: Codec(block, 16, **kw) for n in fields.models}))
     return scene, path, decode_compressed(path)
 
 
