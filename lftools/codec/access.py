@@ -30,8 +30,9 @@ from lftools.fields.container import Fields, SlabFields, hit_code_range
 
 CACHE_MB = 256.0
 """Default bound of the renderer's decoded chunks, MB (lftools.render.access.ChunkCache):
-more than the chunks one benchmark frame reads (docs/design.md §6.7), so a moving camera
-decodes only what comes into view."""
+about the chunks one benchmark frame reads (docs/design.md §6.7; 260 MB on the benchmark with
+stored-normal limbs, so its frames keep slightly more than the bound), so that a moving camera
+decodes mostly what comes into view."""
 
 
 @dataclass
