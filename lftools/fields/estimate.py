@@ -51,8 +51,9 @@ def bake_estimate(models) -> BakeEstimate:
         nu, nv = b.uv
         ns, nt = b.st
         per_slab = ns * nt * nu * nv
-        per_ray = 3 + (1 if b.diffuse == "ratio" else 2) + (1 if b.depth_bits <= 8 else 2)
+        boundary = 1 if b.boundary_bits > 0 else 0  # one uint8 code a ray (formats/fields.md, Boundary)
+        per_ray = 3 + (1 if b.diffuse == "ratio" else 2) + (1 if b.depth_bits <= 8 else 2) + boundary
         rays += per_slab * len(b.slabs)
-        out += len(b.slabs) * (per_slab * per_ray + 3 * ns * nt * CHUNK_INDEX_BYTES)
+        out += len(b.slabs) * (per_slab * per_ray + (3 + boundary) * ns * nt * CHUNK_INDEX_BYTES)
         scratch = max(scratch, 4 * per_slab)
     return BakeEstimate(rays, out + CONTAINER_OVERHEAD_BYTES, scratch, rays / BAKE_RAYS_PER_SECOND)

@@ -11,6 +11,7 @@ import pytest
 
 from lftools.fields import bake as B
 from lftools.fields.container import Fields, read_fields, write_fields
+from lftools.fields import estimate as E
 from lftools.fields.estimate import bake_estimate
 from lftools.fields.stream import bake_to_file
 from lftools.scene import tiny
@@ -83,6 +84,14 @@ def test_estimate_predicts_the_container(tmp_path):
     assert est.rays == sum(mf.rays for mf in f.models.values())
     raw = sum(mf.raw_bytes for mf in f.models.values())
     assert raw < (tmp_path / "f.h5").stat().st_size <= est.output_bytes
+    # the estimate's data term is every stored array's bytes (the boundary codes included:
+    # a 1.97 G-ray bake estimated 9.9 GB without them wrote 11.9 GB), plus the chunk index and
+    # container bounds
+    slabs = [sf for mf in f.models.values() for sf in mf.slabs.values()]
+    assert all(sf.boundary is not None for sf in slabs)
+    arrays = [a for sf in slabs for a in (sf.ambient, sf.diffuse, sf.depth, sf.boundary)]
+    chunks = sum(4 * sf.slab.shape[0] * sf.slab.shape[1] for sf in slabs)
+    assert est.output_bytes == sum(a.nbytes for a in arrays) + chunks * E.CHUNK_INDEX_BYTES + E.CONTAINER_OVERHEAD_BYTES
     assert est.scratch_bytes == 4 * max(sf.slab.rays for mf in f.models.values() for sf in mf.slabs.values())
 
 
