@@ -1,6 +1,6 @@
 """Light fields from either container: a fields container (formats/fields.md) as stored, or
 a compressed container (formats/compressed.md) decoded at load, or (``chunked=True``, version
-3) opened for random access: its chunks are decoded when a renderer reads them
+4) opened for random access: its chunks are decoded when a renderer reads them
 (lftools.codec.access, lftools.render.access).
 
 The codec is imported only when the file is not a fields container, so loading a fields
