@@ -22,8 +22,8 @@ from pathlib import Path
 import numpy as np
 
 from lftools.codec.container import (CHUNKED_SINCE, CompressedFields, DecodeError, agree_with_depth, check_hit_codes,
-                                     check_slab, chunk_decoders, decode_chunk_codes, read_compressed, slab_boundary,
-                                     slab_side_depth, slab_skip)
+                                     check_slab, chunk_decoders, decode_chunk_codes, decode_streams, read_compressed,
+                                     slab_boundary, slab_side_depth, slab_skip)
 from lftools.containers import READ_ERRORS, brief
 from lftools.errors import ContainerError
 from lftools.fields.container import Fields, SlabFields, hit_code_range
@@ -83,10 +83,11 @@ class ChunkedFields(Fields):
             return [(0, cm.slabs[slab].fields.slab.shape[0], 0, cm.slabs[slab].fields.slab.shape[1])]
         return [sp[:4] for sp in cm.slabs[slab].chunk_spans(*cm.codec.block.shape[2:])]
 
-    def decode(self, model: str, slab: str, c: int) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray | None]:
+    def decode(self, model: str, slab: str, c: int, stored=None) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray | None]:
         """(ambient, diffuse, depth, boundary codes or None) of chunk c: the slab's arrays
         ``[s0:s1, t0:t1]`` (`spans`), boundary codes agreeing with the depth as
-        decode_compressed gives them. A damaged chunk is a ContainerError
+        decode_compressed gives them; stored: the slab's `boundary`, when the caller has
+        decoded it already (else decoded here). A damaged chunk is a ContainerError
         ``FILE: models/M/slabs/S/index: chunk c: ...``."""
         from lftools.codec.blocks import empty_vector, from_blocks
 
@@ -107,7 +108,7 @@ class ChunkedFields(Fields):
                                   shape, spec, kind, sf.depth_miss, hit=ch.hit,
                                   side_depth=None if side is None else side[s0:s1, t0:t1])
             check_hit_codes(cm.slabs[slab], slab, f"chunk {c}: ", hit_code_range(z, sf.depth_miss))
-            codes = self.boundary(model, slab)
+            codes = self.boundary(model, slab) if stored is None else stored
             b = None if codes is None else agree_with_depth(codes[s0:s1, t0:t1], z != sf.depth_miss, sf.boundary_bits)
             return a, d, z, b
         return self._checked(model, slab, c, rays)
@@ -115,10 +116,16 @@ class ChunkedFields(Fields):
     def side_depth(self, model: str, slab: str) -> np.ndarray | None:
         """The slab's depth codes stored beside the vectors (block depth 'side' or 'near';
         None with depth in the vector), decoded whole once and kept: a 'near' slab's stream
-        needs the slab's hit flags, so its first chunk decodes the model's coverage."""
+        needs the slab's hit flags, so the first chunk of a 'near' model decodes the model's
+        coverage once and every slab's depth with it."""
         key = (model, slab)
         if key not in self._side:
-            self._side[key] = slab_side_depth(self.source.models[model], slab)
+            cm = self.source.models[model]
+            if cm.codec.block.depth == "near":  # every slab's at once: the hit flags come from the model's streams
+                for n, (_, _, hit) in decode_streams(cm).items():
+                    self._side[model, n] = slab_side_depth(cm, n, hit)
+            else:
+                self._side[key] = slab_side_depth(cm, slab)
         return self._side[key]
 
     def boundary(self, model: str, slab: str) -> np.ndarray | None:

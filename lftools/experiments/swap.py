@@ -22,15 +22,11 @@ from pathlib import Path
 
 import numpy as np
 
+from lftools.experiments.bench import substitute
 from lftools.experiments.edges import FIELDS, SCENE, evaluate, markdown_table, truth_frames
 from lftools.fields.container import Fields
 from lftools.render.reference import LightFieldRenderer, RenderOptions, prepare_model
 from lftools.shading import lambert_array
-
-
-def swapped(base: Fields, other: Fields) -> Fields:
-    """`base` with every model of `other` in place of base's model of that name."""
-    return replace(base, models={**base.models, **other.models})
 
 
 def raw_mb(fields: Fields, object_models: dict) -> float:
@@ -101,7 +97,7 @@ def main(argv=None) -> int:
             other = replace(other, models={m: other.models[m] for m in only.split(",")})
         if kind == "variant":
             renderers[name] = swapped_renderer(renderers["baseline"], other)
-            mb[name] = raw_mb(swapped(base, other), scene.object_models)
+            mb[name] = raw_mb(substitute(base, other.models), scene.object_models)
         else:
             renderers[name] = FacingRenderer(renderers["baseline"], other)
             mb[name] = mb["baseline"] + sum(other.models[m].rays for m in renderers[name].ratio_models) / 1e6  # +1 B a ray

@@ -141,6 +141,11 @@ class ChunkCache:
 
     def _fill(self, k: int, boundaries: dict) -> None:
         model, slab, c, runs, _, (off, s0, s1, t0, t1, nt, nu, nv), boff = self.chunks[k]
+
+        def stored():  # the slab's stored boundary codes, decoded once a frame
+            if (model, slab) not in boundaries:
+                boundaries[model, slab] = self.fields.boundary(model, slab)
+            return boundaries[model, slab]
         codes = self.fields.codes(model, slab, c)
         if codes is not None:  # straight from the codebook into the arrays (`_unpack`)
             ch, codebook = codes
@@ -153,11 +158,9 @@ class ChunkCache:
             if err is not None:
                 raise err
             if boff >= 0:
-                if (model, slab) not in boundaries:
-                    boundaries[model, slab] = self.fields.boundary(model, slab)
-                bnd = boundaries[model, slab][s0:s1, t0:t1]
+                bnd = stored()[s0:s1, t0:t1]
         else:
-            a, d, z, bnd = self.fields.decode(model, slab, c)
+            a, d, z, bnd = self.fields.decode(model, slab, c, stored() if boff >= 0 else None)
             for i, (r0, r1) in enumerate(runs):  # one run of rays per s sample of the chunk
                 n = r1 - r0
                 _pack(np.ascontiguousarray(a[i]).reshape(n, 3), np.ascontiguousarray(d[i]).reshape(n, -1),

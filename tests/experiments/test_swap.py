@@ -4,7 +4,8 @@ the facing test from the normal beside the ratio only darkens what the ratio lig
 import numpy as np
 import pytest
 
-from lftools.experiments.swap import FacingRenderer, raw_mb, swapped, swapped_renderer
+from lftools.experiments.bench import substitute
+from lftools.experiments.swap import FacingRenderer, raw_mb, swapped_renderer
 from lftools.render.reference import LightFieldRenderer
 from lftools.scene import tiny
 from lftools.scene.tiny import bake_doc
@@ -22,7 +23,7 @@ def baked():
 
 def test_swapped_renderer_renders_the_swapped_fields(baked):
     scene, base, other = baked
-    both = swapped(base, other)
+    both = substitute(base, other.models)
     assert both.models["ball"].diffuse_kind == "normal" and both.models["floor"] is base.models["floor"]
     rays = base.models["ball"].rays
     assert raw_mb(both, scene.object_models) - raw_mb(base, scene.object_models) == pytest.approx(rays / 1e6)  # 1 B more a ray
@@ -40,7 +41,7 @@ def test_the_facing_test_darkens_only_what_the_ratio_lights(baked):
     scene, base, other = baked
     fr = scene.frames[0]
     ratio = LightFieldRenderer(base, scene.object_models, scene.ambient).render(fr)
-    normal = LightFieldRenderer(swapped(base, other), scene.object_models, scene.ambient)
+    normal = LightFieldRenderer(substitute(base, other.models), scene.object_models, scene.ambient)
     got = FacingRenderer(normal, base).render(fr)
     assert (got.shadow >= ratio.shadow).all()
     flip = (got.shadow != ratio.shadow).any(axis=0)
