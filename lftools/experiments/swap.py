@@ -6,7 +6,8 @@ the same scene with those models' settings changed: ``diffuse = "normal"``, more
 a compressed container is decoded) put in their place; every other model's prepared arrays are shared with the baseline's
 renderer. Every variant renders the same frames with the numpy reference at the default
 RenderOptions, the order rotating per frame (`lftools.experiments.edges.evaluate`), against
-the ground truth cached in --work.
+the ground truth cached in --work. ``--per-sample NAME`` adds the baseline with the
+self-shadow test per sample (`SampleShadowRenderer`).
 
     PYTHONPATH=. .venv/bin/python -m lftools.experiments.swap \\
         --variant normals=out/limbsn.h5 --fields out/fields3.h5 --work /tmp/swap
@@ -25,7 +26,9 @@ import numpy as np
 from lftools.experiments.bench import substitute
 from lftools.experiments.edges import FIELDS, SCENE, evaluate, markdown_table, truth_frames
 from lftools.fields.container import Fields
-from lftools.render.reference import LightFieldRenderer, RenderOptions, prepare_model
+from lftools.fields.slabs import choose_slab
+from lftools.render.reference import (LightFieldRenderer, RenderOptions, _axis_corners, _combine, _uv_corners,
+                                      prepare_model)
 from lftools.shading import lambert_array
 
 
@@ -65,6 +68,51 @@ class FacingRenderer(LightFieldRenderer):
         return np.where(lambert_array(normals, wd) > 0, cos, 0.0), vis
 
 
+class SampleShadowRenderer(LightFieldRenderer):
+    """The self-shadow test per sample (docs/edges-study.md §7, the upper column): `base`'s
+    renderer, where a 'ratio' model's point that the blended depth leaves lit from a light
+    (cos θ > 0 and visible) is shadowed when the samples of the lamp's line (the quadrilinear
+    corners in the slab `choose_slab` picks; pinhole slabs keep the blended test) whose own
+    first hit lies before P by more than the same bias weigh at least half of the samples
+    that hit (percentage-closer rather than a test of the blended depth). It only darkens."""
+
+    def __init__(self, base: LightFieldRenderer):
+        self.__dict__.update(base.__dict__)
+
+    def _light_lookup(self, m, lm, pm, normals):
+        cos, vis = super()._light_lookup(m, lm, pm, normals)
+        if normals is not None or self.options.interp != "quadrilinear":
+            return cos, vis
+        wv = pm - lm[None]
+        dist = np.linalg.norm(wv, axis=1)
+        wd = wv / np.maximum(dist, 1e-12)[:, None]
+        idx, names = choose_slab(wd, m.slabs)
+        for k, name in enumerate(names):
+            lut = m.luts[name]
+            sel = np.flatnonzero((idx == k) & (cos > 0) & vis)
+            if sel.size == 0 or lut.pinhole:
+                continue
+            s = lut.slab
+            u, v, ss, tt, lam = s.intersect(np.broadcast_to(lm, (sel.size, 3)), wd[sel])
+            gu, gv, gs, gt = s.to_grid(u, v, ss, tt)
+            i_s, w_s = _axis_corners(gs, s.st_res[0], "linear")
+            i_t, w_t = _axis_corners(gt, s.st_res[1], "linear")
+            st_idx, st_w = _combine(i_s, w_s, i_t, w_t, s.st_res[1])
+            uv_idx, uv_w, inside = _uv_corners(lut, gu, gv, "quadrilinear")
+            nuv = s.uv_res[0] * s.uv_res[1]
+            flat = (st_idx[:, :, None] * nuv + uv_idx[:, None, :]).reshape(sel.size, -1)
+            w = (st_w[:, :, None] * uv_w[:, None, :]).reshape(sel.size, -1)
+            h = lut.hit[flat] & inside[:, None]
+            first = lam[:, None] + np.where(h, lut.depth[flat], 0.0)
+            c = np.clip(cos[sel], 1e-3, 1.0)
+            tan = np.minimum(np.sqrt(1 - c * c) / c, self.options.shadow_slope_max)
+            bias = self.options.shadow_bias_steps * lut.step + self.options.shadow_bias_cells * lut.cell * tan
+            front = h & (first < (dist[sel] - bias)[:, None])
+            occluded = np.where(front, w, 0.0).sum(axis=1) >= 0.5 * np.where(h, w, 0.0).sum(axis=1)
+            vis[sel[occluded & h.any(axis=1)]] = False
+        return cos, vis
+
+
 def main(argv=None) -> int:
     from lftools.fields.load import load_light_fields
     from lftools.scene.model import read_scene
@@ -77,6 +125,8 @@ def main(argv=None) -> int:
     p.add_argument("--facing", action="append", default=[], metavar="NAME=FILE[:M1,M2]",
                    help="ratio bakes of models that store normals in the baseline: cos θ from their ratio, "
                         "the facing test from the normal (`FacingRenderer`; repeatable)")
+    p.add_argument("--per-sample", action="append", default=[], metavar="NAME",
+                   help="the baseline with the self-shadow test per sample (`SampleShadowRenderer`; repeatable)")
     p.add_argument("--scene", type=Path, default=SCENE)
     p.add_argument("--fields", type=Path, default=FIELDS, help="the baseline fields (or compressed) container")
     p.add_argument("--work", type=Path, default=Path("/tmp/swap"), help="cache of ground truth, results.json")
@@ -101,6 +151,9 @@ def main(argv=None) -> int:
         else:
             renderers[name] = FacingRenderer(renderers["baseline"], other)
             mb[name] = mb["baseline"] + sum(other.models[m].rays for m in renderers[name].ratio_models) / 1e6  # +1 B a ray
+    for name in ns.per_sample:
+        renderers[name] = SampleShadowRenderer(renderers["baseline"])
+        mb[name] = mb["baseline"]
     for r in renderers.values():  # untimed warm-up
         r.render(scene.frames[ns.frames[0]])
     results = evaluate(renderers, scene, truths, ns.frames)

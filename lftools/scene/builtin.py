@@ -34,6 +34,13 @@ Stored normals for the limbs
     the paper's ratio (0.09–0.15). Measured on this scene (docs/edges-study.md §7): the spot's
     shadow IoU 0.869 → 0.939 and the limbs +1.2 to +4.2 dB for +13.5 MB raw.
 
+Foot and forearm (issue [edges]: every model ≥ 25 dB within +25% raw over Table 1)
+    The foot at the paper's uv 16² rendered 23.7 dB (24 frames, from the fields); at uv 32²
+    28.2 dB for +8.3 MB stored. The forearm's st 32×16 (the paper's) is more than the scene
+    needs: at st 24×12 it renders 33.3 dB (33.1 at 32×16) and saves 16.1 MB, which pays for
+    the foot. Stored, 458.8 MB against 466.6 MB before (+22.0% over the paper's 376.2 MB raw;
+    README "Foot and forearm" has the table, the command and the variants tried).
+
 Mapping to the paper's Table 1 rows (bake settings default to the table)
     Head, Upper body, Lower body, Upper arm, Forearm & hand, Thigh, Crus, Foot: one model
     each, shared by left and right instances, as the paper's 17.98 MB total implies.
@@ -53,14 +60,15 @@ Mapping to the paper's Table 1 rows (bake settings default to the table)
     the nearest.
 
 Raw size, 5 B per ray, MB = 1e6 B (`lftools info`), against Table 1's "Raw Data"
-    Equal: upper body 104.86, lower body 83.89, foot 1.97, upper column 6.55. Head 104.86
+    Equal: upper body 104.86, lower body 83.89, upper column 6.55. Head 104.86
     against 125.83: the table's raw is 6 slabs although it lists 5 plane pairs; 5 here (no
-    neck side). Limbs 6.55 / 26.21 against 5.57 / 21.10 (upper arm and crus / forearm and
-    thigh): the paper's are about 4.25 slabs, i.e. its end slab was coarser than 64×32;
-    one uv resolution per model here. Flat rows: the paper's wall 2.10, lower column 0.13
-    and ceiling & floor 2.10 are exactly plane pairs × Nu × Nv × 1 byte (4 × 1024 × 512,
-    4 × 512 × 64, 2 × 1024 × 1024); here 5 B per ray and one instanced slab give wall 2.62,
-    ceiling_floor 5.24, lower column (4 slabs) 0.66.
+    neck side). Limbs 6.55 / 26.21 against 5.57 / 21.10 (upper arm and crus / thigh): the
+    paper's are about 4.25 slabs, i.e. its end slab was coarser than 64×32; one uv
+    resolution per model here. Foot 7.86 against 1.97 (uv 32², 4× the paper's rays) and
+    forearm 14.75 against 21.10 (st 24×12): see "Foot and forearm" above. Flat rows: the
+    paper's wall 2.10, lower column 0.13 and ceiling & floor 2.10 are exactly plane pairs ×
+    Nu × Nv × 1 byte (4 × 1024 × 512, 4 × 512 × 64, 2 × 1024 × 1024); here 5 B per ray and
+    one instanced slab give wall 2.62, ceiling_floor 5.24, lower column (4 slabs) 0.66.
 """
 from __future__ import annotations
 
@@ -93,7 +101,8 @@ SHORTS = (0.18, 0.28, 0.55)
 STOCKING = ((0.95, 0.95, 0.92), (0.12, 0.14, 0.32))
 SHOE = (0.70, 0.10, 0.12)
 
-# Bake and codec settings from the paper's Table 1 (see the module docstring).
+# Bake and codec settings from the paper's Table 1 (see the module docstring), except the
+# foot's uv (32² for 16²) and the forearm's st (24×12 for 32×16): "Foot and forearm".
 _ALL = ["+x", "-x", "+y", "-y", "+z", "-z"]
 _LIMB = ["-x", "+y", "-y", "+z", "-z"]
 BAKE = {
@@ -101,10 +110,10 @@ BAKE = {
     "upper_body": {"slabs": ["+x", "-x", "+y", "+z", "-z"], "uv": [64, 64], "st": [32, 32]},
     "lower_body": {"slabs": ["-x", "+y", "+z", "-z"], "uv": [64, 64], "st": [32, 32]},
     "upper_arm": {"slabs": _LIMB, "uv": [64, 32], "st": [16, 8], "diffuse": "normal"},
-    "forearm": {"slabs": _LIMB, "uv": [64, 32], "st": [32, 16], "diffuse": "normal"},
+    "forearm": {"slabs": _LIMB, "uv": [64, 32], "st": [24, 12], "diffuse": "normal"},
     "thigh": {"slabs": _LIMB, "uv": [64, 32], "st": [32, 16], "diffuse": "normal"},
     "crus": {"slabs": _LIMB, "uv": [64, 32], "st": [16, 8], "diffuse": "normal"},
-    "foot": {"slabs": _ALL, "uv": [16, 16], "st": [16, 16], "diffuse": "normal"},
+    "foot": {"slabs": _ALL, "uv": [32, 32], "st": [16, 16], "diffuse": "normal"},
     "wall": {"slabs": ["+z"], "uv": [1024, 512], "st": [1, 1], "diffuse": "normal"},
     "lower_column": {"slabs": ["+y", "-y", "+z", "-z"], "uv": [512, 64], "st": [1, 1], "diffuse": "normal"},
     "upper_column": {"slabs": ["+x", "-x", "-y", "+z", "-z"], "uv": [32, 32], "st": [16, 16]},

@@ -1,11 +1,12 @@
 """lftools.experiments.swap: a renderer whose models were swapped for another bake's renders
 what a renderer built on the swapped fields renders, and the raw bytes follow the diffuse kind;
-the facing test from the normal beside the ratio only darkens what the ratio lights."""
+the facing test from the normal beside the ratio only darkens what the ratio lights, and so
+does the self-shadow test per sample."""
 import numpy as np
 import pytest
 
 from lftools.experiments.bench import substitute
-from lftools.experiments.swap import FacingRenderer, raw_mb, swapped_renderer
+from lftools.experiments.swap import FacingRenderer, SampleShadowRenderer, raw_mb, swapped_renderer
 from lftools.render.reference import LightFieldRenderer
 from lftools.scene import tiny
 from lftools.scene.tiny import bake_doc
@@ -48,3 +49,19 @@ def test_the_facing_test_darkens_only_what_the_ratio_lights(baked):
     assert flip.sum() >= 5
     np.testing.assert_allclose(got.rgb[~flip], ratio.rgb[~flip], atol=1e-6)
     assert (got.rgb[flip] < ratio.rgb[flip]).all()
+
+
+def test_the_per_sample_shadow_test_only_darkens(baked):
+    """On the ratio bake: every pixel the blended test shadows stays shadowed; where the masks
+    agree the pixels are the baseline's; where they differ they are no brighter."""
+    scene, base, _ = baked
+    fr = scene.frames[0]
+    r = LightFieldRenderer(base, scene.object_models, scene.ambient)
+    ref = r.render(fr)
+    got = SampleShadowRenderer(r).render(fr)
+    assert (got.shadow >= ref.shadow).all()
+    np.testing.assert_array_equal(got.object_id, ref.object_id)
+    flip = (got.shadow != ref.shadow).any(axis=0)
+    assert flip.sum() >= 5
+    np.testing.assert_array_equal(got.rgb[~flip], ref.rgb[~flip])
+    assert (got.rgb[flip] <= ref.rgb[flip] + 1e-7).all()

@@ -160,16 +160,22 @@ def test_bake_settings_follow_table_1(generated):
     b = {n: m.bake for n, m in scene.models.items()}
     assert (len(b["head"].slabs), b["head"].uv, b["head"].st) == (5, (64, 64), (32, 32)) and "-y" not in b["head"].slabs
     assert (b["upper_arm"].uv, b["upper_arm"].st) == ((64, 32), (16, 8))
-    assert (b["forearm"].uv, b["forearm"].st, b["thigh"].st, b["crus"].st) == ((64, 32), (32, 16), (32, 16), (16, 8))
-    assert (len(b["foot"].slabs), b["foot"].uv, b["foot"].st) == (6, (16, 16), (16, 16))
+    # the paper's forearm st is 32x16 and its foot uv 16x16: the benchmark trades the forearm's
+    # surplus for the foot's 25 dB (lftools/scene/builtin.py, "Foot and forearm")
+    assert (b["forearm"].uv, b["forearm"].st, b["thigh"].st, b["crus"].st) == ((64, 32), (24, 12), (32, 16), (16, 8))
+    assert (len(b["foot"].slabs), b["foot"].uv, b["foot"].st) == (6, (32, 32), (16, 16))
     for flat, uv in (("wall", (1024, 512)), ("ceiling_floor", (1024, 1024)), ("lower_column", (512, 64))):
         assert b[flat].uv == uv and b[flat].st == (1, 1) and b[flat].diffuse == "normal", flat
     assert scene.models["lower_column"].codec.codewords == 0  # stored raw (the paper's rate 1)
     assert scene.models["head"].codec.block == (2, 2, 2, 2) and scene.models["foot"].codec.block == (2, 2, 1, 1)
     # raw MB, 5 B per ray, MB = 1e6 B; golden numbers from the paper's Table 1 "Raw Data" row
     raw = {n: len(s.slabs) * np.prod(s.uv) * np.prod(s.st) * 5 / 1e6 for n, s in b.items()}
-    for name, paper in (("upper_body", 104.86), ("lower_body", 83.89), ("foot", 1.97), ("upper_column", 6.55)):
+    for name, paper in (("upper_body", 104.86), ("lower_body", 83.89), ("upper_column", 6.55)):
         assert round(raw[name], 2) == paper, name
+    assert round(raw["foot"] / 4, 2) == 1.97  # uv 32² against the paper's 16²: 4x its rays
+    # stored (normals 6 B a ray, boundary codes 1 B) within +25% of the paper's 376.2 MB raw
+    stored = sum(len(s.slabs) * np.prod(s.uv) * np.prod(s.st) * (6 if s.diffuse == "ratio" else 7) / 1e6 for s in b.values())
+    assert round(stored, 1) == 458.8 and stored <= 1.25 * 376.2
 
 
 def test_diffuse_channels_follow_the_planner_rule(generated):
