@@ -5,9 +5,13 @@ out/compressed.h5, out/table1.md, out/table1.csv and out/compressed.config.json 
 resolved config, and the run's timings: ``stats.models.NAME.train_s`` / ``encode_s`` /
 ``decode_s``, which the container does not store).
 Per-model block shape and codewords come from the scene file's [models.NAME.codec]
-(`--scene`, default: the fields container's `scene_file` attribute); `--block` and
-`--codewords` override them per model. Models run in `--workers` (2) forked processes with
-one BLAS/OpenMP thread each, largest first; `--workers 1` runs them in process on both cores. `--scheduler ADDRESS` (or `local`: a Dask
+(`--scene`, default: the fields container's `scene_file` attribute), under the stage's
+defaults: bs and bt at most `--st-block` (1), depth beside the vector within `--depth` (near1:
+one code) of the baked, K at least `--min-codewords` (16384), and the models whose slabs are
+all st 1×1 with exact depth and boundary codes (`--pinhole-exact`); `--depth vector --st-block 0
+--min-codewords 0 --no-pinhole-exact` gives the scene's codecs as they are (what the stage wrote
+before; README "Compression defaults"). `--block` and `--codewords` override them per model.
+Models run in `--workers` (2) forked processes with one BLAS/OpenMP thread each, largest first; `--workers 1` runs them in process on both cores. `--scheduler ADDRESS` (or `local`: a Dask
 LocalCluster of `--workers` processes here) runs one task per model on a Dask cluster
 (lftools.cluster); the container's bytes are the same.
 one BLAS/OpenMP thread each, largest first; `--workers 1` runs them in process on both cores.
@@ -86,6 +90,14 @@ class Config:
     """st blocks per independently decodable chunk of a VQ model's streams, whole rows of s blocks where a row has fewer (random access, docs/design.md §6.7); 0 = one chunk per slab."""
     rate_near_deltas: list[int] = field(default_factory=lambda: [4, 2, 1])
     """Rate control: the deltas of the near-lossless depth stream among the candidates (depth within delta codes; empty: none)."""
+    depth: str = "near1"
+    """Depth coding of the models without a --block item, and of a bu,bv,bs,bt item that names none: 'vector' (in the vector), 'side' (lossless) or 'nearN' (within N codes). '--depth vector --st-block 0 --min-codewords 0 --no-pinhole-exact' writes what these defaults replaced (README "Compression defaults")."""
+    st_block: int = 1
+    """bs and bt of the scene's block of every model without a --block item at most this (0 = the scene's as given)."""
+    min_codewords: int = 16384
+    """The scene's K of every VQ model raised to at least this (not a --codewords item; 0 = the scene's as given)."""
+    pinhole_exact: bool = True
+    """Models whose slabs are all st 1x1 (walls, floors; marched as depth images) keep their boundary codes as baked and, with --depth nearN, exact depth (near0)."""
 
 
 def main(cfg: Config) -> int:
@@ -118,7 +130,8 @@ def main(cfg: Config) -> int:
     codecs = resolve_codecs(fields, settings, block=cfg.block, codewords=cfg.codewords, quantizer=cfg.quantizer,
                             search=cfg.search, coder=cfg.coder, depth_weight=cfg.depth_weight, train_size=cfg.train_size,
                             beam=cfg.beam, seed=cfg.seed, coverage=cfg.coverage, indices=cfg.indices,
-                            boundary_bits=cfg.boundary_bits, chunk_blocks=cfg.chunk_blocks)
+                            boundary_bits=cfg.boundary_bits, chunk_blocks=cfg.chunk_blocks, depth=cfg.depth,
+                            st_block=cfg.st_block, min_codewords=cfg.min_codewords, pinhole_exact=cfg.pinhole_exact)
     with progress(total=len(fields.models), desc="compress", unit="model") as bar:
         def report(name, status):
             bar.set_postfix_str(name if status is None else f"{name}: {status}")

@@ -76,30 +76,66 @@ def overridden(fields: Fields, block=(), codewords=()) -> set:
     return set(_overrides(block, names, "block")) | set(_overrides(codewords, names, "codewords"))
 
 
-def _block(v: str):
+def _block(v: str, depth: str = ""):
     """SHAPE[:DEPTH]: SHAPE a preset or bu,bv,bs,bt; DEPTH 'vector', 'side' or 'nearN' (depth
-    'near' with delta N), default the preset's (vector for four integers)."""
-    import re
-
+    'near' with delta N), default the preset's for a preset, else `depth` (the same words;
+    '' or 'vector': in the vector)."""
     from lftools.codec.blocks import BLOCK_PRESETS, BlockSpec, block_spec
 
-    shape, _, depth = v.partition(":")
+    shape, _, given = v.partition(":")
     try:
         spec = block_spec(shape) if shape in BLOCK_PRESETS else block_spec(tuple(int(x) for x in shape.split(",")))
-        if not depth:
+        if not given and (shape in BLOCK_PRESETS or not depth):
             return spec
-        m = re.fullmatch(r"(vector|side)|near(\d+)", depth)
-        if not m:
-            raise ValueError(f"depth {depth!r}: 'vector', 'side' or 'nearN' (N the bound on a depth code's error)")
-        return BlockSpec(spec.shape, m.group(1) or "near", int(m.group(2) or 0))
+        return _with_depth(spec, given or depth)
     except ValueError as e:
         raise ConfigError(f"--block {v}: {e}") from None
+
+
+def _with_depth(spec, depth: str):
+    """`spec` with its depth coding `depth`: 'vector', 'side' or 'nearN' (ValueError otherwise)."""
+    import re
+
+    from lftools.codec.blocks import BlockSpec
+
+    m = re.fullmatch(r"(vector|side)|near(\d+)", depth)
+    if not m:
+        raise ValueError(f"depth {depth!r}: 'vector', 'side' or 'nearN' (N the bound on a depth code's error)")
+    return BlockSpec(spec.shape, m.group(1) or "near", int(m.group(2) or 0))
+
+
+def pinhole_model(mf) -> bool:
+    """Whether every slab of the model (a ModelFields, arrays or not) is st 1×1: a wall or a
+    floor, whose depth image the renderer ray-marches (lookup 'march')."""
+    return bool(mf.slabs) and all(tuple(sf.slab.st_res) == (1, 1) for sf in mf.slabs.values())
+
+
+def default_block(shape: tuple, mf, depth: str = "vector", st_block: int = 0, pinhole_exact: bool = False):
+    """The BlockSpec of a scene's block `shape` (bu, bv, bs, bt; a BlockSpec keeps its depth)
+    under the stage's defaults: bs and bt at most `st_block` (0: as given), depth coded as
+    `depth` ('vector', 'side' or 'nearN'); with 'nearN' a model whose slabs are all st 1×1 (`pinhole_model`) gets N = 0,
+    its depth exact (a flat model's near-lossless stream costs next to nothing, and the
+    march reads its depth as geometry). ValueError for a bad `depth`."""
+    from dataclasses import replace
+
+    from lftools.codec.blocks import block_spec
+
+    spec = block_spec(shape)
+    if st_block > 0:
+        spec = replace(spec, shape=spec.shape[:2] + tuple(min(b, int(st_block)) for b in spec.shape[2:]))
+    if not depth or depth == "vector" or spec.depth != "vector":
+        return spec
+    spec = _with_depth(spec, depth)
+    if spec.depth == "near" and pinhole_exact and mf is not None and pinhole_model(mf):
+        spec = _with_depth(spec, "near0")
+    return spec
 
 
 def resolve_codecs(fields: Fields, settings: dict, *, block=(), codewords=(), quantizer: str = "tree", search: str = "tree",
                    coder: str = "ans", depth_weight: float = 4.0, train_size: int = 524288, beam: int = 2,
                    seed: int = 0, coverage: str = "vq", indices: str = "static", boundary_bits: int = 0,
-                   chunk_blocks: int = CHUNK_BLOCKS) -> dict[str, Codec]:
+                   chunk_blocks: int = CHUNK_BLOCKS, depth: str = "vector", st_block: int = 0, min_codewords: int = 0,
+                   pinhole_exact: bool = False) -> dict[str, Codec]:
     """Model name → Codec for every model of `fields`.
 
     settings: model name → CodecSettings (missing models: the defaults); block: items
@@ -109,26 +145,49 @@ def resolve_codecs(fields: Fields, settings: dict, *, block=(), codewords=(), qu
     train_size and beam are tree-quantizer parameters, lftools.codec.vq.TreeVQ; coverage
     'stream' applies to the models with depth in the vector, depth 'near' always has it
     (`coverage_for`); boundary_bits 0 keeps the fields' boundary codes as they are; chunk_blocks
-    0 codes each slab's streams whole)."""
+    0 codes each slab's streams whole).
+
+    Beyond the scene's settings (the compress stage's defaults differ from these, which give
+    what the stage wrote before; README "Compression defaults"): depth and st_block make the
+    block of every model without a --block item (its scene shape, `default_block`), and depth
+    is also the depth coding of a four-integer --block item that names none (a preset keeps
+    its own); min_codewords raises the scene's K of a VQ model to at least that (not a
+    --codewords item, not 0 = raw); pinhole_exact: a model whose slabs are all st 1×1
+    (`pinhole_model`) keeps its boundary codes as baked and, with depth 'nearN', its depth
+    exact."""
+    from lftools.codec.blocks import BlockSpec
     from lftools.scene.model import CodecSettings
 
+    if depth not in ("", "vector"):
+        try:
+            _with_depth(BlockSpec(), depth)
+        except ValueError as e:
+            raise ConfigError(f"--depth {depth}: {e}") from None
+    if int(st_block) < 0:
+        raise ConfigError(f"--st-block {st_block}: must be >= 0 (0: the scene's block as given)")
+    if not 0 <= int(min_codewords) <= 65536:
+        raise ConfigError(f"--min-codewords {min_codewords}: must be 0 (the scene's K) … 65536")
     names = list(fields.models)
     blocks = _overrides(block, names, "block")
     kws = _overrides(codewords, names, "codewords")
     codecs = {}
     for n in names:
         cs = settings.get(n, CodecSettings())
-        shape = _block(blocks[n]) if n in blocks else cs.block
+        mf = fields.models[n]
+        shape = _block(blocks[n], depth) if n in blocks else default_block(cs.block, mf, depth, st_block, pinhole_exact)
         try:
             k = int(kws[n]) if n in kws else int(cs.codewords)
         except ValueError:
             raise ConfigError(f"--codewords {kws[n]}: not an integer") from None
+        if n not in kws and k > 0:
+            k = max(k, int(min_codewords))
+        bits = 0 if pinhole_exact and pinhole_model(mf) else boundary_bits
         try:
             codecs[n] = Codec(block=shape, codewords=k, quantizer=quantizer, search=search, coder=coder,
                               weights={"depth": float(depth_weight)}, seed=seed,
                               params={"train_size": int(train_size), "beam": int(beam)} if quantizer.startswith("tree") else {},
                               coverage=coverage_for(shape, coverage), indices=indices,
-                              boundary_bits=boundary_bits, chunk_blocks=chunk_blocks)
+                              boundary_bits=bits, chunk_blocks=chunk_blocks)
         except ValueError as e:
             raise ConfigError(f"model {n}: {e}") from None
     return codecs

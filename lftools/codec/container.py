@@ -470,7 +470,7 @@ def clamp_block(codec: Codec, mf: ModelFields) -> Codec:
     bu, bv, bs, bt = codec.block.shape
     lim = [max(getattr(sf.slab, a)[i] for sf in mf.slabs.values()) for a, i in (("uv_res", 0), ("uv_res", 1), ("st_res", 0), ("st_res", 1))]
     shape = tuple(min(b, n) for b, n in zip((bu, bv, bs, bt), lim))
-    return codec if shape == codec.block.shape else replace(codec, block=BlockSpec(shape, codec.block.depth))
+    return codec if shape == codec.block.shape else replace(codec, block=replace(codec.block, shape=shape))
 
 
 def canonical_codebook(codebook: np.ndarray, spec: BlockSpec, kind: str) -> np.ndarray:

@@ -94,3 +94,82 @@ def test_models_read_one_at_a_time_from_the_file_give_the_same_container(fields,
     write_compressed(tmp_path / "b.h5", compress_models(layout, codecs, workers=workers, source=tmp_path / "f.h5"))
     assert (tmp_path / "a.h5").read_bytes() == (tmp_path / "b.h5").read_bytes()
     assert list(read_fields(tmp_path / "f.h5", models=["Ball"]).models) == ["Ball"]
+
+
+@pytest.fixture(scope="module")
+def with_floor(fields):
+    """The tiny fields and a floor: a thin box seen from +y through one st 1×1 slab."""
+    m = Model(name="Floor", procedural={"kind": "box", "size": [0.4, 0.02, 0.4]}, bake=BakeSettings(slabs=("+y",), uv=(16, 16), st=(1, 1)))
+    return Fields(models={**fields.models, "Floor": bake_model(m, load_mesh(m))}, scene_name="tiny", attrs=dict(fields.attrs))
+
+
+def test_stage_defaults_cap_st_blocks_and_code_depth_near(with_floor):
+    from lftools.codec.blocks import BlockSpec
+    from lftools.cli import parse_args
+
+    cfg = parse_args(["compress", "f.h5"])[2]
+    assert (cfg.depth, cfg.st_block, cfg.min_codewords, cfg.pinhole_exact) == ("near1", 1, 16384, True)
+    new = dict(depth=cfg.depth, st_block=cfg.st_block, min_codewords=cfg.min_codewords, pinhole_exact=cfg.pinhole_exact,
+               coverage=cfg.coverage, boundary_bits=cfg.boundary_bits)
+    settings = {"Cube": CodecSettings(block=(2, 2, 1, 1), codewords=64), "Floor": CodecSettings(block=(2, 2, 2, 2), codewords=0),
+                "Ball": CodecSettings(codewords=32768)}
+    c = resolve_codecs(with_floor, settings, **new)
+    # The scene's (2, 2, 2, 2) loses its st extent; depth within 1 code, except the st 1×1
+    # floor's: exact, and its boundary codes as baked; K at least 16384 (raw stays raw).
+    assert c["Ball"].block == BlockSpec((2, 2, 1, 1), "near", 1) and c["Cube"].block == BlockSpec((2, 2, 1, 1), "near", 1)
+    assert c["Floor"].block == BlockSpec((2, 2, 1, 1), "near", 0)
+    assert (c["Ball"].codewords, c["Cube"].codewords, c["Floor"].codewords) == (32768, 16384, 0)
+    assert (c["Ball"].boundary_bits, c["Cube"].boundary_bits, c["Floor"].boundary_bits) == (6, 6, 0)
+    assert all(x.coverage == "stream" for x in c.values())
+    # An override item is taken as given: a shape without depth gets the stage's depth, a
+    # preset and a named depth keep theirs, the st cap does not apply, nor the K floor.
+    c = resolve_codecs(with_floor, settings, **new, block=["Ball=2,2,2,2", "Cube=16", "Floor=2,2,1,1:vector"],
+                       codewords=["Cube=64"])
+    assert c["Ball"].block == BlockSpec((2, 2, 2, 2), "near", 1) and c["Cube"].block == block_spec("16")
+    assert c["Floor"].block == BlockSpec((2, 2, 1, 1), "vector") and c["Cube"].codewords == 64
+
+
+def test_old_defaults_are_the_scene_codecs_with_depth_in_the_vector(with_floor):
+    from lftools.cli import parse_args
+
+    cfg = parse_args(["compress", "f.h5", "--depth", "vector", "--st-block", "0", "--min-codewords", "0",
+                      "--no-pinhole-exact"])[2]
+    settings = {"Cube": CodecSettings(block=(2, 2, 1, 1), codewords=64)}
+    old = resolve_codecs(with_floor, settings, depth=cfg.depth, st_block=cfg.st_block, min_codewords=cfg.min_codewords,
+                         pinhole_exact=cfg.pinhole_exact, coverage="stream", boundary_bits=6)
+    assert old == resolve_codecs(with_floor, settings, coverage="stream", boundary_bits=6)
+    assert old["Cube"].codewords == 64 and old["Floor"].boundary_bits == 6
+    assert old["Ball"].block == block_spec((2, 2, 2, 2)) and old["Cube"].block == block_spec((2, 2, 1, 1))
+    assert old["Floor"].block == block_spec((2, 2, 2, 2))
+
+
+@pytest.mark.parametrize("kw,message", [({"depth": "near"}, "--depth near: "), ({"depth": "exact"}, "--depth exact"),
+                                         ({"st_block": -1}, "--st-block -1"), ({"min_codewords": -2}, "--min-codewords -2")])
+def test_bad_stage_depth_options_are_config_errors(fields, kw, message):
+    with pytest.raises(ConfigError, match=message):
+        resolve_codecs(fields, {}, **kw)
+
+
+def test_the_default_depth_decodes_within_its_bound(with_floor):
+    """Decoded against the baked codes: every hit within 1 code, the floor's exact, the
+    coverage exact (an independent check of what the stage's defaults promise)."""
+    from lftools.codec.container import decode_model
+
+    c = resolve_codecs(with_floor, {}, depth="near1", st_block=1, pinhole_exact=True, coverage="stream", codewords=["16"],
+                       train_size=4096)
+    for name, bound in (("Ball", 1), ("Floor", 0)):
+        dec = decode_model(compress_model(with_floor.models[name], c[name]))
+        for s, sf in with_floor.models[name].slabs.items():
+            d = dec.slabs[s]
+            hit = sf.depth != sf.depth_miss
+            assert np.array_equal(d.depth != d.depth_miss, hit)
+            err = np.abs(d.depth.astype(np.int64) - sf.depth.astype(np.int64))[hit]
+            assert err.size and err.max() <= bound
+
+
+def test_a_block_clamped_to_a_1x1_st_grid_keeps_its_depth_bound(with_floor):
+    from lftools.codec.blocks import BlockSpec
+    from lftools.codec.container import clamp_block
+
+    c = clamp_block(Codec(block=BlockSpec((2, 2, 2, 2), "near", 2), coverage="stream"), with_floor.models["Floor"])
+    assert c.block == BlockSpec((2, 2, 1, 1), "near", 2)
