@@ -197,4 +197,18 @@ def test_table_has_the_rendered_loss_per_model_and_for_the_scene(staged, capsys)
     plain = read_table_csv((d / "plain_table.csv").read_text())
     assert all(r["rendered_loss_db"] is None for r in plain)
     assert "rate_control" not in read_compressed(d / "plain.h5").attrs
-    assert read_compressed(d / "plain.h5").models["ball"].codec.codewords == 128  # the scene's codec, as given
+    # Without rate control the codec is the scene's under the stage's defaults (nothing searched).
+    from lftools.cli import parse_args
+    from lftools.codec.blocks import block_spec
+    from lftools.codec.compress import resolve_codecs
+
+    _, scene, fields, _ = staged
+    cfg = parse_args(["compress", "fields.h5"])[2]
+    want = resolve_codecs(fields, {n: m.codec for n, m in scene.models.items()}, depth=cfg.depth, st_block=cfg.st_block,
+                          min_codewords=cfg.min_codewords, pinhole_exact=cfg.pinhole_exact, coverage=cfg.coverage)
+    for name, cm in read_compressed(d / "plain.h5").models.items():
+        assert (cm.codec.block, cm.codec.codewords) == (want[name].block, want[name].codewords), name
+    old = parse_args(["compress", "fields.h5", "--depth", "vector", "--st-block", "0", "--min-codewords", "0"])[2]
+    given = resolve_codecs(fields, {n: m.codec for n, m in scene.models.items()}, depth=old.depth, st_block=old.st_block,
+                           min_codewords=old.min_codewords)
+    assert given["ball"].codewords == 128 and given["ball"].block == block_spec(scene.models["ball"].codec.block)  # as given
