@@ -14,7 +14,6 @@ before; README "Compression defaults"). `--block` and `--codewords` override the
 Models run in `--workers` (2) forked processes with one BLAS/OpenMP thread each, largest first; `--workers 1` runs them in process on both cores. `--scheduler ADDRESS` (or `local`: a Dask
 LocalCluster of `--workers` processes here) runs one task per model on a Dask cluster
 (lftools.cluster); the container's bytes are the same.
-one BLAS/OpenMP thread each, largest first; `--workers 1` runs them in process on both cores.
 
 Rate control (`--max-loss-db X`, e.g. 0.5; off by default: lftools.codec.rate): every model gets the block
 and K (or raw storage) of the smallest coded size whose rendered loss over its own pixels
