@@ -57,6 +57,11 @@ import numpy as np
 
 from lftools.errors import ContainerError
 
+try:  # ISA-L's CRC-32 (SIMD): zlib's value, bit for bit, several times faster
+    from isal.isal_zlib import crc32
+except ImportError:  # pragma: no cover - isal is a dependency; zlib gives the same value
+    crc32 = zlib.crc32
+
 ARRAY_LIMIT_BYTES: int | None = None
 """The largest array a reader allocates from sizes that only the file's own numbers state
 (decoded streams, block grids); None: the machine's physical memory. A damaged size is
@@ -305,10 +310,14 @@ class ContainerReader:
         if got != need or need > self.file_bytes:
             raise self.error(where, f"declares {need} bytes, the file stores {got} of them (damaged or cut)")
 
-    def dataset(self, parent, key: str, dtype, shape: tuple, rows: slice | None = None) -> np.ndarray:
+    def dataset(self, parent, key: str, dtype, shape: tuple, rows: slice | None = None, *,
+                into: np.ndarray | None = None) -> np.ndarray:
         """The dataset `parent/key` as an array of `dtype` and `shape`, after checking both
         and its storage (either byte order is read; the array is native); rows: only that
-        range of the first axis (a piece of a dataset too large to read whole)."""
+        range of the first axis (a piece of a dataset too large to read whole); into: a
+        C-contiguous array of that dtype and at least that many elements whose first ones
+        receive it (a buffer reused from one dataset to the next: no fresh memory), returned
+        as a view of that shape."""
         ds = self.node(parent, key, "dataset")
         where = self.path(parent, key)
         want = np.dtype(dtype)
@@ -319,7 +328,14 @@ class ContainerReader:
             if tuple(ds.shape) != tuple(shape):
                 raise self.error(where, f"shape {tuple(ds.shape)}, expected {tuple(shape)}")
             self._check_storage(ds, where)
-            out = np.empty(tuple(shape) if rows is None else (len(range(*rows.indices(shape[0]))),) + tuple(shape[1:]), want)
+            out_shape = tuple(shape) if rows is None else (len(range(*rows.indices(shape[0]))),) + tuple(shape[1:])
+            if into is None:
+                out = np.empty(out_shape, want)
+            else:
+                n = math.prod(out_shape)
+                if into.dtype != want or not into.flags.c_contiguous or into.size < n:
+                    raise ValueError(f"a buffer of {into.size} {into.dtype} for {n} {want}")
+                out = into.reshape(-1)[:n].reshape(out_shape)
             if out.size:
                 ds.read_direct(out, source_sel=None if rows is None else np.s_[rows])
             return out
@@ -373,7 +389,8 @@ def _kind_words(fmt: str) -> str:
 
 def _crc_after_userblock(fh) -> int:
     """zlib CRC-32 of everything after the user block of the open binary file `fh` (read
-    in pieces of at most _CHUNK bytes into one buffer no larger than the file)."""
+    in pieces of at most _CHUNK bytes into one buffer no larger than the file; computed by
+    `crc32`: ISA-L's where the isal package is installed, else zlib's, the same value)."""
     size = os.fstat(fh.fileno()).st_size
     fh.seek(USERBLOCK)
     crc, buf = 0, bytearray(max(1, min(_CHUNK, size - USERBLOCK)))
@@ -382,7 +399,7 @@ def _crc_after_userblock(fh) -> int:
         n = fh.readinto(buf)
         if not n:
             return crc
-        crc = zlib.crc32(view[:n], crc)
+        crc = crc32(view[:n], crc)
 
 
 def checksum_header(crc: int, size: int) -> bytes:
@@ -479,11 +496,13 @@ def _open_verified(path):
     return f, name, size, sealed
 
 
-def open_reader(path, fmt: str, version: int, *, sealed_since: int | None = None) -> ContainerReader:
+def open_reader(path, fmt: str, version: int, *, sealed_since: int | None = None, opened: tuple | None = None) -> ContainerReader:
     """Open `path` read-only as a container of format `fmt`, versions 1 … `version`,
     versions from `sealed_since` on with their checksum header (verified before h5py parses
-    the file); raises a one-line ContainerError naming the file."""
-    f, name, size, sealed = _open_verified(path)
+    the file); raises a one-line ContainerError naming the file. opened: the file as
+    `container_format(path, keep_open=True)` opened and verified it (then not verified
+    again; this reader closes it)."""
+    f, name, size, sealed = _open_verified(path) if opened is None else opened
     r = ContainerReader(f, name, _kind_words(fmt), 0, size)
     try:
         with r.at(""):
@@ -506,13 +525,17 @@ def open_reader(path, fmt: str, version: int, *, sealed_since: int | None = None
     return r
 
 
-def container_format(path) -> tuple[str, int | None]:
+def container_format(path, *, keep_open: bool = False) -> tuple:
     """(format, version) of an HDF5 file's root attributes, after its checksum header (if
     any) was verified; for a loader that reads either container (version None when absent:
     the reader of that format says so). One-line ContainerError when the file cannot be
-    read or carries no format."""
-    f, name, size, _ = _open_verified(path)
+    read or carries no format. keep_open: (format, version, opened), the file left open for
+    `open_reader(..., opened=opened)` (read_container, read_fields), so that a loader
+    verifies the checksum once; the caller closes ``opened[0]`` if it does not hand it on."""
+    opened = _open_verified(path)
+    f, name, size, _ = opened
     r = ContainerReader(f, name, "container", 0, size)
+    ok = False
     try:
         with r.at(""):
             has_format = "format" in f.attrs
@@ -520,18 +543,21 @@ def container_format(path) -> tuple[str, int | None]:
             raise r.error("", "not an lftools container (no format attribute)")
         with r.at(""):
             has_version = "version" in f.attrs
-        return r.attr(f, "format", str), (r.attr(f, "version", int) if has_version else None)
+        out = r.attr(f, "format", str), (r.attr(f, "version", int) if has_version else None)
+        ok = True
+        return (*out, opened) if keep_open else out
     finally:
-        with contextlib.suppress(Exception):
-            f.close()
+        if not (ok and keep_open):
+            with contextlib.suppress(Exception):
+                f.close()
 
 
 @contextlib.contextmanager
-def read_container(path, fmt: str, version: int, *, sealed_since: int | None = None):
+def read_container(path, fmt: str, version: int, *, sealed_since: int | None = None, opened: tuple | None = None):
     """``with read_container(path, fmt, version) as r:`` a checked ContainerReader
-    (`open_reader`); any error inside the block leaves as one ContainerError line naming
-    the file, and the file is closed."""
-    r = open_reader(path, fmt, version, sealed_since=sealed_since)
+    (`open_reader`, `opened` as there); any error inside the block leaves as one
+    ContainerError line naming the file, and the file is closed."""
+    r = open_reader(path, fmt, version, sealed_since=sealed_since, opened=opened)
     try:
         yield r
     except ContainerError as e:

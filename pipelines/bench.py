@@ -414,7 +414,11 @@ def section_container(ctx: _Context) -> dict:
     (--chunk-sizes, the container re-coded by lftools.experiments.bench.rechunk), the file's
     bytes, its load seconds (open_chunked against read_fields and a whole decode), the
     resident memory of a fresh process rendering the frames (fields against chunked), and the
-    numba frame times from the fields and from the chunked container, paired."""
+    numba frame times from the fields and from the chunked container, paired. `warm_start`:
+    from opening the fields container to the first frame's pixels in fresh processes, the
+    load before the packed read ("old") and today's ("new") alternating
+    (lftools.experiments.bench.warm_start: load, build, first and warm frame seconds and CPU
+    seconds, resident MB, paired ratios)."""
     from lftools.codec.access import open_chunked
     from lftools.codec.container import decode_compressed, fit_chunk, read_compressed, write_compressed
     from lftools.experiments import bench as B
@@ -426,6 +430,8 @@ def section_container(ctx: _Context) -> dict:
     out = {"source": str(path), "how": how, "frames": list(cfg.frames), "points": []}
     out["fields_load_s"], out["fields_load_all_s"], _ = B.median_seconds(lambda: read_fields(cfg.fields), repeat=cfg.repeat)
     out["fields_memory"] = B.memory_point(cfg.fields, cfg.scene, cfg.frames)
+    _say("container: warm start from the fields container, before and after the packed read")
+    out["warm_start"] = B.warm_start(cfg.fields, cfg.scene, cfg.frames[0] if cfg.frames else 0, repeat=cfg.repeat)
     for cb in cfg.chunk_sizes:
         _say(f"container: chunks of {cb} s blocks")
         p = Path(cfg.work) / f"compressed_chunks{cb}.h5"

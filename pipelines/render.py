@@ -61,7 +61,9 @@ def main(cfg: Config) -> int:
         check_animation_options(fps=cfg.animation_fps, width=cfg.animation_width)
     scene = read_scene(cfg.scene, check_meshes=False)  # poses, lights, camera: no mesh is read
     t = time.perf_counter()
-    fields = load_light_fields(cfg.container, chunked=cfg.engine == "numba", cache_mb=cfg.cache_mb)
+    # numba: a compressed container of version 4 decoded chunk by chunk as frames read it, a
+    # fields container read straight into the renderer's layout (the renderer copies nothing)
+    fields = load_light_fields(cfg.container, chunked=cfg.engine == "numba", cache_mb=cfg.cache_mb, packed=cfg.engine == "numba")
     load_s = time.perf_counter() - t
     t = time.perf_counter()
     renderer = make_renderer(fields, scene.object_models, scene.ambient, RenderOptions(interp=cfg.interp, coverage=cfg.coverage, pinhole=cfg.pinhole), engine=cfg.engine)
@@ -86,8 +88,11 @@ def main(cfg: Config) -> int:
     # The first frame pays for loading the numba kernels from their cache, or for compiling
     # them when the cache is cold: it is reported apart from the steady state.
     steady = times[1:] or times
+    # warm start: from opening the container to the first frame's pixels (load + renderer +
+    # first frame; with numba's cache warm, the first frame loads the kernels from it)
     stats = {"load_seconds": load_s, "renderer_seconds": build_s, "first_frame_ms": 1000 * times[0] if times else None,
-             "ms_per_frame_median": 1000 * float(np.median(steady)) if steady else None, "frames": len(times)}
+             "ms_per_frame_median": 1000 * float(np.median(steady)) if steady else None, "frames": len(times),
+             "warm_start_seconds": load_s + build_s + times[0] if times else None}
     compiled = getattr(renderer, "kernels_compiled", None)
     if compiled is not None:
         stats["kernels_compiled"] = compiled()

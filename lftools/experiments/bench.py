@@ -415,6 +415,14 @@ def headlines(sections: dict) -> dict:
         h["coders_msym_per_s"] = {n: {"encode": t["coders"][n]["encode_symbols_per_s"] / 1e6,
                                       "decode": t["coders"][n]["decode_symbols_per_s"] / 1e6}
                                   for n in ("ans", "range") if n in t["coders"]}
+    w = (sections.get("container") or {}).get("warm_start")
+    if w:
+        h["warm_start"] = {"new_s": w["new"]["warm_start_s"], "old_s": w["old"]["warm_start_s"],
+                           "new_cpu_s": w["new"]["warm_start_cpu_s"], "old_cpu_s": w["old"]["warm_start_cpu_s"],
+                           "ratio": w["ratio"], "cpu_ratio": w["cpu_ratio"],
+                           **{f"new_{k}_s": w["new"][f"{k}_s"] for k in ("load", "build", "first_frame", "warm_frame")},
+                           **{f"old_{k}_s": w["old"][f"{k}_s"] for k in ("load", "build", "first_frame", "warm_frame")},
+                           "loadavg": w["loadavg_before"]}
     return h
 
 
@@ -1123,3 +1131,101 @@ def strip_last(t: dict) -> dict:
     """`paired_ms` output without the rendered images (JSON-ready)."""
     return {k: ({kk: vv for kk, vv in v.items() if kk != "last"} if isinstance(v, dict) and "last" in v else v)
             for k, v in t.items()}
+
+
+# ---------------------------------------------------------------------------------------
+# Warm start (issue #13): from opening the fields container to the first frame's pixels
+
+
+def _load_as_before(path) -> Fields:
+    """The fields load as `lftools render` did it before the packed read, kept here alone to
+    be timed beside it: the format read after one checksum pass, then read_fields after a
+    second, both with zlib's CRC-32, and every slab's arrays its own (the renderer then packs
+    them into its layout)."""
+    import zlib
+
+    import lftools.containers as C
+    from lftools.fields.container import read_fields
+
+    saved = C.crc32
+    C.crc32 = zlib.crc32
+    try:
+        C.container_format(path)
+        return read_fields(path)
+    finally:
+        C.crc32 = saved
+
+
+def warm_start_probe(fields_path, scene_path, frame: int = 0, *, old: bool = False) -> dict:
+    """In this process, as `lftools render` does it with the numba engine (numba's on-disk
+    cache warm): load the fields container (`load_light_fields(packed=True)`, or
+    `_load_as_before` when `old`), build the renderer, render frame `frame` (which loads the
+    kernels from the cache) and the next one (a warm frame). Seconds and CPU seconds
+    (time.process_time, every thread) of each step, `warm_start_s` = load + build + first
+    frame (and its CPU), resident memory (MB = 1e6 B) after the load and after the build,
+    over the process's before the load (modules imported)."""
+    from lftools.fields.load import load_light_fields
+    from lftools.render.reference import RenderOptions, make_renderer
+    from lftools.scene.model import read_scene
+
+    import lftools.render.numba_engine  # noqa: F401 - imported by the render stage before it loads
+
+    scene = read_scene(scene_path, check_meshes=False)
+    frames = [scene.frames[frame], scene.frames[(frame + 1) % len(scene.frames)]]
+    rss0 = _rss()
+    out = {"old": bool(old)}
+    steps = [("load", lambda: _load_as_before(fields_path) if old else load_light_fields(fields_path, packed=True)),
+             ("build", lambda f: make_renderer(f, scene.object_models, scene.ambient, RenderOptions(), engine="numba")),
+             ("first_frame", lambda r: (r.render(frames[0]), r)[1]),
+             ("warm_frame", lambda r: (r.render(frames[1]), r)[1])]
+    val = None
+    for name, fn in steps:
+        t, c = time.perf_counter(), time.process_time()
+        val = fn() if val is None else fn(val)
+        out[f"{name}_s"], out[f"{name}_cpu_s"] = time.perf_counter() - t, time.process_time() - c
+        if name in ("load", "build"):
+            out[f"rss_{name}_mb"] = (_rss() - rss0) / 1e6
+    out["adopted"] = bool(getattr(val, "adopted", False))
+    out["warm_start_s"] = out["load_s"] + out["build_s"] + out["first_frame_s"]
+    out["warm_start_cpu_s"] = out["load_cpu_s"] + out["build_cpu_s"] + out["first_frame_cpu_s"]
+    return out
+
+
+def warm_start(fields_path, scene_path, frame: int = 0, *, repeat: int = 3) -> dict:
+    """`warm_start_probe` in fresh processes, the load before the packed read ("old") and
+    today's ("new") alternating, `repeat` of each (the first process of all only warms
+    numba's cache and the page cache, untimed). Per variant the medians of every figure;
+    `ratio` and `cpu_ratio`: the median of the per-pair new / old warm-start ratios; the
+    load average before and after."""
+    load0 = [round(x, 2) for x in os.getloadavg()]
+    _probe_process(fields_path, scene_path, frame, False)
+    runs = {"old": [], "new": []}
+    for i in range(max(1, repeat)):
+        for old in ((True, False) if i % 2 == 0 else (False, True)):
+            runs["old" if old else "new"].append(_probe_process(fields_path, scene_path, frame, old))
+    out = {"frame": frame, "repeat": max(1, repeat), "loadavg_before": load0}
+    for k, rs in runs.items():
+        out[k] = {key: float(np.median([r[key] for r in rs])) for key in rs[0] if key not in ("old", "adopted")}
+        out[k]["adopted"] = all(r["adopted"] for r in rs)
+        out[k]["warm_start_s_runs"] = [r["warm_start_s"] for r in rs]
+    out["ratio"] = float(np.median([n["warm_start_s"] / o["warm_start_s"] for o, n in zip(runs["old"], runs["new"])]))
+    out["cpu_ratio"] = float(np.median([n["warm_start_cpu_s"] / o["warm_start_cpu_s"] for o, n in zip(runs["old"], runs["new"])]))
+    out["loadavg_after"] = [round(x, 2) for x in os.getloadavg()]
+    return out
+
+
+def _probe_process(fields_path, scene_path, frame: int, old: bool) -> dict:
+    """`warm_start_probe` in a fresh Python process (this lftools)."""
+    from pathlib import Path
+
+    import json
+    import subprocess
+    import sys
+
+    import lftools
+
+    code = ("import json; from lftools.experiments.bench import warm_start_probe; "
+            f"print(json.dumps(warm_start_probe({str(fields_path)!r}, {str(scene_path)!r}, {int(frame)}, old={bool(old)})))")
+    env = {**os.environ, "PYTHONPATH": str(Path(lftools.__file__).resolve().parents[1])}
+    res = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True, env=env)
+    return json.loads(res.stdout.strip().splitlines()[-1])

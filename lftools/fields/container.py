@@ -22,11 +22,18 @@ written, quantises the depth (its offset and scale need the whole slab's range) 
 scratch file of the float depths and writes the slab's attributes (`finish`). `write_fields`
 of an in-memory `Fields` goes through the same writer, so both give the same bytes, and a
 bake never holds more than a chunk of st views in memory.
+
+`read_fields(packed=True)` (what `lftools render` reads for the numba engine) reads the same
+values with the same checks straight into the numba renderer's layout (`PackedRays`): every
+slab's arrays are views of three shared arrays, which a renderer then uses without copying
+them, so that the rays are written once in the process instead of twice (read, then packed)
+and held once (7 bytes a ray, 8 with boundary codes, instead of 6-8 + 7-8).
 """
 from __future__ import annotations
 
 import contextlib
 import json
+import math
 import tempfile
 from dataclasses import dataclass, field
 
@@ -141,6 +148,46 @@ class Fields:
     models: dict  # name -> ModelFields
     scene_name: str = ""
     attrs: dict = field(default_factory=dict)
+    packed: "PackedRays | None" = None
+    """The arrays every slab's arrays are views of, in the numba renderer's layout
+    (read_fields(packed=True)); None: each array is its own."""
+
+
+@dataclass
+class PackedRays:
+    """Every slab's rays in the numba renderer's layout (lftools.render.numba_engine), read so
+    by `read_fields(packed=True)`: the slabs' arrays are views of these, and a renderer built
+    on the fields renders from them as they are (nothing is copied).
+
+    chan: (R, 5) uint8, per ray R, G, B, then the diffuse codes (1 ratio code and a 0, or 2
+    octahedral codes); depth: (R,) uint16 codes (an 8-bit slab's ``depth`` is the view of
+    their low bytes, little-endian); bnd: (B,) uint8 boundary codes of the slabs that have
+    them; offsets: (model, slab) -> (first ray in chan and depth, first code in bnd or -1)."""
+
+    chan: np.ndarray
+    depth: np.ndarray
+    bnd: np.ndarray
+    offsets: dict
+
+    def holds(self, model: str, slab: str, sf: "SlabFields") -> bool:
+        """Whether `sf`'s arrays are still the views of these arrays made for (model, slab)
+        (none of them replaced since it was read)."""
+        at = self.offsets.get((model, slab))
+        if at is None or sf.ambient is None:
+            return False
+        off, boff = at
+        rays = sf.slab.rays
+
+        def ptr(a):
+            return a.__array_interface__["data"][0]
+
+        chan0, depth0 = ptr(self.chan) + 5 * off, ptr(self.depth) + 2 * off
+        ok = (sf.ambient.shape == sf.slab.shape + (3,) and ptr(sf.ambient) == chan0 and sf.ambient.strides[-2:] == (5, 1)
+              and sf.diffuse.size in (rays, 2 * rays) and ptr(sf.diffuse) == chan0 + 3 and sf.diffuse.strides[len(sf.slab.shape) - 1] == 5
+              and sf.depth.size == rays and ptr(sf.depth) == depth0 and sf.depth.strides[-1] == 2)
+        if sf.boundary is None:
+            return ok and boff < 0
+        return ok and boff >= 0 and sf.boundary.size == rays and ptr(sf.boundary) == ptr(self.bnd) + boff
 
 
 # ---------------------------------------------------------------------------------------
@@ -250,10 +297,11 @@ def check_depth_codes(r, where: str, depth: np.ndarray, depth_bits: int) -> None
         raise r.error(where, f"depth code {top} beyond the miss code {(1 << depth_bits) - 1} of {depth_bits}-bit depth")
 
 
-def read_slab_boundary(r, h, slab: Slab, hit: np.ndarray) -> dict:
+def read_slab_boundary(r, h, slab: Slab, hit: np.ndarray, *, into: np.ndarray | None = None) -> dict:
     """The slab's boundary data as SlabFields keywords ({} when the slab has none), its
     attributes and codes checked: dtype uint8, the slab's shape, codes below 2^bits, and the
-    invariant that a code is a hit code (>= 2^(bits-1)) exactly where `hit` (depth != MISS)."""
+    invariant that a code is a hit code (>= 2^(bits-1)) exactly where `hit` (depth != MISS).
+    into: where the codes are read (ContainerReader.dataset)."""
     if not r.has(h, "boundary"):
         return {}
     where = r.path(h, "boundary")
@@ -267,41 +315,121 @@ def read_slab_boundary(r, h, slab: Slab, hit: np.ndarray) -> dict:
     if factor % 2 == 0:
         raise r.error(r.path(h), f"attribute boundary_factor: {factor} must be odd")
     r.attr(h, "boundary_refine_steps", int, lo=0)
-    codes = r.boundary_codes(where, r.dataset(h, "boundary", np.uint8, slab.shape), bits, hit)
+    codes = r.boundary_codes(where, r.dataset(h, "boundary", np.uint8, slab.shape, into=into), bits, hit)
     return dict(boundary=codes, boundary_bits=bits, boundary_radius_cells=radius)
 
 
-def read_fields(path, *, models=None, arrays: bool = True) -> Fields:
+def read_fields(path, *, models=None, arrays: bool = True, packed: bool = False, opened: tuple | None = None) -> Fields:
     """Read a fields container (versions 1 … FIELDS_VERSION); raises ContainerError with a
     one-line message ``FILE: WHERE: WHAT`` (lftools.containers).
 
     models: only these model names (in the file's order; a name the file lacks is an
     error); arrays False: every slab's geometry and depth attributes, its arrays None (what
-    the compress stage needs to plan; a cluster's tasks then read one model each)."""
-    with read_container(path, FIELDS_FORMAT, FIELDS_VERSION, sealed_since=SEALED_SINCE) as r:
+    the compress stage needs to plan; a cluster's tasks then read one model each).
+    packed: the arrays read straight into the numba renderer's layout (`PackedRays`,
+    `Fields.packed`): the same values, checked the same way, each slab's arrays views of
+    the shared ones (ambient and diffuse strided, an 8-bit depth the low bytes of 16-bit
+    codes), which a renderer then uses without copying them. opened: the file as
+    lftools.containers.container_format(path, keep_open=True) left it (its checksum
+    verified there, not again)."""
+    with read_container(path, FIELDS_FORMAT, FIELDS_VERSION, sealed_since=SEALED_SINCE, opened=opened) as r:
         out = {}
         groups = r.groups(r.f, "models")
         missing = sorted(set(models or ()) - {n for n, _ in groups})
         if missing:
             raise r.error("models", f"no model named {missing[0]!r}")
+        todo = []  # (ModelFields, [(slab name, group, Slab, depth attributes)])
         for mname, g in groups:
             if models is not None and mname not in models:
                 continue
             mf = read_model_meta(r, g, mname)
-            for sname, h in r.groups(g, "slabs"):
-                slab, depth = read_slab_meta(r, h, sname, mf)
-                if arrays:
+            todo.append((mf, [(sname, h, *read_slab_meta(r, h, sname, mf)) for sname, h in r.groups(g, "slabs")]))
+        pack = _Packer(r, todo) if arrays and packed else None
+        if pack is not None and pack.rays is None:  # more rays than the file holds: the plain read says where
+            pack = None
+        for mf, slabs in todo:
+            for sname, h, slab, depth in slabs:
+                if pack is not None:
+                    arrs = pack.slab(h, mf, sname, slab, depth["depth_bits"])
+                elif arrays:
                     arrs = read_slab_arrays(r, h, slab, mf.diffuse_kind, depth["depth_bits"])
                     hit = arrs["depth"] != (1 << depth["depth_bits"]) - 1
                     arrs.update(read_slab_boundary(r, h, slab, hit))
                 else:
                     arrs = dict.fromkeys(("ambient", "diffuse", "depth"))
                 mf.slabs[sname] = SlabFields(slab, **arrs, **depth)
-            out[mname] = mf
+            out[mf.name] = mf
         scene = r.attr(r.f, "scene", str, optional=True, default="")
         attrs = r.plain_attrs(r.f, skip=("scene",))
-        return Fields(models=out, scene_name=scene, attrs=attrs)
+        return Fields(models=out, scene_name=scene, attrs=attrs, packed=None if pack is None else pack.rays)
 
+
+def _fresh(shape: tuple, dtype) -> np.ndarray:
+    """An array for the packed read's shared arrays, its pages mapped up front
+    (MAP_POPULATE, Linux; elsewhere np.empty): every byte of it is written next, and taking
+    the pages in one call, as plain 4 KiB pages, costs a fraction of faulting them in one by
+    one as numpy's allocation does, whose transparent huge pages the kernel may first have
+    to compact (the slow tail of the benchmark's load: README, "Warm start")."""
+    import mmap
+
+    n = math.prod(shape)
+    flags = getattr(mmap, "MAP_POPULATE", 0)
+    if not flags or n == 0:
+        return np.empty(shape, dtype)
+    buf = mmap.mmap(-1, n * np.dtype(dtype).itemsize, flags=mmap.MAP_PRIVATE | mmap.MAP_ANONYMOUS | flags)
+    return np.frombuffer(buf, dtype, count=n).reshape(shape)
+
+
+class _Packer:
+    """read_fields(packed=True): each slab's datasets read (and checked as read_slab_arrays
+    and read_slab_boundary check them) into scratch buffers reused from slab to slab, then
+    written into the shared arrays by the renderer's own `_pack`; the boundary codes read
+    straight into theirs. Only the shared arrays are fresh memory (7 bytes a ray, 8 with
+    boundary codes), written once."""
+
+    def __init__(self, r, todo):
+        """The shared arrays for the slabs of `todo` (read_fields), or `rays` None when the
+        slabs' attributes declare more rays than the file can store (nothing allocated)."""
+        import sys
+
+        from lftools.render.numba_engine import _pack
+
+        if sys.byteorder != "little":  # pragma: no cover - an 8-bit depth is the low byte of its 16-bit code
+            raise r.error("", "packed reading needs a little-endian machine")
+        self.r, self._pack = r, _pack
+        offsets, rays, brays, most = {}, 0, 0, 0
+        for mf, slabs in todo:
+            for sname, h, slab, _ in slabs:
+                has_b = r.has(h, "boundary")
+                offsets[mf.name, sname] = (rays, brays if has_b else -1)
+                rays += slab.rays
+                brays += slab.rays if has_b else 0
+                most = max(most, slab.rays)
+        self.rays = None
+        if 5 * rays > r.file_bytes:  # every ray stores at least 5 bytes: a damaged grid allocates nothing
+            return
+        self.rays = PackedRays(_fresh((rays, 5), np.uint8), _fresh((rays,), np.uint16), _fresh((brays,), np.uint8), offsets)
+        self.scratch = {"ambient": np.empty(3 * most, np.uint8), "diffuse": np.empty(2 * most, np.uint8),
+                        "depth8": np.empty(most, np.uint8), "depth16": np.empty(most, np.uint16)}
+
+    def slab(self, h, mf, sname: str, slab: Slab, depth_bits: int) -> dict:
+        r, p = self.r, self.rays
+        off, boff = p.offsets[mf.name, sname]
+        n = slab.rays
+        spec = slab_arrays_spec(slab, mf.diffuse_kind, depth_bits)
+        src = {k: r.dataset(h, k, dt, shp, into=self.scratch[k if k != "depth" else f"depth{8 * np.dtype(dt).itemsize}"])
+               for k, (dt, shp) in spec.items()}
+        check_depth_codes(r, r.path(h, "depth"), src["depth"], depth_bits)
+        chan, depth = p.chan[off:off + n], p.depth[off:off + n]
+        self._pack(src["ambient"].reshape(n, 3), src["diffuse"].reshape(n, -1), src["depth"].reshape(n), chan, depth)
+        k = 1 if mf.diffuse_kind == "ratio" else 2
+        out = {"ambient": chan[:, :3].reshape(spec["ambient"][1]),
+               "diffuse": chan[:, 3:3 + k].reshape(spec["diffuse"][1]),
+               "depth": (depth if depth_bits > 8 else depth.view(np.uint8)[0::2]).reshape(slab.shape)}
+        if boff >= 0:
+            hit = src["depth"] != (1 << depth_bits) - 1
+            out.update(read_slab_boundary(r, h, slab, hit, into=p.bnd[boff:boff + n]))
+        return out
 
 # Writing, piece by piece (the streaming bake) or whole (`write_fields`)
 

@@ -14,23 +14,28 @@ from lftools.errors import ContainerError
 from lftools.fields.container import FIELDS_FORMAT, Fields, read_fields
 
 
-def load_light_fields(path, *, chunked: bool = False, cache_mb: float | None = None) -> Fields:
+def load_light_fields(path, *, chunked: bool = False, cache_mb: float | None = None, packed: bool = False) -> Fields:
     """`Fields` from a fields container, or decoded from a compressed container (the same
     models, slabs, shapes and dtypes; quantised values); a ContainerError with a one-line
     message for anything else. chunked: a compressed container of version 4 comes back as
     lftools.codec.access.ChunkedFields (no arrays; the numba engine decodes what each frame
     reads, keeping at most `cache_mb` MB decoded, default access.CACHE_MB); an older one
-    is decoded whole."""
+    is decoded whole. packed: a fields container is read in the numba renderer's layout
+    (read_fields(packed=True): the renderer then copies nothing).
+
+    A fields container's checksum is verified once: the file opened to read its format is
+    the one read_fields reads."""
     from lftools.containers import container_format
 
     path = Path(path)
     try:
         # not h5py.File: a container's checksum must be verified before HDF5 parses it
-        fmt, _ = container_format(path)
+        fmt, _, opened = container_format(path, keep_open=True)
     except ContainerError:  # missing, not HDF5, truncated, no format: the fields reader says which
         return read_fields(path)
     if fmt == FIELDS_FORMAT:
-        return read_fields(path)
+        return read_fields(path, packed=packed, opened=opened)
+    opened[0].close()
     from lftools.codec.container import COMPRESSED_FORMAT, decode_compressed
 
     if fmt != COMPRESSED_FORMAT:

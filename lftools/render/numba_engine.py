@@ -134,8 +134,16 @@ class FastRenderer:
         # chunked compressed container (lftools.codec.access), chunk by chunk as frames read
         # them (lftools.render.access).
         self.cache = fields.renderer_cache(total, total_b) if hasattr(fields, "spans") else None
+        # Fields read in the kernel's layout (read_fields(packed=True): every slab's arrays are
+        # views of the shared arrays of a lftools.fields.container.PackedRays) are used as they
+        # are, each slab at its own offset: nothing is copied.
+        packed = getattr(fields, "packed", None)
+        self.adopted = (self.cache is None and packed is not None
+                        and all(packed.holds(name, sname, sf) for name in names for sname, sf in fields.models[name].slabs.items()))
         if self.cache is not None:
             self.chan, self.depth, self.bnd = self.cache.chan, self.cache.depth, self.cache.bnd
+        elif self.adopted:
+            self.chan, self.depth, self.bnd = packed.chan, packed.depth, packed.bnd
         else:
             self.chan = np.empty((total, 5), np.uint8)
             self.depth = np.empty(total, np.uint16)
@@ -148,6 +156,9 @@ class FastRenderer:
             boxes[mi, :3], boxes[mi, 3:] = mf.bounds_min, mf.bounds_max
             for sname, sf in mf.slabs.items():
                 s = sf.slab
+                if self.adopted:
+                    off, pboff = packed.offsets[name, sname]
+                    boff = max(pboff, 0)
                 ns, nt, nu, nv = s.shape
                 cell = max(2 * s.uv_half[0] / nu, 2 * s.uv_half[1] / nv)
                 slab_of[mi, SLAB_NAMES.index(sname)] = len(params)
@@ -162,7 +173,7 @@ class FastRenderer:
                 tables.append(_boundary_table(sf) if use_b else np.zeros(BTAB_LEVELS))
                 if self.cache is not None:
                     self.cache.add_slab(name, sname, len(params) - 1, off, s.shape, boff if use_b else -1)
-                else:
+                elif not self.adopted:
                     _pack(np.ascontiguousarray(sf.ambient).reshape(-1, 3), np.ascontiguousarray(sf.diffuse).reshape(s.rays, -1),
                           np.ascontiguousarray(sf.depth).reshape(-1), self.chan[off:off + s.rays], self.depth[off:off + s.rays])
                 if use_b:
@@ -196,6 +207,8 @@ class FastRenderer:
         mi = self.model_index.get(mf.name)
         if mi is None or self.cache is not None:
             return False
+        if self.adopted:  # the arrays are the fields' own: written here only as copies
+            self.chan, self.depth, self.bnd, self.adopted = self.chan.copy(), self.depth.copy(), self.bnd.copy(), False
         small = FastRenderer(Fields(models={mf.name: mf}), {"_": mf.name}, self.ambient, self.options)
         if small.params.shape[1] != self.params.shape[1] or \
                 set(np.flatnonzero(small.slab_of[0] >= 0)) != set(np.flatnonzero(self.slab_of[mi] >= 0)):

@@ -211,5 +211,7 @@ def test_render_reports_the_first_frame_apart(baked, tmp_path, capsys):
         stats = json.loads((out / "render.config.json").read_text())["stats"]
         assert stats["frames"] == 3 and stats["first_frame_ms"] > 0 and stats["ms_per_frame_median"] > 0
         assert stats["renderer_seconds"] >= 0 and printed["first_frame_ms"] == round(stats["first_frame_ms"], 2)
+        assert stats["warm_start_seconds"] == pytest.approx(stats["load_seconds"] + stats["renderer_seconds"]
+                                                            + stats["first_frame_ms"] / 1000, rel=1e-12)
         runs.append(stats)
     assert runs[1]["kernels_compiled"] == runs[0]["kernels_compiled"]
