@@ -6,8 +6,9 @@ diffuse and depth to 8 bits (`bake_kernels`: its numba ray generation and hit sh
 `depth`: the depth codes; `boundary`: the per-ray signed distance to the silhouette);
 `stream` bakes chunk by chunk into the container's streaming writer after `estimate`'s
 preflight; `container` holds the in-memory `Fields` and reads and writes the fields container
-(`formats/fields.md`); `load` gives `Fields` from either container (a compressed one decoded)
-and describes them in the paper's accounting.
+(`formats/fields.md`; `packing`: a slab's rays in the numba renderer's layout, for its packed
+read); `load` gives `Fields` from either container (a compressed one decoded) and describes
+them in the paper's accounting.
 """
 from lftools._exports import lazy_exports
 

@@ -383,7 +383,8 @@ def _fresh(shape: tuple, dtype) -> np.ndarray:
 class _Packer:
     """read_fields(packed=True): each slab's datasets read (and checked as read_slab_arrays
     and read_slab_boundary check them) into scratch buffers reused from slab to slab, then
-    written into the shared arrays by the renderer's own `_pack`; the boundary codes read
+    written into the shared arrays (lftools.fields.packing.pack_rays: the bytes the renderer's
+    `_pack` writes); the boundary codes read
     straight into theirs. Only the shared arrays are fresh memory (7 bytes a ray, 8 with
     boundary codes), written once."""
 
@@ -392,11 +393,11 @@ class _Packer:
         slabs' attributes declare more rays than the file can store (nothing allocated)."""
         import sys
 
-        from lftools.render.numba_engine import _pack
+        from lftools.fields.packing import pack_rays
 
         if sys.byteorder != "little":  # pragma: no cover - an 8-bit depth is the low byte of its 16-bit code
             raise r.error("", "packed reading needs a little-endian machine")
-        self.r, self._pack = r, _pack
+        self.r, self._pack = r, pack_rays
         offsets, rays, brays, most = {}, 0, 0, 0
         for mf, slabs in todo:
             for sname, h, slab, _ in slabs:
