@@ -85,6 +85,11 @@ def test_bench_stage_on_a_tiny_scene(tiny):
     assert pt["chunk_blocks"] == 1 and pt["load_s"] > 0 and pt["memory"]["rss_frames_mb"] > 0
     assert pt["animation"]["ratio"]["compressed"] > 0 and pt["resident"]["cache"]["decoded"] > 0
     assert s["container"]["fields_memory"]["growth_mb"] > 0
+    ws = s["container"]["warm_start"]
+    assert ws["new"]["adopted"] and not ws["old"]["adopted"] and ws["ratio"] > 0 and ws["cpu_ratio"] > 0
+    for k in ("old", "new"):
+        assert ws[k]["warm_start_s"] > 0 and ws[k]["build_s"] >= 0 and len(ws[k]["warm_start_s_runs"]) == 1
+    assert res["headline"]["warm_start"]["new_s"] == ws["new"]["warm_start_s"]
     pts = s["rd"]["models"]["ball"]["points"]
     vq = [p for p in pts if p["codec"] == "vq"]
     assert {p["search"] for p in vq} == {"tree", "full"} and {p["block"] for p in vq} == {"80", "16"}
