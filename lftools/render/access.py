@@ -17,7 +17,9 @@ slab of the object's model:
 - the slab can be chosen for a ray from the source into the object's box (grown by
   `FOOTPRINT_PAD`) only if, over the cone of directions towards the box's corners, its
   score can reach every other slab's and exceed 0 (the scores are linear in the direction,
-  so the cone's corners decide);
+  so the cone's corners decide); a pinhole slab (st 1 × 1) is always taken, since pinhole
+  'march' looks a line that misses in the chosen slab up in the model's other pinhole slabs
+  (`numba_engine._fallback`);
 - the st crossings of those rays are the central projection of the box from the source onto
   the st plane: between the corners' crossings when the whole box lies on one side of the
   plane through the source parallel to the st plane, else anywhere;
@@ -40,7 +42,7 @@ from numba import njit
 
 from lftools.codec.blocks import MISS_THRESHOLD
 from lftools.codec.container import agree_with_depth
-from lftools.render.numba_engine import (P_AXIS, P_CELL, P_CX, P_DIST, P_NS, P_SH0, P_SIGN, _pack, _to_model)
+from lftools.render.numba_engine import (P_AXIS, P_CELL, P_CX, P_DIST, P_NS, P_PIN, P_SH0, P_SIGN, _pack, _to_model)
 
 FOOTPRINT_PAD = (0.1, 4.0)
 """The object's box is grown by this fraction of its largest half extent plus this many of
@@ -289,7 +291,9 @@ def _footprint(params, slab_of, boxes, om, rot, tra, sources, pad_frac, pad_cell
                 si = slab_of[m, k6]
                 if si < 0:
                     continue
-                if not inside and not _can_choose(params, slab_of[m], si, dirs):
+                # a pinhole slab is also read by pinhole 'march' for lines that miss in the
+                # slab _choose picks (numba_engine._fallback): any line may read it
+                if not inside and params[si, P_PIN] <= 0 and not _can_choose(params, slab_of[m], si, dirs):
                     continue
                 _mark(params, si, x, dirs, inside, st_first, need)
 

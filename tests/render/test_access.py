@@ -155,3 +155,26 @@ def test_a_damaged_chunk_is_a_one_line_error_when_a_frame_reads_it(built, tmp_pa
             r.render(fr)
     msg = str(e.value)
     assert msg.startswith("bad.h5: models/ball/slabs/+z/index: chunk ") and "\n" not in msg, msg
+
+
+def test_a_pinhole_models_fallback_slabs_are_decoded_for_the_frames_that_read_them(tmp_path):
+    """A column baked the paper's way (four pinhole slabs, st 1 × 1), compressed in chunks:
+    with pinhole 'march' a line that misses in the chosen slab is looked up in the model's
+    other pinhole slabs that face it, slabs the view's cone may never choose. Seen from
+    several sides and heights, every frame renders what the decoded fields render with the
+    undecoded chunks poisoned."""
+    doc = tiny.column_on_floor()
+    cams = [([0.4, 1.2, 3.2], [0.0, 0.3, 0.0]), ([3.0, 0.8, 0.1], [0.0, 0.6, 0.0]), ([2.2, 2.6, 2.2], [0.0, 0.4, 0.0]),
+            ([-0.2, 0.5, -3.0], [0.0, 0.7, 0.0])]
+    doc["frames"] = [{"camera": tiny.frame_camera(p, t, fov_deg=40)} for p, t in cams]
+    scene, fields = tiny.bake_doc(doc)[:2]
+    path = tmp_path / "c.h5"
+    write_compressed(path, compress_fields(fields, {n: Codec("80", 16, chunk_blocks=1, **STREAMS) for n in fields.models}))
+    chunked = open_chunked(path)
+    chunked.poison = True
+    opts = RenderOptions()
+    assert opts.pinhole == "march"
+    full = FastRenderer(decode_compressed(path), scene.object_models, scene.ambient, opts)
+    lazy = FastRenderer(chunked, scene.object_models, scene.ambient, opts)
+    for fr in scene.frames:
+        _assert_same(lazy.render(fr), full.render(fr))
