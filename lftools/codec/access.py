@@ -23,7 +23,7 @@ import numpy as np
 
 from lftools.codec.container import (CHUNKED_SINCE, CompressedFields, DecodeError, agree_with_depth, check_hit_codes,
                                      check_slab, chunk_decoders, decode_chunk_codes, decode_streams, read_compressed,
-                                     slab_boundary, slab_side_depth, slab_skip)
+                                     slab_boundary, slab_hit, slab_side_depth, slab_skip)
 from lftools.containers import READ_ERRORS, brief
 from lftools.errors import ContainerError
 from lftools.fields.container import Fields, SlabFields, hit_code_range
@@ -116,16 +116,17 @@ class ChunkedFields(Fields):
     def side_depth(self, model: str, slab: str) -> np.ndarray | None:
         """The slab's depth codes stored beside the vectors (block depth 'side' or 'near';
         None with depth in the vector), decoded whole once and kept: a 'near' slab's stream
-        needs the slab's hit flags, so the first chunk of a 'near' model decodes the model's
-        coverage once and every slab's depth with it."""
+        needs the slab's hit flags, which its coverage streams give (`slab_hit`, the index
+        streams left alone; with a skip map, the slab's streams decoded whole)."""
         key = (model, slab)
         if key not in self._side:
             cm = self.source.models[model]
-            if cm.codec.block.depth == "near":  # every slab's at once: the hit flags come from the model's streams
-                for n, (_, _, hit) in decode_streams(cm).items():
-                    self._side[model, n] = slab_side_depth(cm, n, hit)
-            else:
-                self._side[key] = slab_side_depth(cm, slab)
+            hit = None
+            if cm.codec.block.depth == "near":
+                hit = slab_hit(cm, slab, self._model_decoders(model))  # a DecodeError: the caller's `_checked`
+                if hit is None:
+                    hit = decode_streams(cm)[slab][2]
+            self._side[key] = slab_side_depth(cm, slab, hit)
         return self._side[key]
 
     def boundary(self, model: str, slab: str) -> np.ndarray | None:
@@ -174,8 +175,7 @@ class ChunkedFields(Fields):
         a defect becomes the one-line ContainerError."""
         cm = self.source.models[model]
         try:
-            if model not in self._decoders:
-                self._decoders[model] = chunk_decoders(cm)
+            self._model_decoders(model)
             if (model, slab) not in self._skip:
                 check_slab(cm, slab)
                 self._skip[model, slab] = slab_skip(cm, slab) if self._decoders[model][1] is None else None
@@ -184,6 +184,14 @@ class ChunkedFields(Fields):
             raise ContainerError(f"{self.name}: models/{model}/{str(e).splitlines()[0]}") from None
         except (ValueError, *READ_ERRORS) as e:
             raise ContainerError(f"{self.name}: models/{model}/slabs/{slab}: chunk {c}: cannot decode ({brief(e)})") from None
+
+
+    def _model_decoders(self, model: str):
+        """The model's chunk decoders (lftools.codec.container.chunk_decoders), made once."""
+        if model not in self._decoders:
+            self._decoders[model] = chunk_decoders(self.source.models[model])
+        return self._decoders[model]
+
 
 
 def open_chunked(path, *, cache_mb: float = CACHE_MB) -> ChunkedFields | None:

@@ -586,6 +586,28 @@ def decode_chunk_codes(cm: CompressedModel, n: str, c: int, decoders, skip: np.n
     return ChunkCodes(span, empty, idx, hit)
 
 
+def slab_hit(cm: CompressedModel, n: str, decoders) -> np.ndarray | None:
+    """The hit flags (Ns, Nt, Nu, Nv) bool of `vq` slab n from its coverage streams alone
+    (coverage 'stream'; None with a skip map): what a 'near' slab's depth stream needs,
+    without decoding the index streams. decoders from `chunk_decoders`; each chunk's coded
+    blocks are checked against the chunk table, each stream part consumed exactly."""
+    coverage_stream = decoders[1]
+    if coverage_stream is None:
+        return None
+    check_slab(cm, n)
+    cs, spec = cm.slabs[n], cm.codec.block
+    out = np.empty(cs.fields.slab.shape, bool)
+    for c in range(len(cs.chunks)):
+        s0, s1, t0, t1 = cs.chunk_span(c, *spec.shape[2:])[:4]
+        hit, empty = _stream(f"slabs/{n}/coverage: chunk {c}", coverage_stream, cs.part(c, "coverage"),
+                             (s1 - s0, t1 - t0, *cs.fields.slab.shape[2:]))
+        if int((~empty).sum()) != int(cs.chunks[c, 0]):
+            raise DecodeError(f"slabs/{n}/coverage: chunk {c}: {int((~empty).sum())} coded blocks, "
+                              f"the chunk table says {int(cs.chunks[c, 0])}")
+        out[s0:s1, t0:t1] = hit
+    return out
+
+
 def slab_boundary(cm: CompressedModel, n: str) -> np.ndarray | None:
     """The stored boundary codes (Ns, Nt, Nu, Nv) uint8 of `vq` slab n (before
     `agree_with_depth`), None without: its zstd frame decoded to exactly the slab's rays
