@@ -39,9 +39,14 @@ frozen in lftools/experiments/numba_engine_v0.py, and the bench times both in on
   view ray, the diffuse ratio for a ratio model's self-shadow line, none for an occluder),
   and each thread allocates its tiles' scratch arrays once per frame (`_workspace`).
 - The calling thread and numba.get_num_threads() - 1 helper threads take tiles one at a
-  time from a shared counter (`_main_tiles`, `_helper_tiles`), so tiles of unequal cost do
-  not leave a thread idle, and the calling thread never waits for a helper that another
-  process keeps off its core.
+  time (`_main_tiles`, `_helper_tiles`), so tiles of unequal cost do not leave a thread
+  idle, and the calling thread never waits for a helper that another process keeps off its
+  core. With `BANDS` each thread claims tiles in a band of its own (thread k of n from tile
+  k·ntiles/n on, `_next_tile`), so that neighbouring tiles, which read neighbouring samples,
+  stay on one core; each thread's lookup scratch lies in cache lines of its own
+  (`SCRATCH_COLS`).
+- The quadrilinear blend keeps its channel sums in registers (`_uv_blend_ch`), not in the
+  scratch array: the same operations in the same order.
 """
 from __future__ import annotations
 
@@ -94,6 +99,14 @@ test's own 1e-6 pad plus float rounding, so that culling never drops an object t
 pixel's own test would keep."""
 
 
+SCRATCH_COLS = 32
+"""Columns of the per-thread scratch rows (float64) that hold a lookup's outputs: 32 (256
+bytes) puts each thread's 10 used columns (8 to 17) in cache lines no other thread writes
+(rows of 10 columns, 80 bytes, shared a line between neighbouring threads); below 32, the
+10 columns from 0."""
+BANDS = True
+"""Threads claim tiles in bands of their own (`_next_tile`); False: all take the next tile
+from one counter (the order before; kept for the paired comparison)."""
 _POOL: list = []
 
 
@@ -266,15 +279,15 @@ class FastRenderer:
         frame_arrays = _frame_setup(origin, view, om, rot, tra, lp, self.boxes)
         scene = (ntx, tile, origin, view, w, h, om, rot, tra, order, lp, light_order, self.params, self.chan, self.depth,
                  self.bnd, self.btab, self.slab_of, self.kinds, self.boxes, self.ambient, self.mode, opts, *frame_arrays,
-                 np.zeros((helpers + 1, 10)))
+                 np.zeros((helpers + 1, SCRATCH_COLS)))
         # Every tile writes all of its pixels (`_render_tile`): no output needs clearing. The
         # helpers render into buffers of their own (index k - 1 for helper k).
         rgb, obj_id, tout = np.empty((n, 3), np.float32), np.empty(n, np.int16), np.empty(n)
         shadow, cast = np.empty((nl, n), np.bool_), np.empty((nl, n), np.bool_)
         h_rgb, h_id, h_t = np.empty((helpers, n, 3), np.float32), np.empty((helpers, n), np.int16), np.empty((helpers, n))
         h_shadow, h_cast = np.empty((helpers, nl, n), np.bool_), np.empty((helpers, nl, n), np.bool_)
-        nxt, done = np.zeros(1, np.int64), np.zeros(ntiles, np.int64)
-        # This thread and the helpers take tiles from one counter until none is left; then
+        nxt, done = np.zeros(ntiles if BANDS and ntiles > 1 else 1, np.int64), np.zeros(ntiles, np.int64)
+        # This thread and the helpers take tiles (`_next_tile`) until none is left; then
         # this thread copies the helpers' finished tiles and renders again, itself, any tile
         # a helper has not finished. It never waits for a helper: on a loaded machine a
         # helper that gets no core in time costs nothing (numba's prange, which waits for
@@ -419,6 +432,61 @@ def _uv_blend(p, chan, depth, si, ist, gu, gv, nearest, want, out):
 
 
 @njit(cache=True, inline="always")
+def _uv_blend_ch(p, chan, depth, si, ist, gu, gv, nearest, want):
+    """`_uv_blend` with the channels returned as scalars instead of written to an array:
+    (hit, depth, coverage, part, a0, a1, a2, a3, a4), the channels `_channels(want)` names
+    blended, the others 0. The same operations in the same order as `_uv_blend`, so the same
+    bits; the sums stay in registers (stores to a scratch array may alias the fields' loads,
+    so the compiler keeps every partial sum in memory)."""
+    nu, nv = int(p[si, P_NU]), int(p[si, P_NV])
+    inside = gu >= -0.5 and gu <= nu - 0.5 and gv >= -0.5 and gv <= nv - 0.5
+    u0, u1, fu = _corner(gu, nu, nearest)
+    v0, v1, fv = _corner(gv, nv, nearest)
+    base = int(p[si, P_OFF]) + ist * nu * nv
+    miss = int(p[si, P_MISS])
+    doff, dsc = p[si, P_DOFF], p[si, P_DSCALE]
+    cov = 0.0
+    dsum = 0.0
+    part = False
+    a0 = a1 = a2 = a3 = a4 = 0.0
+    if not inside:
+        return False, 0.0, 0.0, False, a0, a1, a2, a3, a4
+    for k in range(4):
+        iu = u0 if k < 2 else u1
+        iv = v0 if (k % 2) == 0 else v1
+        w = (1.0 - fu if k < 2 else fu) * (1.0 - fv if (k % 2) == 0 else fv)
+        if nearest and k > 0:
+            break
+        idx = base + iu * nv + iv
+        q = depth[idx]
+        if q == miss and w > 0.0:
+            part = True
+        if q == miss or w == 0.0:
+            continue
+        cov += w
+        dsum += w * (doff + dsc * q)
+        if want == WANT_ALL:
+            a0 += w * chan[idx, 0]
+            a1 += w * chan[idx, 1]
+            a2 += w * chan[idx, 2]
+            a3 += w * chan[idx, 3]
+            a4 += w * chan[idx, 4]
+        elif want == WANT_RATIO:
+            a3 += w * chan[idx, 3]
+    if cov > 0:
+        dsum /= cov
+        if want == WANT_ALL:
+            a0 /= cov
+            a1 /= cov
+            a2 /= cov
+            a3 /= cov
+            a4 /= cov
+        elif want == WANT_RATIO:
+            a3 /= cov
+    return cov >= 0.5 - 1e-9, dsum, cov, part, a0, a1, a2, a3, a4
+
+
+@njit(cache=True, inline="always")
 def _uv_distance(p, bnd, btab, si, ist, gu, gv, nearest):
     """The bilinear blend (`_uv_blend`'s corners and weights) of the baked signed distances of
     the uv samples around (gu, gv) in st sample ist, hit or miss: uv cells, > 0 inside.
@@ -488,13 +556,12 @@ def _lookup(p, chan, depth, bnd, btab, boxes, si, ox, oy, oz, dx, dy, dz, mode, 
     nearest_uv = mode == NEAREST
     sdf_hit = p[si, P_BND] > 0 and not pinhole
     dc = pinhole or mode == DEPTH_CORRECTED
-    # quadrilinear (or fewer) blend: coverage over all corners at once
-    c0, c1 = _channels(want)
+    # quadrilinear (or fewer) blend: coverage over all corners at once (the channel sums in
+    # registers, `_uv_blend_ch`; then written to the channels of out that `want` names)
     cov = 0.0
     dsum = 0.0
     part = False
-    for c in range(c0, c1):
-        out[c] = 0.0
+    b0_ = b1_ = b2_ = b3_ = b4_ = 0.0
     ist4 = (s0 * nt + t0, s0 * nt + t1, s1 * nt + t0, s1 * nt + t1)
     wst4 = ((1 - fs) * (1 - ft), (1 - fs) * ft, fs * (1 - ft), fs * ft)
     nk = 1 if st_nearest else 4
@@ -502,18 +569,34 @@ def _lookup(p, chan, depth, bnd, btab, boxes, si, ox, oy, oz, dx, dy, dz, mode, 
         wk = 1.0 if st_nearest else wst4[k]
         if wk == 0.0:
             continue
-        h, dk, ck, pk = _uv_blend(p, chan, depth, si, ist4[k], gu, gv, nearest_uv, want, tmp)
+        h, dk, ck, pk, x0, x1, x2, x3, x4 = _uv_blend_ch(p, chan, depth, si, ist4[k], gu, gv, nearest_uv, want)
         part = part or pk
         if ck <= 0:
             continue
         cov += wk * ck
         dsum += wk * ck * dk
-        for c in range(c0, c1):
-            out[c] += wk * ck * tmp[c]
+        if want == WANT_ALL:
+            b0_ += wk * ck * x0
+            b1_ += wk * ck * x1
+            b2_ += wk * ck * x2
+            b3_ += wk * ck * x3
+            b4_ += wk * ck * x4
+        elif want == WANT_RATIO:
+            b3_ += wk * ck * x3
     if cov > 0:
         dsum /= cov
-        for c in range(c0, c1):
-            out[c] /= cov
+        if want == WANT_ALL:
+            b0_ /= cov
+            b1_ /= cov
+            b2_ /= cov
+            b3_ /= cov
+            b4_ /= cov
+        elif want == WANT_RATIO:
+            b3_ /= cov
+    if want == WANT_ALL:
+        out[0], out[1], out[2], out[3], out[4] = b0_, b1_, b2_, b3_, b4_
+    elif want == WANT_RATIO:
+        out[3] = b3_
     factor = 1.0
     if not sdf_hit:
         hit = cov >= 0.5 - 1e-9
@@ -1019,16 +1102,37 @@ def _frame_setup(origin, view, om, rot, tra, lp, boxes):
     return spheres, corners_cam, org_m, light_m, near
 
 
+@njit(cache=True, inline="always")
+def _next_tile(nxt, ntiles, first, j):
+    """The next tile for a thread to render and its next j, or (-1, j) when none is left.
+    nxt (1,): one counter that every thread takes tiles from in turn; nxt (ntiles,): a claim
+    flag per tile, and the thread walks the tiles from `first` on (wrapping around; j tiles
+    tried so far), claiming each tile no other thread has claimed."""
+    if nxt.shape[0] == 1:
+        ti = _fetch_add(nxt, 0, 1)
+        return (ti if ti < ntiles else -1), j
+    while j < ntiles:
+        c = first + j
+        if c >= ntiles:
+            c -= ntiles
+        j += 1
+        if nxt[c] == 0 and _fetch_add(nxt, c, 1) == 0:
+            return c, j
+    return -1, j
+
+
 @njit(cache=True, nogil=True)
 def _helper_tiles(nxt, done, slot, scene, rgb, obj_id, shadow, cast, tout):
-    """A helper thread: take tiles from the counter nxt[0] until none is left, render each
+    """A helper thread: take tiles (`_next_tile`) until none is left, render each
     into this helper's own buffers (rgb ... tout, frame-sized), then mark it done[ti] =
     slot + 1 (slot: this helper's number, 1 and up)."""
     ntiles = done.shape[0]
     ws = _workspace(scene[1] * scene[1], scene[6].shape[0])
+    first = slot * ntiles // scene[-1].shape[0]
+    j = 0
     while True:
-        ti = _fetch_add(nxt, 0, 1)
-        if ti >= ntiles:
+        ti, j = _next_tile(nxt, ntiles, first, j)
+        if ti < 0:
             return
         _render_tile(ti, slot, scene, ws, rgb, obj_id, shadow, cast, tout)
         _fetch_add(done, ti, slot + 1)
@@ -1036,7 +1140,7 @@ def _helper_tiles(nxt, done, slot, scene, rgb, obj_id, shadow, cast, tout):
 
 @njit(cache=True, nogil=True)
 def _main_tiles(nxt, done, scene, rgb, obj_id, shadow, cast, tout, h_rgb, h_id, h_shadow, h_cast, h_t):
-    """The calling thread: take tiles from the counter like the helpers, rendering into the
+    """The calling thread: take tiles like the helpers (band 0), rendering into the
     frame's outputs; then take each helper's finished tile from its buffers (h_*[k - 1] for
     helper k) and render any other tile itself (one a helper took but has not finished:
     both renders give the same pixels, and only this one is kept)."""
@@ -1044,9 +1148,10 @@ def _main_tiles(nxt, done, scene, rgb, obj_id, shadow, cast, tout, h_rgb, h_id, 
     ntx, tile, w, h = scene[0], scene[1], scene[4], scene[5]
     nl = shadow.shape[0]
     ws = _workspace(tile * tile, scene[6].shape[0])
+    j = 0
     while True:
-        ti = _fetch_add(nxt, 0, 1)
-        if ti >= ntiles:
+        ti, j = _next_tile(nxt, ntiles, 0, j)
+        if ti < 0:
             break
         _render_tile(ti, 0, scene, ws, rgb, obj_id, shadow, cast, tout)
         _fetch_add(done, ti, 1)
@@ -1098,7 +1203,7 @@ def _render_tile(ti, slot, scene, ws, rgb, obj_id, shadow, cast, tout):
     light (position, colour, direction, on, spot, cos inner, cos outer, inverse square),
     params, chan, depth, bnd, btab, slab_of, kinds, boxes, ambient: as `FastRenderer` stores them,
     mode, opts, then `_frame_setup`'s spheres, corners_cam, org_m, light_m, near, and the
-    scratch array (threads, 10) for the lookups' outputs)."""
+    scratch array (threads, SCRATCH_COLS) for the lookups' outputs)."""
     (ntx, tile, origin, view, w, h, om, rot, tra, view_order, lp, light_order, params, chan, depth, bnd, btab, slab_of, kinds,
      boxes, ambient, mode, opts, spheres, corners_cam, org_m, light_m, near, scratch) = scene
     nobj = om.shape[0]
@@ -1107,8 +1212,9 @@ def _render_tile(ti, slot, scene, ws, rgb, obj_id, shadow, cast, tout):
     params, chan, depth, slab_of, opts = _borrow(params), _borrow(chan), _borrow(depth), _borrow(slab_of), _borrow(opts)
     bnd, btab = _borrow(bnd), _borrow(btab)
     view, rot, tra, boxes = _borrow(view), _borrow(rot), _borrow(tra), _borrow(boxes)
-    out = _borrow(scratch[slot, :5])
-    tmp = _borrow(scratch[slot, 5:])
+    c0 = 0 if scratch.shape[1] < 32 else 8
+    out = _borrow(scratch[slot, c0:c0 + 5])
+    tmp = _borrow(scratch[slot, c0 + 5:c0 + 10])
     ty = ti // ntx
     x0 = (ti - ty * ntx) * tile
     y0 = ty * tile
