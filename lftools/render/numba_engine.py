@@ -41,9 +41,8 @@ frozen in lftools/experiments/numba_engine_v0.py, and the bench times both in on
 - The calling thread and numba.get_num_threads() - 1 helper threads take tiles one at a
   time (`_main_tiles`, `_helper_tiles`), so tiles of unequal cost do not leave a thread
   idle, and the calling thread never waits for a helper that another process keeps off its
-  core. With `BANDS` each thread claims tiles in a band of its own (thread k of n from tile
-  k·ntiles/n on, `_next_tile`), so that neighbouring tiles, which read neighbouring samples,
-  stay on one core; each thread's lookup scratch lies in cache lines of its own
+  core. Optionally (off: not measured faster) each thread claims tiles in a band of its own
+  (`BANDS`, `_next_tile`) and its lookup scratch lies in cache lines of its own
   (`SCRATCH_COLS`).
 - The quadrilinear blend keeps its channel sums in registers (`_uv_blend_ch`), not in the
   scratch array: the same operations in the same order.
@@ -99,14 +98,17 @@ test's own 1e-6 pad plus float rounding, so that culling never drops an object t
 pixel's own test would keep."""
 
 
-SCRATCH_COLS = 32
+SCRATCH_COLS = 10
 """Columns of the per-thread scratch rows (float64) that hold a lookup's outputs: 32 (256
 bytes) puts each thread's 10 used columns (8 to 17) in cache lines no other thread writes
-(rows of 10 columns, 80 bytes, shared a line between neighbouring threads); below 32, the
-10 columns from 0."""
-BANDS = True
-"""Threads claim tiles in bands of their own (`_next_tile`); False: all take the next tile
-from one counter (the order before; kept for the paired comparison)."""
+(rows of 10 columns, 80 bytes, share a line between neighbouring threads); below 32, the
+10 columns from 0. 10: 32 was not measured faster on a loaded machine (README, "Where a
+frame's time goes", third round); since the lookups' sums stay in registers, the rows are
+written once a lookup."""
+BANDS = False
+"""True: threads claim tiles in bands of their own (`_next_tile`); False: all take the next
+tile from one counter. False: bands were not measured faster on a loaded machine (README,
+third round); a quiet-machine comparison may say otherwise."""
 _POOL: list = []
 
 
