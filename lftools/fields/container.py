@@ -383,8 +383,8 @@ def _fresh(shape: tuple, dtype) -> np.ndarray:
 class _Packer:
     """read_fields(packed=True): each slab's datasets read (and checked as read_slab_arrays
     and read_slab_boundary check them) into scratch buffers reused from slab to slab, then
-    written into the shared arrays (lftools.fields.packing.pack_rays: the bytes the renderer's
-    `_pack` writes); the boundary codes read
+    written into the shared arrays (lftools.fields.packing.pack_rays, which the renderer
+    packs with too); the boundary codes read
     straight into theirs. Only the shared arrays are fresh memory (7 bytes a ray, 8 with
     boundary codes), written once."""
 

@@ -2,9 +2,10 @@
 (R, 5) uint8 = R, G, B, then the diffuse codes, 1 ratio code and a 0 or 2 octahedral codes;
 `depth` (R,) uint16 codes), for read_fields(packed=True) (lftools.fields.container.PackedRays).
 
-The same bytes as the renderer's own `_pack` writes (the fields package does not import the
-renderer); tests/fields/test_packed.py checks the layout and tests/render/test_packed_engine.py
-that a renderer on packed fields renders every pixel as one that packs them itself.
+The renderer packs the fields it is given with it too (numba_engine `_pack`; the fields
+package does not import the renderer); tests/fields/test_packed.py checks the layout and
+tests/render/test_packed_engine.py that a renderer on packed fields renders every pixel as one
+that packs them itself.
 """
 from __future__ import annotations
 

@@ -62,6 +62,7 @@ from numba.extending import intrinsic
 from lftools.fields.boundary import dequantize_boundary
 from lftools.errors import ContainerError
 from lftools.fields.container import Fields, ModelFields
+from lftools.fields.packing import pack_rays as _pack  # one slab's rays into the kernel's layout (chan, depth)
 from lftools.render.reference import (DC_CONVERGED, FALLBACK_MIN_SCORE, INTERPOLATORS, RenderOptions, check_render_inputs, is_flat, is_pinhole,
                                       view_order)
 from lftools.render.result import RenderResult
@@ -343,21 +344,6 @@ def _pack_boundary(codes, depth, miss, mid, out):
     return bad
 
 
-@njit(cache=True)
-def _pack(ambient, diffuse, depth_codes, chan, depth):
-    """One slab's rays into the kernel's layout: chan (R, 5) uint8 = R, G, B, then the
-    diffuse codes (1 ratio or 2 octahedral, the rest 0); depth (R,) uint16 codes.
-    ambient (R, 3), diffuse (R, 1 or 2) uint8; depth_codes (R,) unsigned integers."""
-    k = diffuse.shape[1]
-    for r in range(ambient.shape[0]):
-        chan[r, 0] = ambient[r, 0]
-        chan[r, 1] = ambient[r, 1]
-        chan[r, 2] = ambient[r, 2]
-        chan[r, 3] = diffuse[r, 0]
-        chan[r, 4] = diffuse[r, 1] if k > 1 else 0
-        depth[r] = depth_codes[r]
-
-
 # ---------------------------------------------------------------------------------------
 # Kernels: lookups
 
@@ -407,52 +393,27 @@ def _uv_blend(p, chan, depth, si, ist, gu, gv, nearest, want, out):
     """Coverage-aware blend of the (1 or 4) uv samples around (gu, gv) in st sample ist.
     out[c0..c1) = channels (`_channels(want)`); returns (hit, depth, coverage, part): part is whether a
     sample of positive weight misses (only then can the baked distances decide otherwise
-    than "coverage > 0": see `_uv_distance`)."""
-    nu, nv = int(p[si, P_NU]), int(p[si, P_NV])
-    inside = gu >= -0.5 and gu <= nu - 0.5 and gv >= -0.5 and gv <= nv - 0.5
-    u0, u1, fu = _corner(gu, nu, nearest)
-    v0, v1, fv = _corner(gv, nv, nearest)
-    base = int(p[si, P_OFF]) + ist * nu * nv
-    miss = int(p[si, P_MISS])
-    doff, dsc = p[si, P_DOFF], p[si, P_DSCALE]
-    c0, c1 = _channels(want)
-    cov = 0.0
-    dsum = 0.0
-    part = False
-    for c in range(c0, c1):
-        out[c] = 0.0
-    if not inside:
-        return False, 0.0, 0.0, False
-    for k in range(4):
-        iu = u0 if k < 2 else u1
-        iv = v0 if (k % 2) == 0 else v1
-        w = (1.0 - fu if k < 2 else fu) * (1.0 - fv if (k % 2) == 0 else fv)
-        if nearest and k > 0:
-            break
-        idx = base + iu * nv + iv
-        q = depth[idx]
-        if q == miss and w > 0.0:
-            part = True
-        if q == miss or w == 0.0:
-            continue
-        cov += w
-        dsum += w * (doff + dsc * q)
-        for c in range(c0, c1):
-            out[c] += w * chan[idx, c]
-    if cov > 0:
-        dsum /= cov
-        for c in range(c0, c1):
-            out[c] /= cov
-    return cov >= 0.5 - 1e-9, dsum, cov, part
+    than "coverage > 0": see `_uv_distance`). `_uv_blend_ch`, its channels written to out."""
+    h, dep, cov, part, a0, a1, a2, a3, a4 = _uv_blend_ch(p, chan, depth, si, ist, gu, gv, nearest, want)
+    _put_channels(out, want, a0, a1, a2, a3, a4)
+    return h, dep, cov, part
+
+
+@njit(cache=True, inline="always")
+def _put_channels(out, want, a0, a1, a2, a3, a4):
+    """out[c0..c1) = the channels `_channels(want)` names, from a0 … a4."""
+    if want == WANT_ALL:
+        out[0], out[1], out[2], out[3], out[4] = a0, a1, a2, a3, a4
+    elif want == WANT_RATIO:
+        out[3] = a3
 
 
 @njit(cache=True, inline="always")
 def _uv_blend_ch(p, chan, depth, si, ist, gu, gv, nearest, want):
-    """`_uv_blend` with the channels returned as scalars instead of written to an array:
+    """The blend `_uv_blend` writes, with the channels returned as scalars:
     (hit, depth, coverage, part, a0, a1, a2, a3, a4), the channels `_channels(want)` names
-    blended, the others 0. The same operations in the same order as `_uv_blend`, so the same
-    bits; the sums stay in registers (stores to a scratch array may alias the fields' loads,
-    so the compiler keeps every partial sum in memory)."""
+    blended, the others 0. The sums stay in registers (stores to a scratch array may alias
+    the fields' loads, so the compiler would keep every partial sum in memory)."""
     nu, nv = int(p[si, P_NU]), int(p[si, P_NV])
     inside = gu >= -0.5 and gu <= nu - 0.5 and gv >= -0.5 and gv <= nv - 0.5
     u0, u1, fu = _corner(gu, nu, nearest)
@@ -608,10 +569,7 @@ def _lookup(p, chan, depth, bnd, btab, boxes, si, ox, oy, oz, dx, dy, dz, mode, 
             b4_ /= cov
         elif want == WANT_RATIO:
             b3_ /= cov
-    if want == WANT_ALL:
-        out[0], out[1], out[2], out[3], out[4] = b0_, b1_, b2_, b3_, b4_
-    elif want == WANT_RATIO:
-        out[3] = b3_
+    _put_channels(out, want, b0_, b1_, b2_, b3_, b4_)
     factor = 1.0
     if not sdf_hit:
         hit = cov >= 0.5 - 1e-9
